@@ -1,0 +1,255 @@
+"""Scene configuration: frozen dataclasses and the named presets. No MuJoCo in here.
+
+A scene is a team of robots (each a base carrying one arm, or a pedestal carrying one) around
+one shared rigid object. :func:`coopmanip.build_scene` turns a :class:`SceneConfig` into a
+compiled ``mujoco.MjModel``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from coopmanip.errors import ConfigError, UnknownNameError, choices
+from coopmanip.models.robots import ARMS, BASES, base_spec
+
+BASE_FIDELITIES = ("gait", "ideal")
+OBJECT_STARTS = ("grasped", "free")
+OBJECT_SHAPES = ("bar", "disc")
+
+
+@dataclass(frozen=True)
+class CustomRobot:
+    """Bring-your-own robot: a user's MJCF file plus the names coopmanip needs.
+
+    The file's root body is attached like one of our parts; every name is the *unprefixed*
+    name in that file.
+
+    Attributes:
+        path: the MJCF file [path].
+        base_body: the body attached to the world (carries the free joint, if any).
+        ee_site: the tool-centre-point site (x approach, y finger closing, z up at home).
+        arm_joints: the arm's joints in chain order; each needs a position actuator.
+        leg_joints: a legged robot's leg joints (torque motors), else empty.
+        home: home positions of ``arm_joints`` [rad]; zeros when empty.
+        leg_home: standing positions of ``leg_joints`` [rad]; zeros when empty.
+        gripper_actuator: the gripper's position actuator (0 open, 1 closed), or ``None``.
+        height: the base body's height above the floor at rest [m].
+        kind: ``'legged'``, ``'skid_steer'``, ``'omni'`` or ``'fixed'``.
+    """
+
+    path: str | Path
+    base_body: str
+    ee_site: str
+    arm_joints: tuple[str, ...]
+    leg_joints: tuple[str, ...] = ()
+    home: tuple[float, ...] = ()
+    leg_home: tuple[float, ...] = ()
+    gripper_actuator: str | None = None
+    height: float = 0.0
+    kind: str = "fixed"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("legged", "skid_steer", "omni", "fixed"):
+            raise ConfigError(
+                f"CustomRobot.kind {self.kind!r} is not allowed; valid kinds: "
+                f"{choices(('legged', 'skid_steer', 'omni', 'fixed'))}"
+            )
+        if not self.arm_joints:
+            raise ConfigError("CustomRobot.arm_joints is empty; name at least one arm joint")
+        if self.home and len(self.home) != len(self.arm_joints):
+            raise ConfigError(
+                f"CustomRobot.home has {len(self.home)} values; arm_joints has "
+                f"{len(self.arm_joints)}"
+            )
+        if self.leg_home and len(self.leg_home) != len(self.leg_joints):
+            raise ConfigError(
+                f"CustomRobot.leg_home has {len(self.leg_home)} values; leg_joints has "
+                f"{len(self.leg_joints)}"
+            )
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """One robot of the team: a base carrying an arm.
+
+    Attributes:
+        name: prefix of every element of this robot (``'r1'`` gives ``r1/trunk``, ``r1/arm/tcp``).
+        base: a base part name (``'a1'``, ``'aliengo'``, ``'husky'``, ``'dingo_o'``,
+            ``'pedestal'``), ignored when ``custom`` is given.
+        arm: an arm part name (``'vx300s'``, ``'coop6'``, ``'gen3'``), ignored with ``custom``.
+        pos: initial base position in the world, x and y [m].
+        yaw: initial base heading [rad].
+        custom: a user's own MJCF robot instead of our parts.
+    """
+
+    name: str
+    base: str = "a1"
+    arm: str = "coop6"
+    pos: tuple[float, float] = (0.0, 0.0)
+    yaw: float = 0.0
+    custom: CustomRobot | None = None
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"RobotConfig.name {self.name!r} must be non-empty without '/'")
+        if self.custom is None:
+            if self.base not in BASES:
+                raise UnknownNameError("base", self.base, BASES)
+            if self.arm not in ARMS:
+                raise UnknownNameError("arm", self.arm, ARMS)
+        if len(self.pos) != 2 or not all(math.isfinite(float(v)) for v in self.pos):
+            raise ConfigError(f"RobotConfig.pos {self.pos!r} must be two finite numbers [m]")
+        if not math.isfinite(float(self.yaw)):
+            raise ConfigError(f"RobotConfig.yaw {self.yaw!r} must be finite [rad]")
+
+    @property
+    def kind(self) -> str:
+        """``'legged'``, ``'skid_steer'``, ``'omni'`` or ``'fixed'``."""
+        return self.custom.kind if self.custom is not None else base_spec(self.base).kind
+
+    @property
+    def mobile(self) -> bool:
+        """Whether this robot's base moves (fixed arms count as manipulators, not bases)."""
+        return self.kind != "fixed"
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    """The shared rigid object and the stand it rests on.
+
+    A ``'bar'`` is a box with a grasp site at each end (two robots); a ``'disc'`` is a flat
+    cylinder of diameter ``length`` with one grasp site on its rim facing each robot (any
+    number of robots). Grasp sites have x pointing into the object (the approach direction).
+
+    Attributes:
+        shape: ``'bar'`` or ``'disc'``.
+        length: along the bar, between its ends; the disc's diameter [m].
+        width: across the bar [m].
+        height: vertical thickness [m].
+        mass: [kg].
+        grasp_inset: how far inside each end the grasp site lies [m].
+        stand_height: height of the stand's top surface [m].
+        friction: sliding friction of the object's surface.
+    """
+
+    shape: str = "bar"
+    length: float = 0.8
+    width: float = 0.04
+    height: float = 0.04
+    mass: float = 1.0
+    grasp_inset: float = 0.03
+    stand_height: float = 0.45
+    friction: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.shape not in OBJECT_SHAPES:
+            raise UnknownNameError("object shape", self.shape, OBJECT_SHAPES)
+        for fname in ("length", "width", "height", "mass", "stand_height", "friction"):
+            v = getattr(self, fname)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"ObjectConfig.{fname} must be a positive number, got {v!r}")
+        if not 0 <= self.grasp_inset < self.length / 2:
+            raise ConfigError(
+                f"ObjectConfig.grasp_inset {self.grasp_inset!r} must be in [0, length/2)"
+            )
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """A whole scene.
+
+    Attributes:
+        robots: 1 to 6 robots, names unique.
+        object: the shared object.
+        start: ``'grasped'`` (the EEs hold the object at its grasp sites) or ``'free'``
+            (the object rests on its stand, arms at home).
+        base_fidelity: ``'gait'`` (torque-driven legs on real contacts) or ``'ideal'`` (legged
+            bases on planar joints that track the commanded twist, legs held in stance).
+        timestep: physics step [s].
+        name: a label for the scene.
+    """
+
+    robots: tuple[RobotConfig, ...]
+    object: ObjectConfig = field(default_factory=ObjectConfig)
+    start: str = "grasped"
+    base_fidelity: str = "gait"
+    timestep: float = 0.002
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        robots = tuple(self.robots)
+        object.__setattr__(self, "robots", robots)
+        if not 1 <= len(robots) <= 6:
+            raise ConfigError(f"SceneConfig.robots has {len(robots)} robots; allowed: 1 to 6")
+        names = [r.name for r in robots]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"SceneConfig.robots names must be unique, got {names}")
+        if self.start not in OBJECT_STARTS:
+            raise UnknownNameError("start", self.start, OBJECT_STARTS)
+        if self.base_fidelity not in BASE_FIDELITIES:
+            raise UnknownNameError("base_fidelity", self.base_fidelity, BASE_FIDELITIES)
+        if not (math.isfinite(self.timestep) and 0 < self.timestep <= 0.01):
+            raise ConfigError(f"SceneConfig.timestep {self.timestep!r} must be in (0, 0.01] s")
+        if self.object.shape == "bar" and len(robots) > 2:
+            raise ConfigError(
+                f"a 'bar' object has two grasp sites but the scene has {len(robots)} robots; "
+                "use ObjectConfig(shape='disc') for three or more"
+            )
+
+    @property
+    def n_manipulators(self) -> int:
+        return len(self.robots)
+
+    @property
+    def n_mobile_bases(self) -> int:
+        return sum(r.mobile for r in self.robots)
+
+
+def _facing_pair(base1: str, arm1: str, base2: str, arm2: str, gap: float) -> tuple[
+    RobotConfig, RobotConfig
+]:
+    # r1 on -x facing +x, r2 on +x facing -x: the object lies between them along x.
+    return (
+        RobotConfig("r1", base1, arm1, pos=(-gap, 0.0), yaw=0.0),
+        RobotConfig("r2", base2, arm2, pos=(gap, 0.0), yaw=math.pi),
+    )
+
+
+def _trio() -> tuple[RobotConfig, ...]:
+    # three A1s on a circle around the object, each facing the centre
+    out = []
+    for i in range(3):
+        ang = 2 * math.pi * i / 3 + math.pi
+        out.append(
+            RobotConfig(
+                f"r{i + 1}",
+                "a1",
+                "coop6",
+                pos=(0.85 * math.cos(ang), 0.85 * math.sin(ang)),
+                yaw=ang + math.pi,
+            )
+        )
+    return tuple(out)
+
+
+PRESETS: dict[str, SceneConfig] = {
+    "paper-real": SceneConfig(_facing_pair("a1", "coop6", "aliengo", "vx300s", 0.8),
+                              name="paper-real"),
+    "paper-sim": SceneConfig(_facing_pair("husky", "gen3", "dingo_o", "vx300s", 0.95),
+                             name="paper-sim"),
+    "fixed-pair": SceneConfig(_facing_pair("pedestal", "vx300s", "pedestal", "vx300s", 0.75),
+                              name="fixed-pair"),
+    "fixed-mobile": SceneConfig(_facing_pair("pedestal", "vx300s", "a1", "coop6", 0.78),
+                                name="fixed-mobile"),
+    "trio": SceneConfig(_trio(), object=ObjectConfig(shape="disc", length=0.5, height=0.03), name="trio"),
+}
+
+
+def scene_preset(name: str = "paper-real") -> SceneConfig:
+    """The named preset scene; :class:`UnknownNameError` lists the valid names."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise UnknownNameError("preset", name, PRESETS) from None
