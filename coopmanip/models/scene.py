@@ -1,0 +1,609 @@
+"""Scene builder: :class:`SceneConfig` -> ``mujoco.MjSpec`` -> ``mujoco.MjModel``.
+
+Each robot is a base part carrying an arm part. The arm is attached at the base's ``arm_mount``
+site with the prefix ``arm/``, and the robot at a world frame with the robot's prefix, so the
+names in a compiled scene are ``r1/trunk``, ``r1/FR_hip``, ``r1/arm/shoulder``, ``r1/arm/tcp``.
+The shared object is the body ``object`` with grasp sites ``object/grasp_0`` ...; one weld
+equality ``grasp/<robot>/<k>`` per (robot EE, grasp site) pair is declared, inactive unless the
+scene starts grasped. The keyframe ``start`` holds the initial state (reset with
+``mujoco.mj_resetDataKeyframe(model, data, model.key('start').id)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.models.config import (
+    PRESETS,
+    CustomRobot,
+    ObjectConfig,
+    RobotConfig,
+    SceneConfig,
+    scene_preset,
+)
+from coopmanip.models.robots import arm_spec, base_spec
+
+ARM_PREFIX = "arm/"
+OBJECT_BODY = "object"
+START_KEY = "start"
+# clearance between the object's underside and the stand's top at build time [m]
+_STAND_GAP = 0.0005
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class RobotLayout:
+    """The names of one robot's elements in a compiled scene (all prefixed).
+
+    Attributes:
+        name: the robot's name (its prefix without the slash).
+        kind: ``'legged'``, ``'skid_steer'``, ``'omni'`` or ``'fixed'``.
+        planar: whether the base moves on planar joints (``omni``, or ``legged`` at ``ideal``
+            fidelity) rather than a free joint or not at all.
+        base_body: the base's root body.
+        mount_site: the site the arm is attached at.
+        ee_site: the arm's tool-centre-point site.
+        arm_joints / arm_actuators: the arm's joints and their position actuators.
+        arm_home: home arm joint positions [rad].
+        gripper_actuator: the gripper's position actuator (0 open, 1 closed), or ``None``.
+        finger_joints: the gripper's finger joints.
+        leg_joints / leg_actuators: legged bases at ``gait`` fidelity; else empty.
+        leg_home: standing leg joint positions [rad].
+        feet: foot geoms of a legged base.
+        base_joints / base_actuators: planar ``x``, ``y``, ``yaw`` joints and velocity
+            actuators (``planar`` bases), or the wheel joints and actuators (skid-steer).
+        height: the base body's height above the floor at rest [m].
+    """
+
+    name: str
+    kind: str
+    planar: bool
+    base_body: str
+    mount_site: str
+    ee_site: str
+    arm_joints: tuple[str, ...]
+    arm_actuators: tuple[str, ...]
+    arm_home: tuple[float, ...]
+    gripper_actuator: str | None
+    finger_joints: tuple[str, ...]
+    leg_joints: tuple[str, ...]
+    leg_actuators: tuple[str, ...]
+    leg_home: tuple[float, ...]
+    feet: tuple[str, ...]
+    base_joints: tuple[str, ...]
+    base_actuators: tuple[str, ...]
+    height: float
+
+    @property
+    def prefix(self) -> str:
+        return f"{self.name}/"
+
+    @property
+    def mobile(self) -> bool:
+        return self.kind != "fixed"
+
+
+@dataclass(frozen=True)
+class SceneLayout:
+    """Names of everything in a compiled scene; derived from the config alone.
+
+    Attributes:
+        robots: one :class:`RobotLayout` per robot, in config order.
+        object_body: the shared object's body.
+        object_joint: its free joint.
+        grasp_sites: one grasp site per robot, in robot order (robot i grasps site i).
+        welds: ``welds[i][k]`` is the weld equality between robot i's EE and grasp site k.
+        stand_body: the stand's body, or ``None`` when the scene starts grasped.
+        camera: a world camera that frames the whole team.
+    """
+
+    robots: tuple[RobotLayout, ...]
+    object_body: str
+    object_joint: str
+    grasp_sites: tuple[str, ...]
+    welds: tuple[tuple[str, ...], ...]
+    stand_body: str | None
+    camera: str = "team"
+
+    def robot(self, name: str) -> RobotLayout:
+        for r in self.robots:
+            if r.name == name:
+                return r
+        raise UnknownNameError("robot", name, [r.name for r in self.robots])
+
+
+def _resolve(cfg: SceneConfig | str) -> SceneConfig:
+    if isinstance(cfg, str):
+        return scene_preset(cfg)
+    if not isinstance(cfg, SceneConfig):
+        raise ConfigError(
+            f"expected a SceneConfig or a preset name ({', '.join(PRESETS)}), got "
+            f"{type(cfg).__name__}"
+        )
+    return cfg
+
+
+def _robot_layout(r: RobotConfig, fidelity: str) -> RobotLayout:
+    p = f"{r.name}/"
+    ap = p + ARM_PREFIX
+    if r.custom is not None:
+        c = r.custom
+        planar = c.kind == "omni"
+        return RobotLayout(
+            name=r.name,
+            kind=c.kind,
+            planar=planar,
+            base_body=p + c.base_body,
+            mount_site="",
+            ee_site=p + c.ee_site,
+            arm_joints=tuple(p + j for j in c.arm_joints),
+            arm_actuators=tuple(p + j for j in c.arm_joints),
+            arm_home=tuple(c.home) if c.home else (0.0,) * len(c.arm_joints),
+            gripper_actuator=(p + c.gripper_actuator) if c.gripper_actuator else None,
+            finger_joints=(),
+            leg_joints=tuple(p + j for j in c.leg_joints),
+            leg_actuators=tuple(p + j for j in c.leg_joints),
+            leg_home=tuple(c.leg_home) if c.leg_home else (0.0,) * len(c.leg_joints),
+            feet=(),
+            base_joints=(),
+            base_actuators=(),
+            height=c.height,
+        )
+    b = base_spec(r.base)
+    a = arm_spec(r.arm)
+    ideal_legs = b.kind == "legged" and fidelity == "ideal"
+    planar = b.kind == "omni" or ideal_legs
+    if b.kind == "legged" and not ideal_legs:
+        legs = tuple(p + j for j in b.joints)
+        leg_home = b.home
+    else:
+        legs, leg_home = (), ()
+    if planar:
+        base_joints = tuple(p + j for j in ("x", "y", "yaw"))
+    elif b.kind == "skid_steer":
+        base_joints = tuple(p + j for j in b.joints)
+    else:
+        base_joints = ()
+    return RobotLayout(
+        name=r.name,
+        kind=b.kind,
+        planar=planar,
+        base_body=p + b.root_body,
+        mount_site=p + b.mount_site,
+        ee_site=ap + a.ee_site,
+        arm_joints=tuple(ap + j for j in a.joints),
+        arm_actuators=tuple(ap + j for j in a.joints),
+        arm_home=a.home,
+        gripper_actuator=ap + a.gripper_actuator,
+        finger_joints=tuple(ap + j for j in a.finger_joints),
+        leg_joints=legs,
+        leg_actuators=legs,
+        leg_home=leg_home,
+        feet=tuple(p + f for f in b.feet) if not ideal_legs else (),
+        base_joints=base_joints,
+        base_actuators=base_joints,
+        height=b.height,
+    )
+
+
+def scene_layout(cfg: SceneConfig | str) -> SceneLayout:
+    """The names of every element coopmanip uses in the scene ``cfg`` builds."""
+    cfg = _resolve(cfg)
+    robots = tuple(_robot_layout(r, cfg.base_fidelity) for r in cfg.robots)
+    n = len(robots)
+    sites = tuple(f"{OBJECT_BODY}/grasp_{k}" for k in range(n))
+    welds = tuple(tuple(f"grasp/{r.name}/{k}" for k in range(n)) for r in robots)
+    return SceneLayout(
+        robots=robots,
+        object_body=OBJECT_BODY,
+        object_joint=f"{OBJECT_BODY}/root",
+        grasp_sites=sites,
+        welds=welds,
+        stand_body="stand" if cfg.start == "free" else None,
+    )
+
+
+# ----------------------------------------------------------------------------- robots
+
+
+def _load(path: str | Path) -> mujoco.MjSpec:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"MJCF file {str(path)!r} does not exist")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with the parser's message
+        raise ConfigError(f"cannot load MJCF file {str(path)!r}: {exc}") from exc
+
+
+def _find_body(spec: mujoco.MjSpec, name: str, what: str) -> mujoco.MjsBody:
+    body = spec.body(name)
+    if body is None:
+        raise UnknownNameError(f"{what} body", name, [b.name for b in spec.bodies if b.name])
+    return body
+
+
+def _bake_joint_angle(body: mujoco.MjsBody, joint: mujoco.MjsJoint, angle: float) -> None:
+    """Fold a hinge's angle into its body's frame, about the joint anchor, then drop the joint."""
+    axis = np.asarray(joint.axis, dtype=float)
+    axis /= np.linalg.norm(axis)
+    q_rot = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(q_rot, axis, angle)
+    q_body = np.asarray(body.quat, dtype=float)
+    q_new = np.zeros(4)
+    mujoco.mju_mulQuat(q_new, q_body, q_rot)
+    # the anchor stays fixed: pos' = pos + R_body (anchor - R_rot anchor)
+    anchor = np.asarray(joint.pos, dtype=float)
+    rot_anchor = np.zeros(3)
+    mujoco.mju_rotVecQuat(rot_anchor, anchor, q_rot)
+    shift = np.zeros(3)
+    mujoco.mju_rotVecQuat(shift, anchor - rot_anchor, q_body)
+    body.pos = np.asarray(body.pos, dtype=float) + shift
+    body.quat = q_new
+
+
+def _make_planar(spec: mujoco.MjSpec, root: mujoco.MjsBody, r: RobotConfig, height: float,
+                 kv: tuple[float, float, float], frc: tuple[float, float, float]) -> None:
+    """Give ``root`` world-aligned planar joints x, y, yaw whose qpos is the world pose.
+
+    The body is placed at its initial world pose and each joint's ``ref`` equals that pose, so
+    qpos0 puts the robot where the config says and the joint values read as world x, y, yaw.
+    """
+    x0, y0 = (float(v) for v in r.pos)
+    yaw0 = _wrap(float(r.yaw))
+    root.pos = [x0, y0, height]
+    root.quat = _yaw_quat(yaw0)
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    existing = {j.name: j for j in root.joints}
+    for jname, jtype, axis, ref in (
+        ("x", mujoco.mjtJoint.mjJNT_SLIDE, [c, -s, 0.0], x0),
+        ("y", mujoco.mjtJoint.mjJNT_SLIDE, [s, c, 0.0], y0),
+        ("yaw", mujoco.mjtJoint.mjJNT_HINGE, [0.0, 0.0, 1.0], yaw0),
+    ):
+        joint = existing.get(jname) or root.add_joint(name=jname)
+        joint.type = jtype
+        joint.axis = axis  # world axes expressed in the yawed body frame
+        joint.ref = ref
+        joint.pos = [0.0, 0.0, 0.0]
+    acts = {a.name for a in spec.actuators}
+    for jname, k, f in zip(("x", "y", "yaw"), kv, frc):
+        if jname in acts:
+            continue
+        act = spec.add_actuator(name=jname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_velocity(kv=k)
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-f, f]
+
+
+def _idealise_legged(spec: mujoco.MjSpec, layout_spec, r: RobotConfig) -> None:
+    """Turn a legged base into the ``ideal`` fidelity: planar joints, legs rigid in stance."""
+    root = spec.body(layout_spec.root_body)
+    home = dict(zip(layout_spec.joints, layout_spec.home))
+    for joint in list(spec.joints):
+        if joint.type == mujoco.mjtJoint.mjJNT_FREE:
+            spec.delete(joint)
+        elif joint.name in home:
+            _bake_joint_angle(joint.parent, joint, home[joint.name])
+            spec.delete(joint)
+    for act in list(spec.actuators):
+        if act.target in home:
+            spec.delete(act)
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)  # leg/IMU sensors refer to what no longer moves on its own
+    for foot in layout_spec.feet:
+        g = spec.geom(foot)
+        if g is not None:  # the ideal base does not walk: feet never touch the floor
+            g.contype = 0
+            g.conaffinity = 0
+    mass = 12.0 if layout_spec.name == "a1" else 22.0
+    _make_planar(spec, root, r, layout_spec.height, kv=(40 * mass, 40 * mass, 30.0),
+                 frc=(20 * mass, 20 * mass, 40.0))
+
+
+def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.MjsBody, bool]:
+    """The robot's spec (base with arm attached) and its root body; whether placed by joints."""
+    if r.custom is not None:
+        c: CustomRobot = r.custom
+        spec = _load(c.path)
+        root = _find_body(spec, c.base_body, "base")
+        site = spec.site(c.ee_site)
+        if site is None:
+            raise UnknownNameError("EE site", c.ee_site, [s.name for s in spec.sites if s.name])
+        names = {j.name for j in spec.joints}
+        for j in (*c.arm_joints, *c.leg_joints):
+            if j not in names:
+                raise UnknownNameError("joint", j, sorted(n for n in names if n))
+        acts = {a.name for a in spec.actuators}
+        for j in c.arm_joints:
+            if j not in acts:
+                raise ConfigError(
+                    f"CustomRobot arm joint {j!r} needs a position actuator named {j!r}; "
+                    f"actuators in {str(c.path)!r}: {sorted(a for a in acts if a)}"
+                )
+        if c.gripper_actuator and c.gripper_actuator not in acts:
+            raise UnknownNameError("gripper actuator", c.gripper_actuator, sorted(acts))
+        return spec, root, False
+    b = base_spec(r.base)
+    a = arm_spec(r.arm)
+    spec = _load(b.path)
+    arm = _load(a.path)
+    root = _find_body(spec, b.root_body, "base")
+    mount = spec.site(b.mount_site)
+    if mount is None:
+        raise UnknownNameError("mount site", b.mount_site, [s.name for s in spec.sites])
+    mount.attach_body(_find_body(arm, a.root_body, "arm"), ARM_PREFIX, "")
+    planar = False
+    if b.kind == "legged" and fidelity == "ideal":
+        _idealise_legged(spec, b, r)
+        planar = True
+    elif b.kind == "omni":
+        _make_planar(spec, root, r, b.height, kv=(600.0, 600.0, 80.0), frc=(300.0, 300.0, 80.0))
+        planar = True
+    return spec, root, planar
+
+
+# ----------------------------------------------------------------------------- world
+
+
+def _add_world(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    spec.modelname = f"coopmanip-{cfg.name}"
+    opt = spec.option
+    opt.timestep = cfg.timestep
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = 10.0
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    spec.stat.extent = 2.0
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.85],
+                     rgb2=[0.1, 0.12, 0.15], width=256, height=256)
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.32, 0.34, 0.36],
+                     rgb2=[0.26, 0.28, 0.3], width=512, height=512,
+                     mark=mujoco.mjtMark.mjMARK_EDGE, markrgb=[0.45, 0.45, 0.45])
+    mat = spec.add_material(name="floor", texrepeat=[8, 8], reflectance=0.1)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.05],
+                            material="floor", friction=[1.0, 0.005, 0.0001], condim=3)
+    spec.worldbody.add_light(name="key", pos=[0, -1.5, 4.0], dir=[0, 0.35, -1],
+                             diffuse=[0.7, 0.7, 0.7], castshadow=True)
+
+
+def _add_team_camera(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    pts = np.array([r.pos for r in cfg.robots], dtype=float)
+    centre = pts.mean(axis=0)
+    span = max(float(np.ptp(pts[:, 0])), float(np.ptp(pts[:, 1])), 1.0) + 1.2
+    dist = 1.25 * span
+    # look from the front-left, 35 degrees down
+    az, el = math.radians(-60.0), math.radians(35.0)
+    fwd = np.array([-math.cos(el) * math.cos(az), -math.cos(el) * math.sin(az), -math.sin(el)])
+    target = np.array([centre[0], centre[1], 0.45])
+    pos = target - dist * fwd
+    x = np.cross(fwd, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(x, fwd)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([x, y, -fwd]).ravel())
+    spec.worldbody.add_camera(name="team", pos=pos.tolist(), quat=quat.tolist(), fovy=45.0)
+
+
+# ----------------------------------------------------------------------------- object
+
+
+def _grasp_frames(ee_pos: np.ndarray, ocfg: ObjectConfig) -> tuple[np.ndarray, float,
+                                                                     list[np.ndarray], list[float]]:
+    """Object centre, object yaw, and each grasp site's position and yaw in the object frame."""
+    n = len(ee_pos)
+    centre = ee_pos.mean(axis=0)
+    if ocfg.shape == "bar":
+        if n == 1:
+            d = np.array([1.0, 0.0])
+            centre = ee_pos[0] + np.array([ocfg.length / 2 - ocfg.grasp_inset, 0.0, 0.0])
+        else:
+            d = ee_pos[1, :2] - ee_pos[0, :2]
+            if np.linalg.norm(d) < 1e-6:
+                raise ConfigError("robots r1 and r2 put their EEs at the same point; move them")
+        yaw = math.atan2(d[1], d[0])
+        half = ocfg.length / 2 - ocfg.grasp_inset
+        sites = [np.array([-half, 0.0, 0.0]), np.array([half, 0.0, 0.0])][:n]
+        # site x points into the object (the approach direction)
+        site_yaws = [0.0, math.pi][:n]
+        return centre, yaw, sites, site_yaws
+    radius = ocfg.length / 2 - ocfg.grasp_inset
+    sites, site_yaws = [], []
+    for p in ee_pos:
+        ang = math.atan2(p[1] - centre[1], p[0] - centre[0])
+        sites.append(np.array([radius * math.cos(ang), radius * math.sin(ang), 0.0]))
+        site_yaws.append(ang + math.pi)
+    return centre, 0.0, sites, site_yaws
+
+
+def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: float,
+                sites: list[np.ndarray], site_yaws: list[float]) -> None:
+    o = cfg.object
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=centre.tolist(), quat=_yaw_quat(yaw))
+    body.add_freejoint(name=f"{OBJECT_BODY}/root")
+    common = dict(mass=o.mass, friction=[o.friction, 0.01, 0.001], condim=4,
+                  rgba=[0.85, 0.35, 0.1, 1.0], group=2)
+    if o.shape == "bar":
+        body.add_geom(name=f"{OBJECT_BODY}/geom", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[o.length / 2, o.width / 2, o.height / 2], **common)
+    else:
+        body.add_geom(name=f"{OBJECT_BODY}/geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[o.length / 2, o.height / 2, 0], **common)
+    for k, (p, sy) in enumerate(zip(sites, site_yaws)):
+        body.add_site(name=f"{OBJECT_BODY}/grasp_{k}", pos=p.tolist(), quat=_yaw_quat(sy),
+                      size=[0.012, 0, 0], rgba=[0.1, 0.8, 0.2, 0.6], group=3)
+    if cfg.start == "free":
+        top = centre[2] - o.height / 2 - _STAND_GAP
+        half_h = top / 2
+        stand = spec.worldbody.add_body(name="stand", pos=[centre[0], centre[1], 0.0],
+                                        quat=_yaw_quat(yaw))
+        size = [0.06, 0.06] if o.shape == "bar" else [0.05, 0.05]
+        stand.add_geom(name="stand/column", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[*size, half_h], pos=[0, 0, half_h], rgba=[0.55, 0.5, 0.45, 1],
+                       friction=[1.0, 0.01, 0.001], group=2)
+
+
+def _exclude_gripper_contacts(spec: mujoco.MjSpec, model: mujoco.MjModel,
+                              layout: SceneLayout) -> None:
+    """No contacts between a gripper and the object: a grasp is the weld, not finger friction.
+
+    The gripper is the body that carries the EE site and every body below it. Finger contacts
+    would fight the weld and pollute the internal wrench read from it.
+    """
+    parent = model.body_parentid
+    for rl in layout.robots:
+        hand = int(model.site_bodyid[model.site(rl.ee_site).id])
+        for b in range(model.nbody):
+            a = b
+            while a not in (0, hand):
+                a = int(parent[a])
+            if a == hand:
+                spec.add_exclude(bodyname1=model.body(b).name, bodyname2=OBJECT_BODY)
+
+
+# ----------------------------------------------------------------------------- state
+
+
+def _set_home(model: mujoco.MjModel, data: mujoco.MjData, layout: SceneLayout) -> None:
+    for rl in layout.robots:
+        for jname, q in zip((*rl.arm_joints, *rl.leg_joints), (*rl.arm_home, *rl.leg_home)):
+            data.qpos[model.joint(jname).qposadr[0]] = q
+
+
+def _solve_arm(model: mujoco.MjModel, data: mujoco.MjData, rl: RobotLayout,
+               target_pos: np.ndarray, target_mat: np.ndarray, iters: int = 200) -> float:
+    """Damped least squares on one arm's joints, in place; returns the final position error [m]."""
+    site = model.site(rl.ee_site).id
+    jids = [model.joint(j).id for j in rl.arm_joints]
+    qadr = np.array([model.jnt_qposadr[j] for j in jids])
+    dadr = np.array([model.jnt_dofadr[j] for j in jids])
+    lo = model.jnt_range[jids, 0]
+    hi = model.jnt_range[jids, 1]
+    limited = model.jnt_limited[jids].astype(bool)
+    jacp = np.zeros((3, model.nv))
+    jacr = np.zeros((3, model.nv))
+    err_rot = np.zeros(3)
+    q_cur, q_tgt, q_err = np.zeros(4), np.zeros(4), np.zeros(4)
+    mujoco.mju_mat2Quat(q_tgt, target_mat.ravel())
+    pos_err = float("inf")
+    for _ in range(iters):
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        e_p = target_pos - data.site_xpos[site]
+        mujoco.mju_mat2Quat(q_cur, data.site_xmat[site])
+        mujoco.mju_negQuat(q_err, q_cur)
+        mujoco.mju_mulQuat(q_err, q_tgt, q_err)
+        mujoco.mju_quat2Vel(err_rot, q_err, 1.0)
+        pos_err = float(np.linalg.norm(e_p))
+        if pos_err < 1e-5 and np.linalg.norm(err_rot) < 1e-4:
+            break
+        mujoco.mj_jacSite(model, data, jacp, jacr, site)
+        jac = np.vstack([jacp[:, dadr], 0.3 * jacr[:, dadr]])
+        err = np.concatenate([e_p, 0.3 * err_rot])
+        dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
+        q = data.qpos[qadr] + np.clip(dq, -0.2, 0.2)
+        q = np.where(limited, np.clip(q, lo, hi), q)
+        data.qpos[qadr] = q
+    return pos_err
+
+
+def _start_key(model: mujoco.MjModel, cfg: SceneConfig, layout: SceneLayout,
+               home_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """qpos and ctrl of the start keyframe; in a grasped start each EE sits at its grasp site."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = home_qpos
+    mujoco.mj_kinematics(model, data)
+    if cfg.start == "grasped":
+        for k, rl in enumerate(layout.robots):
+            site = model.site(layout.grasp_sites[k]).id
+            target = data.site_xpos[site].copy()
+            mat = data.site_xmat[site].reshape(3, 3).copy()
+            err = _solve_arm(model, data, rl, target, mat)
+            if err > 0.01:
+                raise ConfigError(
+                    f"robot {rl.name!r} cannot reach its grasp site {layout.grasp_sites[k]!r} "
+                    f"at the start (residual {err * 100:.1f} cm); move it closer to the object"
+                )
+    ctrl = np.zeros(model.nu)
+    for rl in layout.robots:
+        for jname, aname in zip(rl.arm_joints, rl.arm_actuators):
+            ctrl[model.actuator(aname).id] = data.qpos[model.joint(jname).qposadr[0]]
+        if rl.gripper_actuator:
+            ctrl[model.actuator(rl.gripper_actuator).id] = 1.0 if cfg.start == "grasped" else 0.0
+    return data.qpos.copy(), ctrl
+
+
+# ----------------------------------------------------------------------------- public
+
+
+def build_spec(cfg: SceneConfig | str = "paper-real") -> mujoco.MjSpec:
+    """The scene ``cfg`` as an uncompiled ``mujoco.MjSpec`` (for users who want to edit it)."""
+    return _build(_resolve(cfg))[0]
+
+
+def build_scene(cfg: SceneConfig | str = "paper-real") -> mujoco.MjModel:
+    """Compile the scene ``cfg`` (a :class:`SceneConfig` or a preset name) to an ``MjModel``."""
+    return _build(_resolve(cfg))[1]
+
+
+def _build(cfg: SceneConfig) -> tuple[mujoco.MjSpec, mujoco.MjModel]:
+    layout = scene_layout(cfg)
+    spec = mujoco.MjSpec()
+    _add_world(spec, cfg)
+    for r in cfg.robots:
+        rspec, root, planar = _robot_spec(r, cfg.base_fidelity)
+        rl = layout.robot(r.name)
+        if planar:
+            frame = spec.worldbody.add_frame()
+        else:
+            frame = spec.worldbody.add_frame(pos=[*map(float, r.pos), rl.height],
+                                             quat=_yaw_quat(_wrap(float(r.yaw))))
+        frame.attach_body(root, rl.prefix, "")
+    _add_team_camera(spec, cfg)
+    # first compile: where do the EEs sit at home?
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    _set_home(model, data, layout)
+    mujoco.mj_kinematics(model, data)
+    ee = np.array([data.site_xpos[model.site(rl.ee_site).id] for rl in layout.robots])
+    centre, yaw, sites, site_yaws = _grasp_frames(ee, cfg.object)
+    _add_object(spec, cfg, centre, yaw, sites, site_yaws)
+    for i, rl in enumerate(layout.robots):
+        for k, wname in enumerate(layout.welds[i]):
+            spec.add_equality(name=wname, type=mujoco.mjtEq.mjEQ_WELD,
+                              objtype=mujoco.mjtObj.mjOBJ_SITE, name1=rl.ee_site,
+                              name2=layout.grasp_sites[k],
+                              active=(cfg.start == "grasped" and k == i),
+                              solref=[0.01, 1.0], data=[0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [1.0, 0.0])
+    _exclude_gripper_contacts(spec, model, layout)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    _set_home(model, data, layout)
+    qpos, ctrl = _start_key(model, cfg, layout, data.qpos.copy())
+    spec.add_key(name=START_KEY, qpos=qpos.tolist(), ctrl=ctrl.tolist())
+    model = spec.compile()
+    return spec, model
+
+
+def reset_to_start(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Reset ``data`` to the scene's start keyframe and run forward kinematics."""
+    mujoco.mj_resetDataKeyframe(model, data, model.key(START_KEY).id)
+    mujoco.mj_forward(model, data)
