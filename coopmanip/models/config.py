@@ -243,7 +243,8 @@ PRESETS: dict[str, SceneConfig] = {
                               name="fixed-pair"),
     "fixed-mobile": SceneConfig(_facing_pair("pedestal", "vx300s", "a1", "coop6", 0.78),
                                 name="fixed-mobile"),
-    "trio": SceneConfig(_trio(), object=ObjectConfig(shape="disc", length=0.5, height=0.03), name="trio"),
+    "trio": SceneConfig(_trio(), object=ObjectConfig(shape="disc", length=0.5, height=0.03),
+                        name="trio"),
 }
 
 

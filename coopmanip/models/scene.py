@@ -34,6 +34,8 @@ OBJECT_BODY = "object"
 START_KEY = "start"
 # clearance between the object's underside and the stand's top at build time [m]
 _STAND_GAP = 0.0005
+# weld data: anchor (3), relative pose (3 + 4, ignored for site welds), torquescale, unused
+_WELD_DATA = [0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [1.0, 0.0]
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -592,7 +594,7 @@ def _build(cfg: SceneConfig) -> tuple[mujoco.MjSpec, mujoco.MjModel]:
                               objtype=mujoco.mjtObj.mjOBJ_SITE, name1=rl.ee_site,
                               name2=layout.grasp_sites[k],
                               active=(cfg.start == "grasped" and k == i),
-                              solref=[0.01, 1.0], data=[0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [1.0, 0.0])
+                              solref=[0.01, 1.0], data=_WELD_DATA)
     _exclude_gripper_contacts(spec, model, layout)
     model = spec.compile()
     data = mujoco.MjData(model)

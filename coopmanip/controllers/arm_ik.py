@@ -1,0 +1,351 @@
+"""Differential IK for every arm of a scene with mink (QP solved by daqp).
+
+The IK keeps its own kinematic model, never the simulation's MjData: a copy of the scene in
+which each robot's base and the shared object are *mocap* bodies placed at their estimated
+poses, so base and leg DoFs are frozen at the estimate by construction (locomotion moves the
+bases, not IK), and the QP's unknowns are the arm joints alone. Tasks: one ``FrameTask`` per EE
+(the coupling's world-frame targets) and a ``PostureTask`` toward the arms' home poses; limits:
+``ConfigurationLimit``, ``VelocityLimit`` and ``CollisionAvoidanceLimit`` between each arm and
+the other arms, every base and the object's body (gripper links are left out against the
+object: they hold it).
+
+An infeasible target never raises and never yields NaN: the QP returns the best motion within
+the limits and the residual (position [m], rotation [rad]) is reported per arm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mink
+import mujoco
+import numpy as np
+
+from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
+from coopmanip.models.config import SceneConfig
+from coopmanip.models.scene import OBJECT_BODY, SceneLayout, build_spec, scene_layout
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Gains and limits of the arm IK.
+
+    Attributes:
+        position_cost: FrameTask position cost [1/m].
+        orientation_cost: FrameTask orientation cost [1/rad].
+        posture_cost: PostureTask cost toward home (keeps redundant arms comfortable).
+        lm_damping: Levenberg-Marquardt damping of the frame tasks (smooth near singularities).
+        damping: global QP damping.
+        iterations: QP solves per call (each integrates the solution over ``dt / iterations``).
+        max_joint_speed: joint speed limit [rad/s] (also bounded by each joint's own range).
+        collision: whether to add collision avoidance.
+        collision_min_distance: distance kept between geoms [m].
+        collision_detection_distance: distance at which a pair becomes active [m].
+        solver: qpsolvers backend.
+    """
+
+    position_cost: float = 1.0
+    orientation_cost: float = 0.5
+    posture_cost: float = 1e-3
+    lm_damping: float = 1e-4
+    damping: float = 1e-5
+    iterations: int = 3
+    max_joint_speed: float = math.pi
+    collision: bool = True
+    collision_min_distance: float = 0.01
+    collision_detection_distance: float = 0.05
+    solver: str = "daqp"
+
+    def __post_init__(self) -> None:
+        for name in ("position_cost", "orientation_cost", "posture_cost", "lm_damping",
+                     "damping", "max_joint_speed", "collision_min_distance",
+                     "collision_detection_distance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"IKConfig.{name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 50):
+            raise ConfigError(f"IKConfig.iterations must be an int in 1..50, got "
+                              f"{self.iterations!r}")
+
+
+@dataclass
+class IKResult:
+    """One IK call's outcome.
+
+    Attributes:
+        q: arm joint targets per robot [rad], in the arm's joint order.
+        qdot: the joint velocities that produced them [rad/s].
+        pos_error: per robot, distance from the EE (at ``q``) to its target [m].
+        rot_error: per robot, rotation angle between the EE and its target [rad].
+        solver_failed: robots for which the QP found no solution this call (held still).
+    """
+
+    q: dict[str, np.ndarray]
+    qdot: dict[str, np.ndarray]
+    pos_error: dict[str, float]
+    rot_error: dict[str, float]
+    solver_failed: tuple[str, ...] = field(default_factory=tuple)
+
+
+def _pose_to_se3(T: np.ndarray) -> mink.SE3:
+    return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(T[:3, :3]), T[:3, 3])
+
+
+def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        raise InvalidState(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise InvalidState(f"{name} contains NaN or inf")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
+        raise InvalidState(f"{name} rotation block is not orthonormal")
+    return T
+
+
+def build_ik_model(cfg: SceneConfig | str) -> tuple[mujoco.MjModel, SceneLayout]:
+    """The IK's kinematic model of a scene: bases and object become mocap bodies.
+
+    Every joint that is not an arm joint is removed (free, planar, leg, wheel, finger joints),
+    as are actuators, sensors, equalities and keyframes: only the arms move.
+    """
+    layout = scene_layout(cfg)
+    spec = build_spec(cfg)
+    arm_joints = {j for rl in layout.robots for j in rl.arm_joints}
+    for key in list(spec.keys):
+        spec.delete(key)
+    for eq in list(spec.equalities):
+        spec.delete(eq)
+    for act in list(spec.actuators):
+        spec.delete(act)
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    for tendon in list(spec.tendons):
+        spec.delete(tendon)
+    for ex in list(spec.excludes):
+        spec.delete(ex)
+    for joint in list(spec.joints):
+        if joint.name not in arm_joints:
+            spec.delete(joint)
+    for rl in layout.robots:
+        spec.body(rl.base_body).mocap = True
+    spec.body(OBJECT_BODY).mocap = True
+    if layout.stand_body is not None:
+        spec.delete(spec.body(layout.stand_body))
+    return spec.compile(), layout
+
+
+class ArmIK:
+    """mink IK for every arm of a scene.
+
+    Args:
+        cfg: the scene (a :class:`SceneConfig` or a preset name).
+        config: gains and limits.
+    """
+
+    def __init__(self, cfg: SceneConfig | str, config: IKConfig | None = None) -> None:
+        self.config = config or IKConfig()
+        self.model, self.layout = build_ik_model(cfg)
+        m = self.model
+        self.configuration = mink.Configuration(m)
+        self._names = tuple(rl.name for rl in self.layout.robots)
+        self._qadr = {
+            rl.name: np.array([m.joint(j).qposadr[0] for j in rl.arm_joints])
+            for rl in self.layout.robots
+        }
+        self._vadr = {
+            rl.name: np.array([m.joint(j).dofadr[0] for j in rl.arm_joints])
+            for rl in self.layout.robots
+        }
+        self._mocap = {rl.name: int(m.body_mocapid[m.body(rl.base_body).id])
+                       for rl in self.layout.robots}
+        self._object_mocap = int(m.body_mocapid[m.body(OBJECT_BODY).id])
+        self._sites = {rl.name: m.site(rl.ee_site).id for rl in self.layout.robots}
+        self.frame_tasks = {
+            rl.name: mink.FrameTask(rl.ee_site, "site",
+                                    position_cost=self.config.position_cost,
+                                    orientation_cost=self.config.orientation_cost,
+                                    lm_damping=self.config.lm_damping)
+            for rl in self.layout.robots
+        }
+        self.posture = mink.PostureTask(m, cost=self.config.posture_cost)
+        q_home = m.qpos0.copy()
+        for rl in self.layout.robots:
+            q_home[self._qadr[rl.name]] = rl.arm_home
+        self._q_home = q_home
+        self.posture.set_target(q_home)
+        self.limits: list[mink.Limit] = [
+            mink.ConfigurationLimit(m),
+            mink.VelocityLimit(m, {j: self.config.max_joint_speed
+                                   for rl in self.layout.robots for j in rl.arm_joints}),
+        ]
+        pairs = self._collision_pairs()
+        if self.config.collision and pairs:
+            self.limits.append(mink.CollisionAvoidanceLimit(
+                m, pairs,
+                minimum_distance_from_collisions=self.config.collision_min_distance,
+                collision_detection_distance=self.config.collision_detection_distance))
+        self.reset()
+
+    # ------------------------------------------------------------------ setup
+
+    def _subtree_geoms(self, root: int) -> list[int]:
+        m = self.model
+        out = []
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            while b not in (0, root):
+                b = int(m.body_parentid[b])
+            if b == root and m.geom_contype[g] | m.geom_conaffinity[g]:
+                out.append(g)
+        return out
+
+    def _collision_pairs(self) -> list[tuple[list[int], list[int]]]:
+        """Geom-id pairs for collision avoidance (mink also drops welded and parent-child pairs).
+
+        Each arm against: every other robot's base, the arms after it (each pair once), its own
+        base (all but its first link, which sits on the mount), and the object (all but its
+        gripper, which holds the object).
+        """
+        m = self.model
+        arms, hands, bases, first_links = {}, {}, {}, {}
+        for rl in self.layout.robots:
+            first = int(m.joint(rl.arm_joints[0]).bodyid[0])
+            arms[rl.name] = set(self._subtree_geoms(first))
+            hands[rl.name] = set(self._subtree_geoms(int(m.site_bodyid[m.site(rl.ee_site).id])))
+            bases[rl.name] = set(self._subtree_geoms(m.body(rl.base_body).id)) - arms[rl.name]
+            first_links[rl.name] = {g for g in arms[rl.name] if m.geom_bodyid[g] == first}
+        obj = self._subtree_geoms(m.body(OBJECT_BODY).id)
+        pairs: list[tuple[list[int], list[int]]] = []
+        for i, a in enumerate(self._names):
+            others: set[int] = set()
+            for j, b in enumerate(self._names):
+                if b != a:
+                    others |= bases[b]
+                    if j > i:
+                        others |= arms[b]
+            if others:
+                pairs.append((sorted(arms[a]), sorted(others)))
+            distal = arms[a] - first_links[a]
+            if distal and bases[a]:
+                pairs.append((sorted(distal), sorted(bases[a])))
+            non_hand = arms[a] - hands[a]
+            if obj and non_hand:
+                pairs.append((sorted(non_hand), obj))
+        return pairs
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, arm_q: dict[str, np.ndarray] | None = None) -> None:
+        """Reset the IK's arm configuration (default: home)."""
+        q = self._q_home.copy()
+        if arm_q:
+            for name, values in arm_q.items():
+                if name not in self._qadr:
+                    raise UnknownNameError("robot", name, self._names)
+                values = np.asarray(values, dtype=float)
+                if values.shape != self._qadr[name].shape or not np.all(np.isfinite(values)):
+                    raise InvalidState(
+                        f"arm_q[{name!r}] must be {self._qadr[name].size} finite joint angles"
+                    )
+                q[self._qadr[name]] = values
+        self.configuration.update(q)
+
+    def sync(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Reset the IK's arm joints from a simulation's measured joint angles."""
+        arm_q = {}
+        for rl in self.layout.robots:
+            arm_q[rl.name] = np.array([data.qpos[model.joint(j).qposadr[0]]
+                                       for j in rl.arm_joints])
+        self.reset(arm_q)
+
+    def arm_q(self, name: str) -> np.ndarray:
+        return self.configuration.q[self._qadr[name]].copy()
+
+    def ee_pose(self, name: str) -> np.ndarray:
+        """World pose of robot ``name``'s EE in the IK's model, 4x4."""
+        d = self.configuration.data
+        sid = self._sites[name]
+        T = np.eye(4)
+        T[:3, :3] = d.site_xmat[sid].reshape(3, 3)
+        T[:3, 3] = d.site_xpos[sid]
+        return T
+
+    def set_bases(self, base_poses: dict[str, np.ndarray], object_pose: np.ndarray | None) -> None:
+        """Place the mocap bases (and the object) at their estimated world poses (4x4)."""
+        d = self.configuration.data
+        quat = np.zeros(4)
+        for name, T in base_poses.items():
+            if name not in self._mocap:
+                raise UnknownNameError("robot", name, self._names)
+            T = _check_pose(f"base_poses[{name!r}]", T)
+            mid = self._mocap[name]
+            d.mocap_pos[mid] = T[:3, 3]
+            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
+            d.mocap_quat[mid] = quat
+        if object_pose is not None:
+            T = _check_pose("object_pose", object_pose)
+            d.mocap_pos[self._object_mocap] = T[:3, 3]
+            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
+            d.mocap_quat[self._object_mocap] = quat
+        self.configuration.update()
+
+    # ------------------------------------------------------------------ solve
+
+    def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float) -> IKResult:
+        """Move the IK's arms toward the world-frame EE targets (4x4) over ``dt`` [s].
+
+        Robots missing from ``ee_targets`` (or mapped to ``None``) hold their joints. Returns
+        the new joint targets and the residual error of each arm.
+        """
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidState(f"dt must be a positive finite time [s], got {dt!r}")
+        for name in ee_targets:
+            if name not in self._qadr:
+                raise UnknownNameError("robot", name, self._names)
+        cfg = self.configuration
+        tasks: list[mink.Task] = [self.posture]
+        active = []
+        for name in self._names:
+            T = ee_targets.get(name)
+            if T is None:
+                continue
+            self.frame_tasks[name].set_target(_pose_to_se3(_check_pose(
+                f"ee_targets[{name!r}]", T)))
+            tasks.append(self.frame_tasks[name])
+            active.append(name)
+        q_before = cfg.q.copy()
+        # arms with no target hold still: pin them through the velocity limit
+        hold = [n for n in self._names if n not in active]
+        failed: list[str] = []
+        if active:
+            sub_dt = dt / self.config.iterations
+            for _ in range(self.config.iterations):
+                try:
+                    vel = mink.solve_ik(cfg, tasks, sub_dt, self.config.solver,
+                                        damping=self.config.damping, limits=self.limits)
+                except (mink.NoSolutionFound, ValueError):
+                    failed = list(active)
+                    break
+                if not np.all(np.isfinite(vel)):
+                    failed = list(active)
+                    break
+                for n in hold:
+                    vel[self._vadr[n]] = 0.0
+                cfg.integrate_inplace(vel, sub_dt)
+        q_after = cfg.q
+        out_q, out_qd, pos_err, rot_err = {}, {}, {}, {}
+        for name in self._names:
+            qa = self._qadr[name]
+            out_q[name] = q_after[qa].copy()
+            out_qd[name] = (q_after[qa] - q_before[qa]) / dt
+            T = ee_targets.get(name)
+            if T is None:
+                pos_err[name], rot_err[name] = 0.0, 0.0
+                continue
+            E = self.ee_pose(name)
+            pos_err[name] = float(np.linalg.norm(E[:3, 3] - T[:3, 3]))
+            R = E[:3, :3].T @ T[:3, :3]
+            rot_err[name] = float(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2))))
+        return IKResult(out_q, out_qd, pos_err, rot_err, tuple(failed))
