@@ -23,7 +23,7 @@ def hold_pose(model: mujoco.MjModel, data: mujoco.MjData, cfg: SceneConfig | str
             j = model.joint(jname)
             q = data.qpos[j.qposadr[0]]
             dq = data.qvel[j.dofadr[0]]
-            data.ctrl[model.actuator(aname).id] = 60.0 * (q0 - q) - 2.0 * dq
+            data.ctrl[model.actuator(aname).id] = 200.0 * (q0 - q) - 5.0 * dq
 
 
 def render_still(cfg: SceneConfig | str, out: str | Path, width: int = 960, height: int = 720,

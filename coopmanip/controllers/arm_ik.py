@@ -50,7 +50,7 @@ class IKConfig:
     posture_cost: float = 1e-3
     lm_damping: float = 1e-4
     damping: float = 1e-5
-    iterations: int = 3
+    iterations: int = 1
     max_joint_speed: float = math.pi
     collision: bool = True
     collision_min_distance: float = 0.01

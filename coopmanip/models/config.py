@@ -207,14 +207,19 @@ class SceneConfig:
         return sum(r.mobile for r in self.robots)
 
 
-def _facing_pair(base1: str, arm1: str, base2: str, arm2: str, gap: float) -> tuple[
-    RobotConfig, RobotConfig
-]:
-    # r1 on -x facing +x, r2 on +x facing -x: the object lies between them along x.
+def _facing_pair(base1: str, arm1: str, gap1: float, base2: str, arm2: str,
+                 gap2: float) -> tuple[RobotConfig, RobotConfig]:
+    # r1 on -x facing +x, r2 on +x facing -x: the object lies between them along x. Each gap is
+    # the default bar's grasp half-distance (0.37 m) plus the arm's home reach on its base, so
+    # the home EEs meet the grasp sites.
     return (
-        RobotConfig("r1", base1, arm1, pos=(-gap, 0.0), yaw=0.0),
-        RobotConfig("r2", base2, arm2, pos=(gap, 0.0), yaw=math.pi),
+        RobotConfig("r1", base1, arm1, pos=(-gap1, 0.0), yaw=0.0),
+        RobotConfig("r2", base2, arm2, pos=(gap2, 0.0), yaw=math.pi),
     )
+
+
+def _wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _trio() -> tuple[RobotConfig, ...]:
@@ -227,21 +232,21 @@ def _trio() -> tuple[RobotConfig, ...]:
                 f"r{i + 1}",
                 "a1",
                 "coop6",
-                pos=(0.85 * math.cos(ang), 0.85 * math.sin(ang)),
-                yaw=ang + math.pi,
+                pos=(0.57 * math.cos(ang), 0.57 * math.sin(ang)),
+                yaw=_wrap_angle(ang + math.pi),
             )
         )
     return tuple(out)
 
 
 PRESETS: dict[str, SceneConfig] = {
-    "paper-real": SceneConfig(_facing_pair("a1", "coop6", "aliengo", "vx300s", 0.8),
+    "paper-real": SceneConfig(_facing_pair("a1", "coop6", 0.72, "aliengo", "vx300s", 0.82),
                               name="paper-real"),
-    "paper-sim": SceneConfig(_facing_pair("husky", "gen3", "dingo_o", "vx300s", 0.95),
+    "paper-sim": SceneConfig(_facing_pair("husky", "gen3", 1.07, "dingo_o", "vx300s", 0.92),
                              name="paper-sim"),
-    "fixed-pair": SceneConfig(_facing_pair("pedestal", "vx300s", "pedestal", "vx300s", 0.75),
+    "fixed-pair": SceneConfig(_facing_pair("pedestal", "vx300s", 0.82, "pedestal", "vx300s", 0.82),
                               name="fixed-pair"),
-    "fixed-mobile": SceneConfig(_facing_pair("pedestal", "vx300s", "a1", "coop6", 0.78),
+    "fixed-mobile": SceneConfig(_facing_pair("pedestal", "vx300s", 0.82, "a1", "coop6", 0.72),
                                 name="fixed-mobile"),
     "trio": SceneConfig(_trio(), object=ObjectConfig(shape="disc", length=0.5, height=0.03),
                         name="trio"),

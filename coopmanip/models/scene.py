@@ -4,8 +4,9 @@ Each robot is a base part carrying an arm part. The arm is attached at the base'
 site with the prefix ``arm/``, and the robot at a world frame with the robot's prefix, so the
 names in a compiled scene are ``r1/trunk``, ``r1/FR_hip``, ``r1/arm/shoulder``, ``r1/arm/tcp``.
 The shared object is the body ``object`` with grasp sites ``object/grasp_0`` ...; one weld
-equality ``grasp/<robot>/<k>`` per (robot EE, grasp site) pair is declared, inactive unless the
-scene starts grasped. The keyframe ``start`` holds the initial state (reset with
+equality ``grasp/<robot>/<k>`` per (robot EE, grasp site) pair is declared (hand body to object
+body, its relative pose putting the EE site on the grasp site), inactive unless the scene starts
+grasped; :mod:`coopmanip.controllers.grasp` switches them at run time. The keyframe ``start`` holds the initial state (reset with
 ``mujoco.mj_resetDataKeyframe(model, data, model.key('start').id)``).
 """
 
@@ -34,8 +35,8 @@ OBJECT_BODY = "object"
 START_KEY = "start"
 # clearance between the object's underside and the stand's top at build time [m]
 _STAND_GAP = 0.0005
-# weld data: anchor (3), relative pose (3 + 4, ignored for site welds), torquescale, unused
-_WELD_DATA = [0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [1.0, 0.0]
+# grasp welds: time constant and damping ratio (stiff, but >= 2 physics steps)
+WELD_SOLREF = (0.01, 1.0)
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -278,7 +279,9 @@ def _make_planar(spec: mujoco.MjSpec, root: mujoco.MjsBody, r: RobotConfig, heig
         joint = existing.get(jname) or root.add_joint(name=jname)
         joint.type = jtype
         joint.axis = axis  # world axes expressed in the yawed body frame
-        joint.ref = ref
+        # hinge angles in a spec follow its compiler's unit (MJCF defaults to degrees)
+        degrees = jtype == mujoco.mjtJoint.mjJNT_HINGE and spec.compiler.degree
+        joint.ref = math.degrees(ref) if degrees else ref
         joint.pos = [0.0, 0.0, 0.0]
     acts = {a.name for a in spec.actuators}
     for jname, k, f in zip(("x", "y", "yaw"), kv, frc):
@@ -463,22 +466,55 @@ def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: 
                        friction=[1.0, 0.01, 0.001], group=2)
 
 
-def _exclude_gripper_contacts(spec: mujoco.MjSpec, model: mujoco.MjModel,
-                              layout: SceneLayout) -> None:
-    """No contacts between a gripper and the object: a grasp is the weld, not finger friction.
+def _hand_bodies(model: mujoco.MjModel, rl: RobotLayout) -> tuple[int, list[int], list[int]]:
+    """The hand (the body carrying the EE site), its subtree, and the finger bodies in it."""
+    hand = int(model.site_bodyid[model.site(rl.ee_site).id])
+    subtree = []
+    for b in range(model.nbody):
+        a = b
+        while a not in (0, hand):
+            a = int(model.body_parentid[a])
+        if a == hand:
+            subtree.append(b)
+    fingers = [int(model.joint(j).bodyid[0]) for j in rl.finger_joints]
+    return hand, subtree, fingers
 
-    The gripper is the body that carries the EE site and every body below it. Finger contacts
-    would fight the weld and pollute the internal wrench read from it.
+
+def _exclude_palm_contacts(spec: mujoco.MjSpec, model: mujoco.MjModel,
+                           layout: SceneLayout) -> None:
+    """No contacts between a hand's palm links and the object: a grasp is the weld.
+
+    The finger pads keep their contacts, so a closing gripper visibly stops on the object; the
+    grasp module adds their contact forces to the weld's when it reads the wrench on the object.
     """
-    parent = model.body_parentid
     for rl in layout.robots:
-        hand = int(model.site_bodyid[model.site(rl.ee_site).id])
-        for b in range(model.nbody):
-            a = b
-            while a not in (0, hand):
-                a = int(parent[a])
-            if a == hand:
+        _, subtree, fingers = _hand_bodies(model, rl)
+        for b in subtree:
+            if b not in fingers:
                 spec.add_exclude(bodyname1=model.body(b).name, bodyname2=OBJECT_BODY)
+
+
+def _weld_data(model: mujoco.MjModel, rl: RobotLayout, site_pos: np.ndarray,
+               site_yaw: float) -> list[float]:
+    """Weld data that puts the EE site exactly on a grasp site (given in the object frame).
+
+    Layout: anchor (the object's origin), the object's pose relative to the hand
+    (position, quaternion wxyz), torque scale, and one unused slot.
+    """
+    sid = model.site(rl.ee_site).id
+    t_h_e = np.eye(4)
+    t_h_e[:3, 3] = model.site_pos[sid]
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, model.site_quat[sid])
+    t_h_e[:3, :3] = mat.reshape(3, 3)
+    t_o_s = np.eye(4)
+    t_o_s[:3, 3] = site_pos
+    mujoco.mju_quat2Mat(mat, np.array(_yaw_quat(site_yaw)))
+    t_o_s[:3, :3] = mat.reshape(3, 3)
+    t_h_o = t_h_e @ np.linalg.inv(t_o_s)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, t_h_o[:3, :3].ravel())
+    return [0.0, 0.0, 0.0, *t_h_o[:3, 3].tolist(), *quat.tolist(), 1.0, 0.0]
 
 
 # ----------------------------------------------------------------------------- state
@@ -590,12 +626,13 @@ def _build(cfg: SceneConfig) -> tuple[mujoco.MjSpec, mujoco.MjModel]:
     _add_object(spec, cfg, centre, yaw, sites, site_yaws)
     for i, rl in enumerate(layout.robots):
         for k, wname in enumerate(layout.welds[i]):
+            hand = model.body(_hand_bodies(model, rl)[0]).name
             spec.add_equality(name=wname, type=mujoco.mjtEq.mjEQ_WELD,
-                              objtype=mujoco.mjtObj.mjOBJ_SITE, name1=rl.ee_site,
-                              name2=layout.grasp_sites[k],
+                              objtype=mujoco.mjtObj.mjOBJ_BODY, name1=hand, name2=OBJECT_BODY,
                               active=(cfg.start == "grasped" and k == i),
-                              solref=[0.01, 1.0], data=_WELD_DATA)
-    _exclude_gripper_contacts(spec, model, layout)
+                              solref=list(WELD_SOLREF),
+                              data=_weld_data(model, rl, sites[k], site_yaws[k]))
+    _exclude_palm_contacts(spec, model, layout)
     model = spec.compile()
     data = mujoco.MjData(model)
     _set_home(model, data, layout)
