@@ -48,12 +48,12 @@
         <geom rgba="0.52 0.62 0.76 1"/>
       </default>
       <default class="gen3_large">
-        <joint armature="0.1" damping="40" actuatorfrcrange="-39 39"/>
-        <position kp="2000" forcerange="-39 39"/>
+        <joint armature="0.1" damping="50" actuatorfrcrange="-39 39"/>
+        <position kp="3000" forcerange="-39 39"/>
       </default>
       <default class="gen3_small">
-        <joint armature="0.05" damping="8" actuatorfrcrange="-9 9"/>
-        <position kp="500" forcerange="-9 9"/>
+        <joint armature="0.05" damping="10" actuatorfrcrange="-9 9"/>
+        <position kp="800" forcerange="-9 9"/>
       </default>
       <default class="gen3_gripper">
         <geom type="box" rgba="0.15 0.15 0.16 1"/>

@@ -1,0 +1,293 @@
+"""Grasping the shared object: weld attach / release, and the wrench each hand applies.
+
+A grasp is a weld equality between a hand and the object, declared by the scene builder for every
+(robot, grasp site) pair and switched at run time through ``data.eq_active``. Closing a gripper
+attaches it only when its EE is within a tolerance of a grasp site; the weld then keeps the
+relative pose the hand had at that moment (no snap). The wrench a hand applies to the object is
+read from the weld's constraint force plus the contact forces of its finger pads on the object.
+A grasp whose force or torque exceeds its limit slips: the weld is released, as a real gripper's
+fingers would slide off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.models.config import SceneConfig
+from coopmanip.models.scene import OBJECT_BODY, SceneLayout, scene_layout
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """Attach tolerances and slip limits.
+
+    Attributes:
+        max_distance: EE-to-grasp-site distance within which a closing gripper attaches [m].
+        max_angle_deg: EE-to-grasp-site rotation within which it attaches [deg].
+        force_limit: force a grasp can transmit before it slips [N].
+        torque_limit: torque a grasp can transmit before it slips [N m].
+        slip_after_s: how long a limit must be exceeded before the grasp slips [s] (filters
+            single-step impulses).
+    """
+
+    max_distance: float = 0.02
+    max_angle_deg: float = 15.0
+    force_limit: float = 60.0
+    torque_limit: float = 8.0
+    slip_after_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("max_distance", "max_angle_deg", "force_limit", "torque_limit"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"GraspConfig.{name} must be a positive number, got {v!r}")
+        if not (math.isfinite(self.slip_after_s) and self.slip_after_s >= 0):
+            raise ConfigError(f"GraspConfig.slip_after_s must be >= 0, got {self.slip_after_s!r}")
+
+
+@dataclass(frozen=True)
+class GraspEvent:
+    """What happened to one robot's grasp.
+
+    Attributes:
+        robot: the robot's name.
+        kind: ``'attached'``, ``'refused'``, ``'released'`` or ``'slipped'``.
+        site: the grasp site concerned, if any.
+        reason: a sentence for people (why it refused or slipped).
+    """
+
+    robot: str
+    kind: str
+    site: str | None
+    reason: str
+
+
+@dataclass
+class Wrench:
+    """Force [N] and torque [N m] (about the EE site) a hand applies to the object, world frame."""
+
+    force: np.ndarray
+    torque: np.ndarray
+
+
+def _rot_angle(r: np.ndarray) -> float:
+    return math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0)))
+
+
+class GraspManager:
+    """Attaches and releases the robots' hands on the object and reads their wrenches.
+
+    Args:
+        model: the compiled scene (its ``eq_data`` is updated when a grasp attaches).
+        cfg: the scene config (or preset name) that built ``model``.
+        config: tolerances and limits.
+    """
+
+    def __init__(self, model: mujoco.MjModel, cfg: SceneConfig | str | SceneLayout,
+                 config: GraspConfig | None = None) -> None:
+        self.model = model
+        self.layout = cfg if isinstance(cfg, SceneLayout) else scene_layout(cfg)
+        self.config = config or GraspConfig()
+        self._names = tuple(r.name for r in self.layout.robots)
+        m = model
+        self._object = m.body(OBJECT_BODY).id
+        self._sites = [m.site(s).id for s in self.layout.grasp_sites]
+        self._ee = {r.name: m.site(r.ee_site).id for r in self.layout.robots}
+        self._eq = {r.name: [m.equality(w).id for w in self.layout.welds[i]]
+                    for i, r in enumerate(self.layout.robots)}
+        self._hand = {r.name: int(m.eq_obj1id[self._eq[r.name][0]]) for r in self.layout.robots}
+        self._gripper = {r.name: (m.actuator(r.gripper_actuator).id if r.gripper_actuator
+                                  else None) for r in self.layout.robots}
+        self._pad_geoms = {}
+        for r in self.layout.robots:
+            fingers = {int(m.joint(j).bodyid[0]) for j in r.finger_joints}
+            self._pad_geoms[r.name] = {g for g in range(m.ngeom) if m.geom_bodyid[g] in fingers}
+        self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object}
+        # the build-time weld data, restored on reset (attach rewrites it)
+        self._eq_data0 = m.eq_data.copy()
+        self._over = dict.fromkeys(self._names, 0.0)
+
+    # ------------------------------------------------------------------ queries
+
+    def _check(self, robot: str) -> None:
+        if robot not in self._eq:
+            raise UnknownNameError("robot", robot, self._names)
+
+    def held_site(self, data: mujoco.MjData, robot: str) -> int | None:
+        """Index of the grasp site ``robot`` holds, or ``None``."""
+        self._check(robot)
+        for k, eq in enumerate(self._eq[robot]):
+            if data.eq_active[eq]:
+                return k
+        return None
+
+    def grasped(self, data: mujoco.MjData) -> np.ndarray:
+        """Per robot, whether its hand holds the object, (n,) bool."""
+        return np.array([self.held_site(data, r) is not None for r in self._names])
+
+    def reset(self, data: mujoco.MjData) -> None:
+        """Restore the build-time weld data and slip timers (call after resetting ``data``)."""
+        self.model.eq_data[:] = self._eq_data0
+        self._over = dict.fromkeys(self._names, 0.0)
+
+    # ------------------------------------------------------------------ commands
+
+    def close(self, data: mujoco.MjData, robot: str) -> GraspEvent:
+        """Close ``robot``'s gripper; attach it if its EE is on a free grasp site."""
+        self._check(robot)
+        if self._gripper[robot] is not None:
+            data.ctrl[self._gripper[robot]] = 1.0
+        held = self.held_site(data, robot)
+        if held is not None:
+            return GraspEvent(robot, "attached", self.layout.grasp_sites[held], "already held")
+        ee = self._ee[robot]
+        p_e = data.site_xpos[ee]
+        r_e = data.site_xmat[ee].reshape(3, 3)
+        taken = {k for r in self._names if r != robot
+                 for k in [self.held_site(data, r)] if k is not None}
+        best, best_d, best_a = None, math.inf, math.inf
+        for k, sid in enumerate(self._sites):
+            d = float(np.linalg.norm(data.site_xpos[sid] - p_e))
+            if d < best_d:
+                best, best_d = k, d
+                best_a = math.degrees(_rot_angle(r_e.T @ data.site_xmat[sid].reshape(3, 3)))
+        assert best is not None
+        site = self.layout.grasp_sites[best]
+        if best in taken:
+            return GraspEvent(robot, "refused", site, f"grasp site {site!r} is held by another "
+                              "robot")
+        if best_d > self.config.max_distance or best_a > self.config.max_angle_deg:
+            return GraspEvent(
+                robot, "refused", site,
+                f"EE is {best_d * 100:.1f} cm and {best_a:.0f} deg from the nearest grasp site "
+                f"{site!r}; attach needs <= {self.config.max_distance * 100:.0f} cm and "
+                f"<= {self.config.max_angle_deg:.0f} deg")
+        eq = self._eq[robot][best]
+        self._set_relpose(data, eq)
+        data.eq_active[eq] = 1
+        self._over[robot] = 0.0
+        return GraspEvent(robot, "attached", site, f"within {best_d * 100:.1f} cm, {best_a:.0f} "
+                          "deg")
+
+    def open(self, data: mujoco.MjData, robot: str) -> GraspEvent | None:
+        """Open ``robot``'s gripper and release any grasp."""
+        self._check(robot)
+        if self._gripper[robot] is not None:
+            data.ctrl[self._gripper[robot]] = 0.0
+        held = self.held_site(data, robot)
+        if held is None:
+            return None
+        data.eq_active[self._eq[robot][held]] = 0
+        return GraspEvent(robot, "released", self.layout.grasp_sites[held], "gripper opened")
+
+    def _set_relpose(self, data: mujoco.MjData, eq: int) -> None:
+        """Make the weld keep the hand-object pose of this instant (anchor at the origin)."""
+        hand = int(self.model.eq_obj1id[eq])
+        obj = int(self.model.eq_obj2id[eq])
+        r_h = data.xmat[hand].reshape(3, 3)
+        rel_p = r_h.T @ (data.xpos[obj] - data.xpos[hand])
+        rel_r = r_h.T @ data.xmat[obj].reshape(3, 3)
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, rel_r.ravel())
+        self.model.eq_data[eq, 0:3] = 0.0
+        self.model.eq_data[eq, 3:6] = rel_p
+        self.model.eq_data[eq, 6:10] = q
+
+    # ------------------------------------------------------------------ wrenches
+
+    def wrenches(self, data: mujoco.MjData) -> dict[str, Wrench]:
+        """The wrench each holding hand applies to the object (weld + finger pads), world frame.
+
+        Needs the constraint forces of the last ``mj_step`` / ``mj_forward``.
+        """
+        out: dict[str, Wrench] = {}
+        m = self.model
+        for r in self._names:
+            k = self.held_site(data, r)
+            if k is None:
+                continue
+            f = np.zeros(3)
+            t = np.zeros(3)
+            p_ee = data.site_xpos[self._ee[r]]
+            p_obj = data.xpos[self._object]
+            eq = self._eq[r][k]
+            rows = np.flatnonzero((data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+                                  & (data.efc_id == eq))
+            if rows.size:
+                # generalized force of this weld alone; its part on the object's free joint is
+                # the force (at the object origin) and torque the hand applies through the weld
+                sel = np.zeros(data.nefc)
+                sel[rows] = data.efc_force[rows]
+                qfrc = np.zeros(m.nv)
+                mujoco.mj_mulJacTVec(m, data, qfrc, sel)
+                f_obj, t_obj = self._body_wrench_from_qfrc(data, qfrc)
+                f += f_obj
+                t += t_obj + np.cross(p_obj - p_ee, f_obj)
+            c6 = np.zeros(6)
+            for i in range(data.ncon):
+                con = data.contact[i]
+                g1, g2 = int(con.geom[0]), int(con.geom[1])
+                pads = self._pad_geoms[r]
+                if g1 in pads and g2 in self._object_geoms:
+                    sign = 1.0  # force on geom2 (the object) is +frame normal
+                elif g2 in pads and g1 in self._object_geoms:
+                    sign = -1.0
+                else:
+                    continue
+                mujoco.mj_contactForce(m, data, i, c6)
+                frame = con.frame.reshape(3, 3)
+                fw = sign * (frame.T @ c6[:3])
+                f += fw
+                t += np.cross(con.pos - p_ee, fw)
+            out[r] = Wrench(f, t)
+        return out
+
+    def _body_wrench_from_qfrc(self, data: mujoco.MjData,
+                               qfrc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Force and torque (about the object origin, world frame) behind the object's free-joint
+        generalized force ``qfrc``."""
+        jnt = int(self.model.body_jntadr[self._object])
+        dof = int(self.model.jnt_dofadr[jnt])
+        f = qfrc[dof:dof + 3].copy()
+        # free joint angular dofs are in the body frame
+        t = data.xmat[self._object].reshape(3, 3) @ qfrc[dof + 3:dof + 6]
+        return f, t
+
+    def internal_force(self, wrenches: dict[str, Wrench]) -> float:
+        """Magnitude of the internal (squeeze or stretch) force between the holding hands [N].
+
+        Each hand's force minus its share of the resultant; for two hands this is the force they
+        exert against each other. Zero with fewer than two holding hands.
+        """
+        if len(wrenches) < 2:
+            return 0.0
+        forces = np.array([w.force for w in wrenches.values()])
+        internal = forces - forces.mean(axis=0)
+        return float(np.linalg.norm(internal, axis=1).max())
+
+    def check_slip(self, data: mujoco.MjData, wrenches: dict[str, Wrench],
+                   dt: float) -> list[GraspEvent]:
+        """Release every grasp whose force or torque has exceeded its limit for
+        ``slip_after_s``; returns the slip events."""
+        events = []
+        for r, w in wrenches.items():
+            fn, tn = float(np.linalg.norm(w.force)), float(np.linalg.norm(w.torque))
+            if fn > self.config.force_limit or tn > self.config.torque_limit:
+                self._over[r] += dt
+            else:
+                self._over[r] = 0.0
+            if self._over[r] > self.config.slip_after_s:
+                k = self.held_site(data, r)
+                assert k is not None
+                data.eq_active[self._eq[r][k]] = 0
+                self._over[r] = 0.0
+                events.append(GraspEvent(
+                    r, "slipped", self.layout.grasp_sites[k],
+                    f"grasp force {fn:.0f} N / torque {tn:.1f} N m exceeded the limit "
+                    f"{self.config.force_limit:.0f} N / {self.config.torque_limit:.1f} N m"))
+        return events
