@@ -22,13 +22,16 @@ _EXPORTS: dict[str, str] = {
     "ScriptError": "coopmanip.errors",
     "TrackingLost": "coopmanip.errors",
     # models
-    "SceneConfig": "coopmanip.models.scene",
-    "RobotConfig": "coopmanip.models.scene",
-    "ObjectConfig": "coopmanip.models.scene",
+    "SceneConfig": "coopmanip.models.config",
+    "RobotConfig": "coopmanip.models.config",
+    "ObjectConfig": "coopmanip.models.config",
+    "CustomRobot": "coopmanip.models.config",
+    "scene_preset": "coopmanip.models.config",
+    "PRESETS": "coopmanip.models.config",
     "build_scene": "coopmanip.models.scene",
     "build_spec": "coopmanip.models.scene",
-    "scene_preset": "coopmanip.models.scene",
-    "PRESETS": "coopmanip.models.scene",
+    "scene_layout": "coopmanip.models.scene",
+    "reset_to_start": "coopmanip.models.scene",
 }
 
 __all__ = sorted([*_EXPORTS, "__version__"])

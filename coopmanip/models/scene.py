@@ -394,7 +394,7 @@ def _add_team_camera(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     pts = np.array([r.pos for r in cfg.robots], dtype=float)
     centre = pts.mean(axis=0)
     span = max(float(np.ptp(pts[:, 0])), float(np.ptp(pts[:, 1])), 1.0) + 1.2
-    dist = 1.25 * span
+    dist = 1.05 * span
     # look from the front-left, 35 degrees down
     az, el = math.radians(-60.0), math.radians(35.0)
     fwd = np.array([-math.cos(el) * math.cos(az), -math.cos(el) * math.sin(az), -math.sin(el)])
