@@ -6,8 +6,8 @@ names in a compiled scene are ``r1/trunk``, ``r1/FR_hip``, ``r1/arm/shoulder``, 
 The shared object is the body ``object`` with grasp sites ``object/grasp_0`` ...; one weld
 equality ``grasp/<robot>/<k>`` per (robot EE, grasp site) pair is declared (hand body to object
 body, its relative pose putting the EE site on the grasp site), inactive unless the scene starts
-grasped; :mod:`coopmanip.controllers.grasp` switches them at run time. The keyframe ``start`` holds the initial state (reset with
-``mujoco.mj_resetDataKeyframe(model, data, model.key('start').id)``).
+grasped; :mod:`coopmanip.controllers.grasp` switches them at run time. The keyframe ``start``
+holds the initial state (reset with :func:`reset_to_start`).
 """
 
 from __future__ import annotations
