@@ -59,13 +59,13 @@
   </worldbody>
   <actuator>
     <!-- wheel speed servos [rad/s]: 1.0 m/s / 0.165 m = 6.06 rad/s -->
-    <velocity name="front_left_wheel" joint="front_left_wheel" kv="20" ctrlrange="-6.1 6.1"
+    <velocity name="front_left_wheel" joint="front_left_wheel" kv="150" ctrlrange="-6.1 6.1"
               forcerange="-60 60"/>
-    <velocity name="front_right_wheel" joint="front_right_wheel" kv="20" ctrlrange="-6.1 6.1"
+    <velocity name="front_right_wheel" joint="front_right_wheel" kv="150" ctrlrange="-6.1 6.1"
               forcerange="-60 60"/>
-    <velocity name="rear_left_wheel" joint="rear_left_wheel" kv="20" ctrlrange="-6.1 6.1"
+    <velocity name="rear_left_wheel" joint="rear_left_wheel" kv="150" ctrlrange="-6.1 6.1"
               forcerange="-60 60"/>
-    <velocity name="rear_right_wheel" joint="rear_right_wheel" kv="20" ctrlrange="-6.1 6.1"
+    <velocity name="rear_right_wheel" joint="rear_right_wheel" kv="150" ctrlrange="-6.1 6.1"
               forcerange="-60 60"/>
   </actuator>
 </mujoco>

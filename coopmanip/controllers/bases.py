@@ -1,0 +1,179 @@
+"""One driver per base kind: base twist (vx, vy, yaw rate) -> actuator commands.
+
+- legged at ``gait`` fidelity: :class:`~coopmanip.controllers.locomotion.LeggedController`
+  (torque-driven legs on real foot contacts);
+- planar (the Dingo-O-class omni base, and legged bases at ``ideal`` fidelity): the body twist
+  rotated into the world-aligned planar joints' velocity servos; tracks exactly, labelled
+  ``ideal``/``planar`` wherever it is reported;
+- skid-steer (Husky-class): left/right wheel speeds on real wheel contacts, with a yaw-rate
+  feedback loop on the gyro because skidding wheels turn the body less than the kinematic
+  model says. **It cannot move sideways: a lateral command is refused** (vy is dropped and the
+  driver says so in :attr:`BaseDriver.note`); the operator turns and drives instead;
+- fixed: nothing to drive.
+
+Twists are in the base's heading frame: x forward, y left [m/s], yaw rate [rad/s].
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from coopmanip.controllers.locomotion import BaseState, LeggedController
+from coopmanip.errors import InvalidState
+from coopmanip.models.robots import base_spec
+from coopmanip.models.scene import RobotLayout
+
+
+def _check_twist(twist: np.ndarray) -> np.ndarray:
+    t = np.asarray(twist, dtype=float)
+    if t.shape != (3,) or not np.all(np.isfinite(t)):
+        raise InvalidState(f"base twist must be 3 finite numbers (vx, vy, yaw_rate), got {twist!r}")
+    return t
+
+
+class BaseDriver:
+    """Common interface; :func:`make_driver` picks the implementation.
+
+    Attributes:
+        robot: the robot's name.
+        fidelity: ``'gait'``, ``'planar'`` (exact twist tracking), ``'wheels'`` or ``'fixed'``.
+        note: why the last command was changed (e.g. a refused lateral speed), or ``''``.
+    """
+
+    fidelity = "fixed"
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotLayout) -> None:
+        self.model = model
+        self.robot = robot.name
+        self.layout = robot
+        self.twist = np.zeros(3)
+        self.note = ""
+        self._root = model.body(robot.base_body).id
+
+    def reset(self, data: mujoco.MjData) -> None:
+        self.twist = np.zeros(3)
+        self.note = ""
+
+    def set_twist(self, twist: np.ndarray) -> None:
+        self.twist = _check_twist(twist)
+        self.note = ""
+
+    def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
+        """Write this base's actuator commands for the current physics step."""
+
+    def is_fallen(self, data: mujoco.MjData) -> bool:
+        return False
+
+    def measured_twist(self, data: mujoco.MjData) -> np.ndarray:
+        """Ground-truth body twist (vx, vy, yaw rate) in the heading frame, for metrics."""
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self._root, v, 0)
+        mat = data.xmat[self._root].reshape(3, 3)
+        yaw = math.atan2(mat[1, 0], mat[0, 0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([c * v[3] + s * v[4], -s * v[3] + c * v[4], v[2]])
+
+
+class PlanarDriver(BaseDriver):
+    """Planar joints x, y (world-aligned) and yaw, each a velocity servo."""
+
+    fidelity = "planar"
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotLayout) -> None:
+        super().__init__(model, robot)
+        self._act = np.array([model.actuator(a).id for a in robot.base_actuators])
+        self._yaw_q = model.joint(robot.base_joints[2]).qposadr[0]
+
+    def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
+        if state is not None:
+            q = state.quat
+            yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+        else:
+            yaw = float(data.qpos[self._yaw_q])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vx, vy, wz = self.twist
+        data.ctrl[self._act] = (c * vx - s * vy, s * vx + c * vy, wz)
+
+
+class SkidSteerDriver(BaseDriver):
+    """Four wheels, the two on a side at one speed; yaw-rate feedback on the gyro."""
+
+    fidelity = "wheels"
+    #: proportional gain of the yaw-rate loop [(m/s) / (rad/s)] and its integral gain [1/s]
+    KP_YAW = 1.0
+    KI_YAW = 8.0
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotLayout) -> None:
+        super().__init__(model, robot)
+        acts = {a.rsplit("/", 1)[-1]: model.actuator(a).id for a in robot.base_actuators}
+        self._left = np.array([acts["front_left_wheel"], acts["rear_left_wheel"]])
+        self._right = np.array([acts["front_right_wheel"], acts["rear_right_wheel"]])
+        fl = model.body(robot.base_body.rsplit("/", 1)[0] + "/front_left_wheel_link")
+        fr = model.body(robot.base_body.rsplit("/", 1)[0] + "/front_right_wheel_link")
+        self.track = float(abs(fl.pos[1] - fr.pos[1]))
+        self.radius = float(model.geom(robot.base_body.rsplit("/", 1)[0]
+                                       + "/front_left_wheel").size[0])
+        self._i = 0.0
+
+    def reset(self, data: mujoco.MjData) -> None:
+        super().reset(data)
+        self._i = 0.0
+
+    def set_twist(self, twist: np.ndarray) -> None:
+        t = _check_twist(twist)
+        self.note = ""
+        if abs(t[1]) > 1e-9:
+            self.note = (f"{self.robot}: a skid-steer base cannot move sideways; lateral speed "
+                         f"{t[1]:+.2f} m/s refused (turn and drive instead)")
+            t = np.array([t[0], 0.0, t[2]])
+        self.twist = t
+
+    def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
+        vx, _, wz = self.twist
+        measured = state.ang_vel[2] if state is not None else self.measured_twist(data)[2]
+        err = wz - measured
+        self._i = float(np.clip(self._i + self.KI_YAW * err * self.model.opt.timestep,
+                                -1.5, 1.5))
+        w_cmd = wz + self.KP_YAW * err / max(self.track, 1e-6) + self._i
+        half = 0.5 * self.track * w_cmd
+        data.ctrl[self._left] = (vx - half) / self.radius
+        data.ctrl[self._right] = (vx + half) / self.radius
+
+
+class LeggedDriver(BaseDriver):
+    """The model-based gait of :mod:`coopmanip.controllers.locomotion`."""
+
+    fidelity = "gait"
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotLayout, base: str) -> None:
+        super().__init__(model, robot)
+        self.spec = base_spec(base)
+        self.controller = LeggedController(model, robot.prefix, self.spec)
+
+    def reset(self, data: mujoco.MjData) -> None:
+        super().reset(data)
+        self.controller.reset(data)
+
+    def set_twist(self, twist: np.ndarray) -> None:
+        super().set_twist(twist)
+        self.controller.set_command(*self.twist)
+
+    def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
+        self.controller.compute(data, state)
+
+    def is_fallen(self, data: mujoco.MjData) -> bool:
+        return bool(self.controller.is_fallen(data))
+
+
+def make_driver(model: mujoco.MjModel, robot: RobotLayout, base: str | None) -> BaseDriver:
+    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom)."""
+    if robot.planar:
+        return PlanarDriver(model, robot)
+    if robot.kind == "legged" and robot.leg_joints and base is not None:
+        return LeggedDriver(model, robot, base)
+    if robot.kind == "skid_steer" and robot.base_actuators:
+        return SkidSteerDriver(model, robot)
+    return BaseDriver(model, robot)
