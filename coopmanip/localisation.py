@@ -1,0 +1,748 @@
+"""Localisation: ground truth, or a simulated optical tracker (OptiTrack-like).
+
+The controllers read base (and EE) poses only from a :class:`Localiser`, never from the physics
+state, unless the scene chooses ``'ground-truth'``. Two implementations:
+
+- :class:`GroundTruth`: the body's exact pose now; always ``'tracked'``.
+- :class:`OptiTrack`: marker-body poses sampled at ``rate_hz`` (default 120 Hz, as in the
+  paper), delivered ``latency_s`` later, with Gaussian position and rotation noise, lost
+  outside a capture volume (default 4.5 m x 3 m x 2.5 m centred on the world origin) and during
+  scripted dropouts. While a body is unseen, an estimator bridges the gap by a constant body
+  twist (fitted to the last samples, or odometry when given) and flags the pose ``'bridged'``;
+  after ``max_loss_s`` without a measurement the pose is ``'lost'``.
+
+Statuses: ``'tracked'`` (the newest delivered measurement saw the body), ``'bridged'`` (a
+prediction, ``age_s <= max_loss_s``), ``'lost'`` (no measurement for longer than
+``max_loss_s``, or never measured). Losing a body never raises mid-episode: the env reads
+``status`` and stops safely; :meth:`Localiser.require` raises :class:`TrackingLost` for callers
+that want an exception.
+
+Cost: :meth:`OptiTrack.update` is called every physics step and returns after two float
+comparisons unless a sample or a delivery is due (that is, it only works at ``rate_hz``). It
+never writes to the caller's ``MjData``: poses at ``data.time`` are computed from ``data.qpos``
+in a private ``MjData`` (after ``mj_step``, ``data.xpos`` still holds the pose of the previous
+step, which would add one physics step of unreported latency).
+
+Quaternions are ``(w, x, y, z)``, MuJoCo's order; positions and times are world-frame [m], [s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import mujoco
+import numpy as np
+
+from coopmanip.errors import ConfigError, InvalidState, TrackingLost, UnknownNameError, choices
+
+KINDS = ("ground-truth", "optitrack")
+STATUSES = ("tracked", "bridged", "lost")
+
+# tolerance on time comparisons: data.time accumulates float steps [s]
+_EPS_T = 1e-9
+
+
+# ------------------------------------------------------------------------------------------
+# configuration
+
+
+def _check_real(owner: str, name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ConfigError(f"{owner}.{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{owner}.{name} must be finite, got {value!r}")
+    return v
+
+
+def _check_range(owner: str, name: str, value: object, lo: float, hi: float, *,
+                 lo_open: bool = False, unit: str = "") -> float:
+    v = _check_real(owner, name, value)
+    ok_lo = v > lo if lo_open else v >= lo
+    if not (ok_lo and v <= hi):
+        op = "<" if lo_open else "<="
+        raise ConfigError(f"{owner}.{name} = {value!r} is out of range; allowed: "
+                          f"{lo:g} {op} {name} <= {hi:g} {unit}".rstrip())
+    return v
+
+
+@dataclass(frozen=True)
+class Dropout:
+    """A scripted tracking loss: ``body`` is not seen for ``start_s <= t < start_s + duration_s``.
+
+    Attributes:
+        body: tracked body name (must be one of the localiser's bodies).
+        start_s: simulation time at which the loss starts [s], >= 0.
+        duration_s: length of the loss [s], > 0.
+    """
+
+    body: str
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.body, str) or not self.body:
+            raise ConfigError(f"Dropout.body must be a non-empty body name, got {self.body!r}")
+        _check_range("Dropout", "start_s", self.start_s, 0.0, 1e9, unit="[s]")
+        _check_range("Dropout", "duration_s", self.duration_s, 0.0, 1e9, lo_open=True, unit="[s]")
+
+    @property
+    def end_s(self) -> float:
+        """End of the loss [s] (exclusive)."""
+        return self.start_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """The simulated optical tracker. Defaults follow the paper's OptiTrack set-up.
+
+    Attributes:
+        rate_hz: sample rate [Hz], in (0, 2000].
+        latency_s: delay from sampling to delivery [s], in [0, 1].
+        pos_noise_m: standard deviation of the position noise, per axis [m], in [0, 0.1].
+        rot_noise_deg: standard deviation of the rotation-noise angle (about a uniformly random
+            axis) [deg], in [0, 10].
+        volume: capture volume as world ``((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))`` [m]; a
+            body whose origin is outside it is not seen. The default is the paper's 3 m x 4.5 m
+            floor area, 2.5 m high, centred on the world origin, its long side along x (the line
+            on which the preset scenes place their robots).
+        dropouts: scripted losses, :class:`Dropout` each.
+        max_loss_s: how long a body may go unseen before its pose is ``'lost'`` (before that it
+            is ``'bridged'``) [s], in (0, 60].
+        velocity_window_s: span of the newest samples fitted for the bridging twist [s], at
+            least two sample periods, at most 2 s.
+        seed: default seed of the noise generator (a localiser's ``seed`` argument overrides).
+    """
+
+    rate_hz: float = 120.0
+    latency_s: float = 0.005
+    pos_noise_m: float = 0.0003
+    rot_noise_deg: float = 0.1
+    volume: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+        (-2.25, 2.25), (-1.5, 1.5), (0.0, 2.5))
+    dropouts: tuple[Dropout, ...] = ()
+    max_loss_s: float = 1.0
+    velocity_window_s: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        o = "TrackerConfig"
+        _check_range(o, "rate_hz", self.rate_hz, 0.0, 2000.0, lo_open=True, unit="[Hz]")
+        _check_range(o, "latency_s", self.latency_s, 0.0, 1.0, unit="[s]")
+        _check_range(o, "pos_noise_m", self.pos_noise_m, 0.0, 0.1, unit="[m]")
+        _check_range(o, "rot_noise_deg", self.rot_noise_deg, 0.0, 10.0, unit="[deg]")
+        _check_range(o, "max_loss_s", self.max_loss_s, 0.0, 60.0, lo_open=True, unit="[s]")
+        period = 1.0 / float(self.rate_hz)
+        _check_range(o, "velocity_window_s", self.velocity_window_s, 2 * period, 2.0,
+                     unit="[s] (2 sample periods .. 2 s)")
+        vol = self.volume
+        if not (isinstance(vol, tuple) and len(vol) == 3
+                and all(isinstance(p, tuple) and len(p) == 2 for p in vol)):
+            raise ConfigError(f"{o}.volume must be ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) "
+                              f"[m] as tuples, got {vol!r}")
+        for axis, (lo, hi) in zip("xyz", vol, strict=True):
+            lo_v = _check_real(o, f"volume[{axis}]", lo)
+            hi_v = _check_real(o, f"volume[{axis}]", hi)
+            if not lo_v < hi_v:
+                raise ConfigError(f"{o}.volume[{axis}] = {(lo, hi)!r}: allowed lo < hi [m]")
+        if not isinstance(self.dropouts, tuple) or not all(
+                isinstance(d, Dropout) for d in self.dropouts):
+            raise ConfigError(f"{o}.dropouts must be a tuple of Dropout, got {self.dropouts!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise ConfigError(f"{o}.seed must be an int >= 0, got {self.seed!r}")
+
+
+# ------------------------------------------------------------------------------------------
+# estimates
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """One body's estimated pose.
+
+    Attributes:
+        pos: position, world frame [m], shape (3,).
+        quat: orientation ``(w, x, y, z)``, shape (4,).
+        yaw: heading about world z [rad], in (-pi, pi].
+        time_s: simulation time of the newest measurement behind the estimate [s]
+            (``nan`` if never measured).
+        age_s: now minus ``time_s`` [s] (includes the latency when tracked).
+        status: ``'tracked'`` (``pos``/``quat`` are that measurement, i.e. the pose at
+            ``time_s``), ``'bridged'`` (predicted to now) or ``'lost'`` (the prediction held
+            at ``time_s + max_loss_s``; ``nan`` if the body was never measured).
+        reason: why the body is unseen (``'outside capture volume'``, ``'scripted dropout'``,
+            ``'never measured'`` with one of those); empty while tracked.
+    """
+
+    pos: np.ndarray
+    quat: np.ndarray
+    yaw: float
+    time_s: float
+    age_s: float
+    status: str
+    reason: str = ""
+
+    @property
+    def planar(self) -> np.ndarray:
+        """``(x, y, yaw)`` [m, m, rad], shape (3,): the pose the base controllers use."""
+        return np.array([self.pos[0], self.pos[1], self.yaw])
+
+    @property
+    def ok(self) -> bool:
+        """True unless the pose is ``'lost'``."""
+        return self.status != "lost"
+
+
+def _make_estimate(pos: np.ndarray, quat: np.ndarray, time_s: float, age_s: float,
+                   status: str, reason: str = "") -> PoseEstimate:
+    p = np.array(pos, dtype=float)
+    q = np.array(quat, dtype=float)
+    p.setflags(write=False)
+    q.setflags(write=False)
+    return PoseEstimate(p, q, _yaw(q), float(time_s), float(age_s), status, reason)
+
+
+@runtime_checkable
+class Localiser(Protocol):
+    """What the env and controllers see of localisation."""
+
+    kind: str
+    bodies: tuple[str, ...]
+
+    def update(self, data: mujoco.MjData) -> None:
+        """Advance to ``data.time``; call once per physics step (cheap)."""
+
+    def estimate(self, name: str) -> PoseEstimate:
+        """The current estimate of body ``name``."""
+
+    def require(self, name: str) -> PoseEstimate:
+        """As :meth:`estimate`, but raise :class:`TrackingLost` if the body is lost."""
+
+    def reset(self, data: mujoco.MjData, seed: int | None = None) -> None:
+        """Start over at ``data.time`` (episode start)."""
+
+    def set_odometry(self, name: str, twist: np.ndarray | None) -> None:
+        """Body twist to bridge losses with, or ``None`` to fit one from the samples."""
+
+
+# ------------------------------------------------------------------------------------------
+# quaternion and SE(3) helpers (wxyz), vectorised over leading axes
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def _qconj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _qexp(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation vector [rad] (..., 3) -> unit quaternion (..., 4)."""
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(a/2)/a -> 1/2 as a -> 0
+    k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.concatenate([np.cos(half), k * rotvec], axis=-1)
+
+
+def _qlog(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion (..., 4) -> rotation vector [rad] (..., 3), angle in [0, pi]."""
+    q = np.where(q[..., :1] < 0.0, -q, q)  # shortest rotation
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k * v
+
+
+def _qmat(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion (4,) -> rotation matrix (3, 3)."""
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, np.ascontiguousarray(q, dtype=float))
+    return out.reshape(3, 3)
+
+
+def _yaw(q: np.ndarray) -> float:
+    w, x, y, z = q.tolist()
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _se3_step(pos: np.ndarray, quat: np.ndarray, v_body: np.ndarray, w_body: np.ndarray,
+              tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Move pose (pos, quat) by a constant body twist for ``tau`` seconds (exact SE(3) exp)."""
+    phi = w_body * tau
+    theta = float(np.linalg.norm(phi))
+    rho = v_body * tau
+    if theta < 1e-9:
+        trans = rho + 0.5 * np.cross(phi, rho)
+    else:
+        a = (1.0 - math.cos(theta)) / theta**2
+        b = (theta - math.sin(theta)) / theta**3
+        h = _hat(phi)
+        trans = rho + a * (h @ rho) + b * (h @ (h @ rho))
+    new_pos = pos + _qmat(quat) @ trans
+    new_quat = _qmul(quat, _qexp(phi))
+    return new_pos, new_quat / np.linalg.norm(new_quat)
+
+
+# ------------------------------------------------------------------------------------------
+# implementations
+
+
+def _body_ids(model: mujoco.MjModel, bodies: object) -> tuple[tuple[str, ...], np.ndarray]:
+    if isinstance(bodies, str) or not hasattr(bodies, "__iter__"):
+        raise ConfigError(f"bodies must be a sequence of body names, got {bodies!r}")
+    names = tuple(bodies)
+    if not names:
+        raise ConfigError("bodies must name at least one body to track")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"bodies must be distinct, got {names!r}")
+    valid = [model.body(i).name for i in range(model.nbody)]
+    ids = []
+    for n in names:
+        if not isinstance(n, str) or n not in valid:
+            raise UnknownNameError("body", n, [v for v in valid if v])
+        ids.append(model.body(n).id)
+    return names, np.array(ids, dtype=int)
+
+
+def _check_twist(twist: object) -> np.ndarray | None:
+    if twist is None:
+        return None
+    t = np.asarray(twist, dtype=float)
+    if t.shape != (6,) or not np.all(np.isfinite(t)):
+        raise InvalidState("odometry twist must be 6 finite numbers (vx, vy, vz, wx, wy, wz) "
+                           f"in the body frame [m/s, rad/s], got {twist!r}")
+    return t
+
+
+class _PrivateKinematics:
+    """Poses at ``data.time`` from ``data.qpos``, without touching the caller's MjData."""
+
+    def __init__(self, model: mujoco.MjModel, ids: np.ndarray) -> None:
+        self._model = model
+        self._data = mujoco.MjData(model)
+        self._ids = ids
+        # array views into MjData memory stay valid while the MjData lives; caching them saves
+        # the binding's property lookups, which cost more than the kinematics of a small scene
+        self._qpos = self._data.qpos
+        self._xpos = self._data.xpos
+        self._xquat = self._data.xquat
+        self._src: tuple[mujoco.MjData, np.ndarray] | None = None
+
+    def poses(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3) [m] and orientations (n, 4) wxyz of the bodies, fresh copies."""
+        src = self._src
+        if src is None or src[0] is not data:
+            src = self._src = (data, data.qpos)
+        self._qpos[:] = src[1]
+        if self._model.nmocap:
+            self._data.mocap_pos[:] = data.mocap_pos
+            self._data.mocap_quat[:] = data.mocap_quat
+        mujoco.mj_kinematics(self._model, self._data)
+        return self._xpos.take(self._ids, axis=0), self._xquat.take(self._ids, axis=0)
+
+
+class GroundTruth:
+    """Exact poses now, always ``'tracked'`` with ``age_s = 0``.
+
+    Args:
+        model: the scene's model.
+        bodies: names of the bodies to localise.
+    """
+
+    kind = "ground-truth"
+
+    def __init__(self, model: mujoco.MjModel, bodies: tuple[str, ...] | list[str]) -> None:
+        self.bodies, ids = _body_ids(model, bodies)
+        self._index = {n: i for i, n in enumerate(self.bodies)}
+        self._kin = _PrivateKinematics(model, ids)
+        self._data: mujoco.MjData | None = None
+        self._cache_t = math.nan
+        self._pos = np.full((len(ids), 3), math.nan)
+        self._quat = np.full((len(ids), 4), math.nan)
+
+    def update(self, data: mujoco.MjData) -> None:
+        self._data = data
+        self._cache_t = math.nan  # the state may have changed even if the time did not
+
+    def reset(self, data: mujoco.MjData, seed: int | None = None) -> None:
+        self._data = data
+        self._cache_t = math.nan
+
+    def set_odometry(self, name: str, twist: np.ndarray | None) -> None:
+        self._idx(name)
+        _check_twist(twist)  # accepted and ignored: ground truth needs no bridging
+
+    def _idx(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise UnknownNameError("tracked body", name, self.bodies) from None
+
+    def estimate(self, name: str) -> PoseEstimate:
+        i = self._idx(name)
+        data = self._data
+        if data is None:
+            return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
+                                  "lost", "never measured")
+        if data.time != self._cache_t:  # kinematics once per instant, however many bodies
+            self._pos, self._quat = self._kin.poses(data)
+            self._cache_t = data.time
+        return _make_estimate(self._pos[i], self._quat[i], data.time, 0.0, "tracked")
+
+    def require(self, name: str) -> PoseEstimate:
+        est = self.estimate(name)
+        if est.status == "lost":
+            raise TrackingLost(f"body {name!r} has no pose: update(data) was never called")
+        return est
+
+
+@dataclass
+class _Bridge:
+    """Per-body state of a prediction through a gap."""
+
+    pos: np.ndarray
+    quat: np.ndarray
+    t: float  # time the prediction is valid at [s]
+    v_body: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    w_body: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class _Sample:
+    """One tracker frame: every body's measured pose at time ``t``.
+
+    The noise is added on first read (:meth:`measured`): most frames are never read by a
+    controller, and the noise is fixed at sampling time by its index in the drawn stream, so
+    the result does not depend on when (or whether) it is read.
+    """
+
+    __slots__ = ("due", "t", "vis", "dropped", "_pos", "_quat", "_noise")
+
+    def __init__(self, due: float, t: float, pos: np.ndarray, quat: np.ndarray,
+                 vis: tuple[bool, ...], dropped: tuple[bool, ...],
+                 noise: tuple[np.ndarray, np.ndarray, int] | None) -> None:
+        self.due = due  # delivery time [s]
+        self.t = t  # measurement time [s]
+        self.vis = vis  # body seen
+        self.dropped = dropped  # body hidden by a scripted dropout
+        self._pos = pos  # (n, 3) [m], true until measured() adds the noise
+        self._quat = quat  # (n, 4) wxyz, likewise
+        self._noise = noise  # (position noise batch, rotation noise batch, index) or None
+
+    def measured(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured positions (n, 3) [m] and orientations (n, 4) wxyz."""
+        if self._noise is not None:
+            npos, nrot, k = self._noise
+            self._pos = self._pos + npos[k]
+            self._quat = (nrot[k] @ self._quat[:, :, None])[:, :, 0]
+            self._noise = None
+        return self._pos, self._quat
+
+
+# noise is drawn for this many frames at a time: one numpy call per frame costs more than the
+# rest of a frame's work
+_NOISE_BATCH = 128
+
+
+class OptiTrack:
+    """A simulated optical tracker with a gap-bridging estimator.
+
+    Args:
+        model: the scene's model.
+        bodies: names of the marker bodies (bases, EEs).
+        config: the tracker; ``TrackerConfig()`` by default.
+        seed: noise seed; ``None`` uses ``config.seed``.
+
+    Call :meth:`reset` at the episode start (a first :meth:`update` does it if you did not),
+    :meth:`update` after every physics step, :meth:`estimate` whenever a controller needs a pose.
+    """
+
+    kind = "optitrack"
+
+    def __init__(self, model: mujoco.MjModel, bodies: tuple[str, ...] | list[str],
+                 config: TrackerConfig | None = None, seed: int | None = None) -> None:
+        cfg = TrackerConfig() if config is None else config
+        if not isinstance(cfg, TrackerConfig):
+            raise ConfigError(f"config must be a TrackerConfig, got {cfg!r}")
+        self.config = cfg
+        self.bodies, ids = _body_ids(model, bodies)
+        self._index = {n: i for i, n in enumerate(self.bodies)}
+        for d in cfg.dropouts:
+            if d.body not in self._index:
+                raise ConfigError(f"Dropout.body = {d.body!r} is not a tracked body; valid: "
+                                  f"{choices(self.bodies)}")
+        self._n = len(self.bodies)
+        self._kin = _PrivateKinematics(model, ids)
+        self._period = 1.0 / cfg.rate_hz
+        self._rot_sigma = math.radians(cfg.rot_noise_deg)
+        self._volume = tuple((float(lo), float(hi)) for lo, hi in cfg.volume)
+        self._dropouts = tuple((self._index[d.body], d.start_s, d.end_s) for d in cfg.dropouts)
+        hist = int(math.ceil(cfg.velocity_window_s * cfg.rate_hz)) + 2
+        self._hist: deque[_Sample] = deque(maxlen=hist)
+        self._queue: deque[_Sample] = deque()
+        self._seed = int(cfg.seed if seed is None else seed)
+        self._rng = np.random.default_rng(self._seed)
+        self._noise_k = _NOISE_BATCH
+        self._odometry: list[np.ndarray | None] = [None] * self._n
+        self._bridge: list[_Bridge | None] = [None] * self._n
+        self._last: list[_Sample | None] = [None] * self._n
+        self._seen: tuple[bool, ...] = (False,) * self._n
+        self._latest: _Sample | None = None
+        self._ready = False
+        self._now = -math.inf
+        self._next_sample = math.inf
+        self._next_event = -math.inf
+
+    # -- public ------------------------------------------------------------------------------
+
+    def reset(self, data: mujoco.MjData, seed: int | None = None) -> None:
+        """Empty the queue and history; reseed if ``seed`` is given (``None`` keeps the stream,
+        as Gymnasium's ``reset`` does). A first measurement at ``data.time`` is delivered at
+        once, as if the tracker had been running before the episode began."""
+        if seed is not None:
+            self._seed = int(seed)
+            self._rng = np.random.default_rng(self._seed)
+            self._noise_k = _NOISE_BATCH  # drop noise drawn from the old stream
+        n = self._n
+        t = float(data.time)
+        self._queue.clear()
+        self._hist.clear()
+        self._last = [None] * n
+        self._seen = (False,) * n
+        self._bridge = [None] * n
+        self._odometry = [None] * n
+        self._now = t
+        self._ready = True
+        self._sample(data, t)
+        self._deliver(self._queue.popleft())
+        # next sample on the nominal grid k / rate_hz strictly after t
+        self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period
+        self._set_next_event()
+
+    def update(self, data: mujoco.MjData) -> None:
+        """Advance to ``data.time``: take a sample if one is due, deliver those whose latency
+        has passed. Returns at once otherwise."""
+        t = data.time
+        if self._now <= t < self._next_event:
+            self._now = t
+            return
+        self._advance(data, t)
+
+    def estimate(self, name: str) -> PoseEstimate:
+        i = self._idx(name)
+        last, latest = self._last[i], self._latest
+        reason = ""
+        if latest is not None and not latest.vis[i]:
+            reason = "scripted dropout" if latest.dropped[i] else "outside capture volume"
+        if last is None:
+            return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
+                                  "lost", f"never measured ({reason})" if reason else
+                                  "never measured")
+        t_last = last.t
+        age = self._now - t_last
+        if self._seen[i]:
+            pos, quat = last.measured()
+            return _make_estimate(pos[i], quat[i], t_last, age, "tracked")
+        lost = age > self.config.max_loss_s + _EPS_T
+        br = self._advance_bridge(i, min(self._now, t_last + self.config.max_loss_s))
+        return _make_estimate(br.pos, br.quat, t_last, age, "lost" if lost else "bridged",
+                              reason)
+
+    def require(self, name: str) -> PoseEstimate:
+        est = self.estimate(name)
+        if est.status == "lost":
+            raise TrackingLost(
+                f"tracked body {name!r} is lost ({est.reason}): no measurement for "
+                f"{est.age_s:.3f} s > max_loss_s = {self.config.max_loss_s:g} s")
+        return est
+
+    def set_odometry(self, name: str, twist: np.ndarray | None) -> None:
+        """Bridge losses of ``name`` with this body twist ``(vx, vy, vz, wx, wy, wz)`` in the
+        body frame [m/s, rad/s], shape (6,), from now on (e.g. the commanded base twist);
+        ``None`` goes back to the twist fitted to the last samples. Piecewise-constant twists
+        are integrated exactly if set when they change."""
+        i = self._idx(name)
+        tw = _check_twist(twist)
+        last = self._last[i]
+        if self._bridge[i] is not None and not self._seen[i] and last is not None:
+            # integrate the old twist up to now before switching
+            self._advance_bridge(i, min(self._now, last.t + self.config.max_loss_s))
+        self._odometry[i] = tw
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _idx(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise UnknownNameError("tracked body", name, self.bodies) from None
+
+    def _set_next_event(self) -> None:
+        nxt = self._next_sample
+        if self._queue:
+            nxt = min(nxt, self._queue[0].due)
+        self._next_event = nxt - _EPS_T
+
+    def _advance(self, data: mujoco.MjData, t: float) -> None:
+        if not self._ready:
+            self.reset(data)
+            return
+        if t < self._now - _EPS_T:
+            raise InvalidState(f"data.time went backwards ({t:g} s < {self._now:g} s); call "
+                               "reset(data) when the simulation restarts")
+        self._now = t
+        if t >= self._next_sample - _EPS_T:
+            self._sample(data, t)
+            # one sample per call: a physics step longer than the period skips grid points
+            self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period
+        q = self._queue
+        while q and q[0].due <= t + _EPS_T:
+            self._deliver(q.popleft())
+        self._set_next_event()
+
+    def _draw_noise(self) -> None:
+        cfg, n, b = self.config, self._n, _NOISE_BATCH
+        self._npos = self._rng.normal(0.0, cfg.pos_noise_m, (b, n, 3))
+        axis = self._rng.normal(size=(b, n, 3))
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        angle = self._rng.normal(0.0, self._rot_sigma, (b, n, 1))
+        dw, dx, dy, dz = np.moveaxis(_qexp(axis * angle), -1, 0)
+        # q (x) dq = M(dq) q, so a frame's rotation noise is one batched matmul
+        self._nrot = np.stack([np.stack([dw, -dx, -dy, -dz], -1),
+                               np.stack([dx, dw, dz, -dy], -1),
+                               np.stack([dy, -dz, dw, dx], -1),
+                               np.stack([dz, dy, -dx, dw], -1)], -2)
+        self._noise_k = 0
+
+    def _sample(self, data: mujoco.MjData, t: float) -> None:
+        pos, quat = self._kin.poses(data)
+        (xl, xh), (yl, yh), (zl, zh) = self._volume
+        inside = [xl <= x <= xh and yl <= y <= yh and zl <= z <= zh for x, y, z in pos.tolist()]
+        dropped = [False] * self._n
+        for i, start, end in self._dropouts:
+            if start <= t + _EPS_T < end:
+                dropped[i] = True
+        noise = None
+        if self.config.pos_noise_m > 0.0 or self._rot_sigma > 0.0:
+            if self._noise_k >= _NOISE_BATCH:
+                self._draw_noise()
+            # drawn for every body every frame, so that the stream does not depend on which
+            # bodies are visible or which frames are read
+            noise = (self._npos, self._nrot, self._noise_k)
+            self._noise_k += 1
+        vis = tuple(a and not b for a, b in zip(inside, dropped, strict=True))
+        self._queue.append(_Sample(t + self.config.latency_s, t, pos, quat, vis,
+                                   tuple(dropped), noise))
+
+    def _deliver(self, item: _Sample) -> None:
+        vis = item.vis
+        if vis != self._seen:
+            for i in range(self._n):
+                if self._seen[i] and not vis[i]:
+                    self._start_bridge(i)
+                elif vis[i] and not self._seen[i]:
+                    self._bridge[i] = None
+            self._seen = vis
+        if all(vis):
+            self._last = [item] * self._n
+        else:
+            for i in range(self._n):
+                if vis[i]:
+                    self._last[i] = item
+        self._latest = item
+        self._hist.append(item)
+
+    def _start_bridge(self, i: int) -> None:
+        """Fit a constant body twist to body i's samples in the velocity window."""
+        last = self._last[i]
+        assert last is not None
+        t_last = last.t
+        p_meas, q_meas = last.measured()
+        q_last = q_meas[i].copy()
+        br = _Bridge(p_meas[i].copy(), q_last, t_last)
+        lo = t_last - self.config.velocity_window_s - _EPS_T
+        rows = [s for s in self._hist if s.vis[i] and s.t >= lo]
+        if len(rows) >= 2:
+            ts = np.array([s.t for s in rows]) - t_last
+            meas = [s.measured() for s in rows]
+            ps = np.array([p[i] for p, _ in meas])
+            qs = np.array([q[i] for _, q in meas])
+            # orientations relative to the newest sample, as body-frame rotation vectors
+            rs = _qlog(_qmul(_qconj(q_last)[None, :], qs))
+            tm = ts.mean()
+            dt = ts - tm
+            denom = float(dt @ dt)
+            if denom > 0.0:
+                v_world = (dt @ (ps - ps.mean(axis=0))) / denom
+                w_body = (dt @ (rs - rs.mean(axis=0))) / denom
+                # the fitted lines evaluated at t_last smooth the anchor pose
+                br.pos = ps.mean(axis=0) - v_world * tm
+                r0 = rs.mean(axis=0) - w_body * tm
+                quat = _qmul(q_last, _qexp(r0))
+                br.quat = quat / np.linalg.norm(quat)
+                # the slope is the velocity at the window's mid-time tm < 0, where the body
+                # frame was R_mid = R_last exp(w tm): v_body = exp(-w tm) R_last^T v_world, so
+                # that arcs are predicted as arcs
+                br.v_body = _qmat(_qexp(-w_body * tm)) @ (_qmat(br.quat).T @ v_world)
+                br.w_body = w_body
+        self._bridge[i] = br
+
+    def _advance_bridge(self, i: int, t: float) -> _Bridge:
+        br = self._bridge[i]
+        assert br is not None, "a body unseen after being seen always has a bridge"
+        tau = t - br.t
+        if tau > 0.0:
+            odo = self._odometry[i]
+            v, w = (br.v_body, br.w_body) if odo is None else (odo[:3], odo[3:])
+            br.pos, br.quat = _se3_step(br.pos, br.quat, v, w, tau)
+            br.t = t
+        return br
+
+
+def make_localiser(kind_or_config: str | TrackerConfig, model: mujoco.MjModel,
+                   bodies: tuple[str, ...] | list[str], seed: int | None = None
+                   ) -> GroundTruth | OptiTrack:
+    """Build a localiser.
+
+    Args:
+        kind_or_config: ``'ground-truth'``, ``'optitrack'`` (default :class:`TrackerConfig`) or
+            a :class:`TrackerConfig`.
+        model: the scene's model.
+        bodies: body names to localise.
+        seed: noise seed (optitrack only); ``None`` uses the config's.
+    """
+    if isinstance(kind_or_config, TrackerConfig):
+        return OptiTrack(model, bodies, kind_or_config, seed)
+    if kind_or_config == "ground-truth":
+        return GroundTruth(model, bodies)
+    if kind_or_config == "optitrack":
+        return OptiTrack(model, bodies, TrackerConfig(), seed)
+    raise UnknownNameError("localisation", kind_or_config, KINDS)
+
+
+__all__ = [
+    "KINDS",
+    "STATUSES",
+    "Dropout",
+    "TrackerConfig",
+    "PoseEstimate",
+    "Localiser",
+    "GroundTruth",
+    "OptiTrack",
+    "make_localiser",
+]
