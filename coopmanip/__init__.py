@@ -32,9 +32,49 @@ _EXPORTS: dict[str, str] = {
     "build_spec": "coopmanip.models.scene",
     "scene_layout": "coopmanip.models.scene",
     "reset_to_start": "coopmanip.models.scene",
+    # modes and coupling
+    "count_modes": "coopmanip.controllers.modes",
+    "enumerate_modes": "coopmanip.controllers.modes",
+    "next_mode": "coopmanip.controllers.modes",
+    "Mode": "coopmanip.controllers.modes",
+    "ModeEvent": "coopmanip.controllers.modes",
+    "RateLimits": "coopmanip.controllers.coupling",
+    # localisation and formation
+    "TrackerConfig": "coopmanip.localisation",
+    "Dropout": "coopmanip.localisation",
+    "make_localiser": "coopmanip.localisation",
+    "FormationGains": "coopmanip.controllers.formation",
+    "FormationController": "coopmanip.controllers.formation",
+    # environments
+    "CoopManipEnv": "coopmanip.envs.teleop_env",
+    "CarryParams": "coopmanip.envs.tasks",
+    "ReorientParams": "coopmanip.envs.tasks",
+    "SingleMode": "coopmanip.envs.wrappers",
+    "DiscreteCommands": "coopmanip.envs.wrappers",
+    "FlatObservation": "coopmanip.envs.wrappers",
 }
 
-__all__ = sorted([*_EXPORTS, "__version__"])
+#: Gymnasium ids -> (task, max episode steps at the default 20 Hz)
+ENV_IDS = {
+    "coopmanip/Teleop-v0": ("teleop", None),
+    "coopmanip/Carry-v0": ("carry", 1200),
+    "coopmanip/Reorient-v0": ("reorient", 400),
+}
+
+__all__ = sorted([*_EXPORTS, "__version__", "ENV_IDS"])
+
+
+def _register() -> None:
+    # registering is cheap: the env module is imported only by gymnasium.make
+    from gymnasium.envs.registration import register, registry
+
+    for env_id, (task, steps) in ENV_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point="coopmanip.envs.teleop_env:CoopManipEnv",
+                     kwargs={"task": task}, max_episode_steps=steps)
+
+
+_register()
 
 
 def __getattr__(name: str) -> Any:

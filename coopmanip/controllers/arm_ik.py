@@ -149,6 +149,7 @@ class ArmIK:
         self.model, self.layout = build_ik_model(cfg)
         m = self.model
         self.configuration = mink.Configuration(m)
+        self._fk_data = mujoco.MjData(m)
         self._names = tuple(rl.name for rl in self.layout.robots)
         self._qadr = {
             rl.name: np.array([m.joint(j).qposadr[0] for j in rl.arm_joints])
@@ -290,6 +291,31 @@ class ArmIK:
             mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
             d.mocap_quat[self._object_mocap] = quat
         self.configuration.update()
+
+    def forward(self, base_poses: dict[str, np.ndarray], arm_q: dict[str, np.ndarray]
+                ) -> dict[str, np.ndarray]:
+        """EE world poses (4x4) from base poses and measured arm joint angles.
+
+        Uses a scratch copy of the kinematic data, so the IK's own configuration is untouched.
+        """
+        m = self.model
+        d = self._fk_data
+        quat = np.zeros(4)
+        for name, T in base_poses.items():
+            mid = self._mocap[name]
+            d.mocap_pos[mid] = T[:3, 3]
+            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
+            d.mocap_quat[mid] = quat
+        for name, q in arm_q.items():
+            d.qpos[self._qadr[name]] = q
+        mujoco.mj_kinematics(m, d)
+        out = {}
+        for name, sid in self._sites.items():
+            T = np.eye(4)
+            T[:3, :3] = d.site_xmat[sid].reshape(3, 3)
+            T[:3, 3] = d.site_xpos[sid]
+            out[name] = T
+        return out
 
     # ------------------------------------------------------------------ solve
 

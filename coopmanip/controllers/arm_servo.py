@@ -42,6 +42,9 @@ class ServoConfig:
 class ArmServo:
     """Writes every arm's position-actuator set-points each physics step.
 
+    All arms live in one flat vector (arm after arm, in layout order) so a physics step costs a
+    handful of numpy operations whatever the team size.
+
     Args:
         model: the compiled scene.
         layout: its :class:`SceneLayout`.
@@ -52,80 +55,80 @@ class ArmServo:
                  config: ServoConfig | None = None) -> None:
         self.config = config or ServoConfig()
         self._names = tuple(r.name for r in layout.robots)
-        self._act: dict[str, np.ndarray] = {}
-        self._qadr: dict[str, np.ndarray] = {}
-        self._ff: dict[str, np.ndarray] = {}
-        self._lo: dict[str, np.ndarray] = {}
-        self._hi: dict[str, np.ndarray] = {}
+        acts, qadr, ff, lo, hi = [], [], [], [], []
+        self._slices: dict[str, slice] = {}
+        i = 0
         for r in layout.robots:
             act = np.array([model.actuator(a).id for a in r.arm_actuators])
             jnt = [model.joint(j) for j in r.arm_joints]
-            self._act[r.name] = act
-            self._qadr[r.name] = np.array([j.qposadr[0] for j in jnt])
             kp = model.actuator_gainprm[act, 0]
             kv = -model.actuator_biasprm[act, 2]
             damping = np.array([model.dof_damping[j.dofadr[0]] for j in jnt])
-            self._ff[r.name] = (kv + damping) / np.maximum(kp, 1e-9)
             rng = model.actuator_ctrlrange[act]
             limited = model.actuator_ctrllimited[act].astype(bool)
-            self._lo[r.name] = np.where(limited, rng[:, 0], -np.inf)
-            self._hi[r.name] = np.where(limited, rng[:, 1], np.inf)
-        self._start: dict[str, np.ndarray] = {}
-        self._goal: dict[str, np.ndarray] = {}
-        self._qdot: dict[str, np.ndarray] = {}
-        self._integral: dict[str, np.ndarray] = {}
+            acts.append(act)
+            qadr.append([j.qposadr[0] for j in jnt])
+            ff.append((kv + damping) / np.maximum(kp, 1e-9))
+            lo.append(np.where(limited, rng[:, 0], -np.inf))
+            hi.append(np.where(limited, rng[:, 1], np.inf))
+            self._slices[r.name] = slice(i, i + len(act))
+            i += len(act)
+        self._act = np.concatenate(acts)
+        self._qadr = np.concatenate(qadr).astype(int)
+        self._ff = np.concatenate(ff)
+        self._lo = np.concatenate(lo)
+        self._hi = np.concatenate(hi)
+        n = len(self._act)
+        self._start = np.zeros(n)
+        self._goal = np.zeros(n)
+        self._qdot = np.zeros(n)
+        self._integral = np.zeros(n)
         self._t = 0.0
         self._period = 1.0
 
     def reset(self, data: mujoco.MjData) -> None:
         """Hold every arm where it is, integral cleared."""
-        for n in self._names:
-            q = data.qpos[self._qadr[n]].copy()
-            self._start[n] = q
-            self._goal[n] = q.copy()
-            self._qdot[n] = np.zeros_like(q)
-            self._integral[n] = np.zeros_like(q)
+        self._start[:] = data.qpos[self._qadr]
+        self._goal[:] = self._start
+        self._qdot[:] = 0.0
+        self._integral[:] = 0.0
         self._t = 0.0
         self._period = 1.0
+
+    def _current(self) -> np.ndarray:
+        frac = min(self._t / self._period, 1.0)
+        return self._start + frac * (self._goal - self._start)
 
     def set_targets(self, q: dict[str, np.ndarray], period: float) -> None:
         """New joint targets, reached at the end of ``period`` [s]; unnamed arms keep theirs."""
         if not (math.isfinite(period) and period > 0):
             raise ConfigError(f"period must be a positive time [s], got {period!r}")
-        frac = min(self._t / self._period, 1.0)
-        for n, goal in q.items():
-            if n not in self._goal:
+        current = self._current()
+        goal = current.copy()
+        for n, target in q.items():
+            sl = self._slices.get(n)
+            if sl is None:
                 raise UnknownNameError("robot", n, self._names)
-            current = self._start[n] + frac * (self._goal[n] - self._start[n])
-            self._start[n] = current
-            self._goal[n] = np.asarray(goal, dtype=float).copy()
-            self._qdot[n] = (self._goal[n] - current) / period
-        for n in self._names:
-            if n not in q:
-                current = self._start[n] + frac * (self._goal[n] - self._start[n])
-                self._start[n] = current
-                self._goal[n] = current.copy()
-                self._qdot[n] = np.zeros_like(current)
+            goal[sl] = target
+        self._start = current
+        self._goal = goal
+        self._qdot = (goal - current) / period
         self._t = 0.0
         self._period = period
 
     def setpoint(self, name: str) -> np.ndarray:
         """The interpolated joint set-point of ``name`` now [rad] (before feed-forward)."""
-        frac = min(self._t / self._period, 1.0)
-        return self._start[name] + frac * (self._goal[name] - self._start[name])
+        return self._current()[self._slices[name]]
 
     def apply(self, data: mujoco.MjData, dt: float) -> None:
         """Advance by one physics step of ``dt`` [s] and write the arm actuators' ctrl."""
         self._t += dt
-        moving = self._t <= self._period
         cfg = self.config
-        for n in self._names:
-            sp = self.setpoint(n)
-            err = sp - data.qpos[self._qadr[n]]
-            integ = self._integral[n]
-            integ += cfg.ki * err * dt
-            np.clip(integ, -cfg.i_limit, cfg.i_limit, out=integ)
-            u = sp + integ
-            if cfg.feedforward and moving:
-                u = u + self._ff[n] * self._qdot[n]
-            data.ctrl[self._act[n]] = np.clip(u, self._lo[n], self._hi[n])
+        sp = self._current()
+        integ = self._integral
+        integ += (cfg.ki * dt) * (sp - data.qpos[self._qadr])
+        np.clip(integ, -cfg.i_limit, cfg.i_limit, out=integ)
+        u = sp + integ
+        if cfg.feedforward and self._t <= self._period:
+            u += self._ff * self._qdot
+        data.ctrl[self._act] = np.minimum(np.maximum(u, self._lo), self._hi)

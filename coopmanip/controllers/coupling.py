@@ -1,0 +1,677 @@
+"""Object-centric coupling: command axes + estimated team state -> base twists and EE targets.
+
+Pure SE(3) maths with numpy, no MuJoCo. Poses are 4x4 homogeneous float64 matrices ``T_AB``
+(frame B in frame A; ``W`` is the world); quaternions at the boundary are ``wxyz`` (MuJoCo's).
+
+Use, once per control period::
+
+    captured = capture(mode, state)            # on mode entry, and again whenever grasps change
+    out = couple(mode, axes, dt, state, captured, limits)
+    captured = out.captured                    # carries the integrated reference forward
+
+Every arm that holds the object follows the object's target (``T_WO @ T_OE_i``, with ``T_OE_i``
+recorded at entry) in groups 2 to 6, so the arms never fight one rigid body; every other arm
+keeps its EE pose in its own base frame, except the arm that group 1 drives. Group by group:
+
+1. a base takes the commanded twist (Eq. 3); or an arm's EE target, in its base frame,
+   integrates the commanded rate (Eq. 2).
+2. one base takes the twist; the object is fixed in the world (Eq. 15).
+3. one base takes the twist; the object is fixed in that base's ground frame (Eq. 16).
+4. the object pose is the command (Eqs. 4-14 done exactly in SE(3)): translation in the grasp
+   frame G, rotation as the paper's Euler angles in G (yaw about the vertical, roll the
+   elevation of the grasp diameter, pitch about the diameter).
+5. the leader base takes the twist; each follower's desired pose is the leader's pose composed
+   with their relative pose at entry (Eqs. 17-18), with the feed-forward twist that keeps it;
+   the object is fixed in the leader's ground frame.
+6. as 5, with the object fixed in the world (Eq. 19).
+
+A base's *ground frame* is its planar pose (x, y, yaw) at z = 0: coupling to it ignores trunk
+roll, pitch and heave, which the arms then absorb (the object stays level on a walking base).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+
+import numpy as np
+
+from coopmanip.controllers.modes import Mode
+from coopmanip.errors import ConfigError, InvalidAction, InvalidState, ModeError, choices
+
+AXES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
+"""Names of the six command axes, in the order of the action's ``axes`` array."""
+
+_ROT_TOL = 1e-6  # how far R^T R may be from I in an estimated pose
+_MAX_DT = 1.0  # [s]; a larger control period is a units mistake
+
+
+# --------------------------------------------------------------------------------------------
+# small SE(3) / SE(2) helpers
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False  # captured and output arrays are shared; nobody may edit them
+    return a
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _wrap(a: float) -> float:
+    """Angle in (-pi, pi] [rad]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def make_pose(rotation: np.ndarray | None = None, translation: np.ndarray | None = None
+              ) -> np.ndarray:
+    """A 4x4 pose from a rotation matrix, shape (3, 3), and a translation, shape (3,) [m]."""
+    T = np.eye(4)
+    if rotation is not None:
+        T[:3, :3] = rotation
+    if translation is not None:
+        T[:3, 3] = translation
+    return T
+
+
+def inverse_pose(T: np.ndarray) -> np.ndarray:
+    """The inverse of a rigid transform, shape (4, 4)."""
+    R = T[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def pose_from_pos_quat(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+    """A 4x4 pose from a position, shape (3,) [m], and a quaternion ``wxyz``, shape (4,).
+
+    The quaternion is normalised; a zero or non-finite one raises :class:`InvalidState`.
+    """
+    p = np.asarray(pos, dtype=float)
+    q = np.asarray(quat_wxyz, dtype=float)
+    if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p))
+                                                 and np.all(np.isfinite(q))):
+        raise InvalidState(
+            f"pos must be finite with shape (3,) and quat_wxyz finite with shape (4,), got "
+            f"shapes {p.shape} and {q.shape}"
+        )
+    nq = float(np.linalg.norm(q))
+    if nq < 1e-12:
+        raise InvalidState("quat_wxyz is zero; a rotation needs a non-zero quaternion")
+    w, x, y, z = q / nq
+    R = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    return make_pose(R, p)
+
+
+def pose_to_pos_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position, shape (3,) [m], and unit quaternion ``wxyz`` with w >= 0, shape (4,)."""
+    R = np.asarray(T, dtype=float)[:3, :3]
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    # Shepperd's method: divide by the largest of the four candidates for stability
+    if tr > max(R[0, 0], R[1, 1], R[2, 2]):
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] >= R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    qa = np.array(q)
+    qa /= np.linalg.norm(qa)
+    if qa[0] < 0:
+        qa = -qa
+    return np.array(T, dtype=float)[:3, 3].copy(), qa
+
+
+def planar_pose(T: np.ndarray) -> np.ndarray:
+    """The ground-frame pose ``(x, y, yaw)`` of a 3D pose, shape (3,) [m, m, rad].
+
+    Yaw is the heading of the body x axis projected on the floor.
+    """
+    return np.array([T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])])
+
+
+def pose_from_planar(g: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """The 4x4 pose of a planar pose ``(x, y, yaw)`` [m, m, rad] at height ``z`` [m]."""
+    return make_pose(_rot_z(float(g[2])), np.array([g[0], g[1], z]))
+
+
+def compose_planar(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """SE(2) product ``a * b`` of planar poses ``(x, y, yaw)``, yaw wrapped to (-pi, pi]."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])])
+
+
+def relative_planar(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """SE(2) ``inv(a) * b``: planar pose b seen from planar pose a."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(b[2] - a[2])])
+
+
+# --------------------------------------------------------------------------------------------
+# input checks
+
+
+def _check_pose(value: object, field: str) -> np.ndarray:
+    try:
+        T = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidState(f"{field} must be a 4x4 array of floats, got {value!r}") from None
+    if T.shape != (4, 4):
+        raise InvalidState(f"{field} must have shape (4, 4), got shape {T.shape}")
+    # plain Python on 16 floats: several times faster than numpy calls on a 4x4
+    rows = T.tolist()
+    if not all(math.isfinite(v) for row in rows for v in row):
+        raise InvalidState(f"{field} has NaN or inf entries; every entry must be finite")
+    if max(abs(rows[3][0]), abs(rows[3][1]), abs(rows[3][2]), abs(rows[3][3] - 1.0)) > 1e-9:
+        raise InvalidState(f"{field} last row must be [0, 0, 0, 1], got {rows[3]}")
+    (a, b, c, _), (d, e, f, _), (g, h, i, _) = rows[:3]
+    err = max(
+        abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i), abs(b * c + e * f + h * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if err > _ROT_TOL or det <= 0:
+        raise InvalidState(
+            f"{field} rotation block is not a rotation (R^T R = I and det R = +1, "
+            f"within {_ROT_TOL})"
+        )
+    return _ro(T)
+
+
+def _check_pose_map(value: object, field: str) -> dict[str, np.ndarray]:
+    if not isinstance(value, Mapping):
+        raise InvalidState(f"{field} must be a mapping robot name -> 4x4 pose, got "
+                           f"{type(value).__name__}")
+    out: dict[str, np.ndarray] = {}
+    for name, T in value.items():
+        if not isinstance(name, str):
+            raise InvalidState(f"{field} keys must be robot names (str), got {name!r}")
+        out[name] = _check_pose(T, f"{field}[{name!r}]")
+    return out
+
+
+def check_axes(axes: object) -> np.ndarray:
+    """The command axes as float64, shape (6,), each in [-1, 1]; else :class:`InvalidAction`."""
+    try:
+        a = np.array(axes, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidAction(
+            f"axes must be 6 numbers ({', '.join(AXES)}) in [-1, 1], got {axes!r}"
+        ) from None
+    if a.shape != (6,):
+        raise InvalidAction(
+            f"axes must have shape (6,) ({', '.join(AXES)}), got shape {a.shape}"
+        )
+    for i, (name, v) in enumerate(zip(AXES, a.tolist(), strict=True)):
+        if not math.isfinite(v):
+            raise InvalidAction(f"axes[{i}] ({name}) is {v}; allowed: finite in [-1, 1]")
+        if abs(v) > 1.0:
+            raise InvalidAction(f"axes[{i}] ({name}) = {v} is outside [-1, 1]")
+    return a
+
+
+def _check_dt(dt: object) -> float:
+    try:
+        v = float(dt)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"dt must be a number in (0, {_MAX_DT}] s, got {dt!r}") from None
+    if not (math.isfinite(v) and 0.0 < v <= _MAX_DT):
+        raise ConfigError(f"dt = {dt!r} is outside (0, {_MAX_DT}] s")
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# public records
+
+
+@dataclass(frozen=True)
+class RateLimits:
+    """Rates reached at full stick (|axis| = 1); each axis is scaled on its own.
+
+    Attributes:
+        ee_linear: an arm's EE in group 1, per axis [m/s].
+        object_linear: the object in group 4, per axis [m/s].
+        object_angular: the object in group 4, roll, pitch and yaw rates [rad/s].
+        base_vx: a base's forward speed, groups 1, 2, 3, 5, 6 (the leader) [m/s].
+        base_vy: a base's lateral speed [m/s] (a skid-steer base cannot follow it).
+        base_yaw_rate: a base's turn rate [rad/s].
+    """
+
+    ee_linear: float = 0.1
+    object_linear: float = 0.1
+    object_angular: float = 0.3
+    base_vx: float = 0.3
+    base_vy: float = 0.15
+    base_yaw_rate: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in ("ee_linear", "object_linear", "object_angular", "base_vx", "base_vy",
+                     "base_yaw_rate"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v >= 0
+            ):
+                raise ConfigError(f"RateLimits.{name} must be a finite number >= 0, got {v!r}")
+
+    def base_twist(self, axes: np.ndarray) -> np.ndarray:
+        """The base twist ``(vx, vy, yaw_rate)`` [m/s, m/s, rad/s] that axes x, y, yaw give."""
+        return np.array([axes[0] * self.base_vx, axes[1] * self.base_vy,
+                         axes[5] * self.base_yaw_rate])
+
+
+@dataclass(frozen=True, eq=False)
+class TeamState:
+    """The estimated state of the team, world frame.
+
+    Attributes:
+        base_poses: robot name -> base pose ``T_WB``, shape (4, 4), for every robot (fixed
+            pedestals too). The arm's base frame is this frame.
+        ee_poses: robot name -> EE (tool-centre point) pose ``T_WE``, shape (4, 4); the same
+            names as ``base_poses`` (every robot carries one arm).
+        object_pose: the object's pose ``T_WO``, shape (4, 4), or ``None`` when it is not
+            tracked: then a virtual object is used, the paper's sphere through the grasping
+            EEs (centre at their centroid).
+        grasping: names of the arms that hold the object.
+
+    The arrays are copied, checked (finite, rigid) and made read-only.
+    """
+
+    base_poses: Mapping[str, np.ndarray]
+    ee_poses: Mapping[str, np.ndarray]
+    object_pose: np.ndarray | None = None
+    grasping: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        bases = _check_pose_map(self.base_poses, "TeamState.base_poses")
+        ees = _check_pose_map(self.ee_poses, "TeamState.ee_poses")
+        if not bases:
+            raise InvalidState("TeamState.base_poses is empty; give every robot's base pose")
+        if set(bases) != set(ees):
+            raise InvalidState(
+                f"TeamState.ee_poses names {sorted(ees)} must equal base_poses names "
+                f"{sorted(bases)} (every robot carries one arm)"
+            )
+        obj = None if self.object_pose is None else _check_pose(self.object_pose,
+                                                                "TeamState.object_pose")
+        g = self.grasping
+        if isinstance(g, str) or not isinstance(g, Iterable):
+            raise InvalidState(
+                f"TeamState.grasping must be a set of robot names, got {g!r}; valid names: "
+                f"{choices(bases)}"
+            )
+        grasping = frozenset(g)
+        unknown = sorted(str(x) for x in grasping - set(bases))
+        if unknown:
+            raise InvalidState(
+                f"TeamState.grasping names unknown arm(s) {unknown}; valid names: "
+                f"{choices(bases)}"
+            )
+        object.__setattr__(self, "base_poses", MappingProxyType(bases))
+        object.__setattr__(self, "ee_poses", MappingProxyType({n: ees[n] for n in bases}))
+        object.__setattr__(self, "object_pose", obj)
+        object.__setattr__(self, "grasping", grasping)
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        """Robot names, in ``base_poses`` order."""
+        return tuple(self.base_poses)
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """What a mode integrates from the command, carried from one step to the next.
+
+    Attributes:
+        arm_target: group 1 arm: the driven EE's target in its base frame, shape (4, 4).
+        object_position: group 4: the commanded object origin, world, shape (3,) [m].
+        object_angles: group 4: the paper's Euler angles ``(yaw, roll, pitch)`` of the sphere
+            in the grasp frame G, shape (3,) [rad] (roll starts at the diameter's elevation).
+        elapsed: time integrated since the mode was entered [s].
+    """
+
+    arm_target: np.ndarray | None = None
+    object_position: np.ndarray | None = None
+    object_angles: np.ndarray | None = None
+    elapsed: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Captured:
+    """What :func:`capture` recorded on mode entry, plus the integrated :class:`Reference`.
+
+    Attributes:
+        mode: the mode it was captured for.
+        robots: robot names of the state at entry.
+        grasping: the arms that held the object at entry.
+        object_pose: ``T_WO`` at entry, shape (4, 4) (the virtual object when not tracked),
+            or ``None`` when nothing holds it and it is not tracked.
+        object_virtual: whether ``object_pose`` is the virtual (sphere) object.
+        grasps: grasping arm -> ``T_OE_i = inv(T_WO) @ T_WE_i``, shape (4, 4) (groups 2-6).
+        ee_in_base: arm -> ``T_BE_i = inv(T_WB_i) @ T_WE_i`` at entry, shape (4, 4).
+        base_planar: robot -> ground-frame pose ``(x, y, yaw)`` at entry, shape (3,).
+        object_in_anchor: the object in the ground frame of the driven base (group 3) or of
+            the leader (group 5), shape (4, 4); else ``None``.
+        relative_bases: follower -> its planar pose in the leader's ground frame
+            (``T_leader^-1 T_follower``), shape (3,) (groups 5, 6).
+        command_frame: ``R_WG`` of the grasp frame G, shape (3, 3) (group 4): z up, y along the
+            horizontal projection of the diameter from the mode's second arm's EE to its first,
+            x = y cross z; world axes when that diameter is vertical.
+        sphere_to_object: ``R_SO``, the object's orientation in the sphere frame at entry,
+            shape (3, 3) (group 4).
+        reference: the integrated command; :func:`couple` returns its successor.
+    """
+
+    mode: Mode
+    robots: tuple[str, ...]
+    grasping: frozenset[str]
+    object_pose: np.ndarray | None
+    object_virtual: bool
+    grasps: Mapping[str, np.ndarray]
+    ee_in_base: Mapping[str, np.ndarray]
+    base_planar: Mapping[str, np.ndarray]
+    object_in_anchor: np.ndarray | None
+    relative_bases: Mapping[str, np.ndarray]
+    command_frame: np.ndarray | None
+    sphere_to_object: np.ndarray | None
+    reference: Reference
+
+
+@dataclass(frozen=True, eq=False)
+class CouplingOutput:
+    """Targets for one control period.
+
+    Attributes:
+        base_twists: robot -> base twist ``(vx, vy, yaw_rate)`` in its base frame, shape (3,)
+            [m/s, m/s, rad/s]; zeros where the mode drives no base (fixed bases always zero).
+            For formation followers this is the feed-forward twist only.
+        ee_targets: robot -> EE target ``T_WE``, world, shape (4, 4).
+        ee_targets_base: the same targets in each robot's base frame of the given state,
+            ``inv(T_WB) @ T_WE``, shape (4, 4), what an arm's IK tracks.
+        object_target: the object's target pose ``T_WO``, shape (4, 4); ``None`` in group 1.
+        follower_targets: follower -> desired ground-frame pose ``(x, y, yaw)``, world,
+            shape (3,), for the formation controller (groups 5, 6).
+        captured: pass it to the next :func:`couple` call (it carries the reference).
+    """
+
+    base_twists: Mapping[str, np.ndarray]
+    ee_targets: Mapping[str, np.ndarray]
+    ee_targets_base: Mapping[str, np.ndarray]
+    object_target: np.ndarray | None
+    follower_targets: Mapping[str, np.ndarray]
+    captured: Captured
+
+
+# --------------------------------------------------------------------------------------------
+# capture
+
+
+def _grasp_frame(p1: np.ndarray, p2: np.ndarray, field: str) -> tuple[np.ndarray, float]:
+    """``R_WG`` and the diameter's elevation [rad] for EE positions p1 (first) and p2."""
+    u = p1 - p2
+    dist = float(np.linalg.norm(u))
+    if dist < 1e-6:
+        raise InvalidState(f"{field}: the two EEs coincide; cooperative control needs their "
+                           "positions at least 1e-6 m apart")
+    horiz = math.hypot(u[0], u[1])
+    yg = np.array([u[0], u[1], 0.0]) / horiz if horiz > 1e-9 * dist else np.array([0, 1.0, 0])
+    zg = np.array([0.0, 0.0, 1.0])
+    R = np.column_stack([np.cross(yg, zg), yg, zg])
+    return R, math.atan2(u[2], horiz)
+
+
+def capture(mode: Mode, state: TeamState) -> Captured:
+    """Record what ``mode`` holds fixed, from the state at entry.
+
+    Call it whenever the mode changes and whenever the set of grasping arms changes.
+
+    Raises:
+        ModeError: the mode names a robot the state lacks, or needs an arm to hold the object
+            that does not (the message lists the arms that do).
+        InvalidState: a malformed state (see :class:`TeamState`).
+    """
+    if not isinstance(mode, Mode):
+        raise ModeError(f"mode must be a Mode from enumerate_modes(), got {type(mode).__name__}")
+    if not isinstance(state, TeamState):
+        raise InvalidState(f"state must be a TeamState, got {type(state).__name__}")
+    robots = state.robots
+    missing = [r for r in mode.robots if r not in state.base_poses]
+    if missing:
+        raise ModeError(f"mode {mode.label!r} drives robot(s) {missing} that the state lacks; "
+                        f"robots in the state: {choices(robots)}")
+    lacking = [a for a in mode.needs_grasp if a not in state.grasping]
+    if lacking:
+        holding = choices(sorted(state.grasping)) if state.grasping else "none"
+        raise ModeError(f"mode {mode.label!r} needs arm(s) {lacking} to hold the object; "
+                        f"arms holding it: {holding}")
+    T_WB, T_WE = state.base_poses, state.ee_poses
+    ee_in_base = {r: _ro(inverse_pose(T_WB[r]) @ T_WE[r]) for r in robots}
+    base_planar = {r: _ro(planar_pose(T_WB[r])) for r in robots}
+    grasping = state.grasping
+    held = [r for r in robots if r in grasping]  # robot order: deterministic
+
+    command_frame = sphere_to_object = None
+    reference = Reference()
+    T_WO = state.object_pose
+    virtual = False
+    if mode.group == 4:
+        a1, a2 = mode.arms[0], mode.arms[1]
+        R_WG, elev = _grasp_frame(T_WE[a1][:3, 3], T_WE[a2][:3, 3],
+                                  f"mode {mode.label!r} arms {a1!r}, {a2!r}")
+        R_WS = R_WG @ _rot_x(elev)  # the sphere frame: y along the diameter
+        if T_WO is None:
+            centre = np.mean([T_WE[a][:3, 3] for a in mode.arms], axis=0)
+            T_WO, virtual = make_pose(R_WS, centre), True
+        command_frame = _ro(R_WG)
+        sphere_to_object = _ro(R_WS.T @ T_WO[:3, :3])
+        reference = Reference(object_position=_ro(T_WO[:3, 3]),
+                              object_angles=_ro([0.0, elev, 0.0]))
+    elif mode.group == 1:
+        if mode.arms:
+            reference = Reference(arm_target=ee_in_base[mode.arms[0]])
+    elif T_WO is None:
+        # any object frame gives the same EE targets in groups 2, 3, 5, 6
+        centre = np.mean([T_WE[a][:3, 3] for a in held], axis=0)
+        T_WO, virtual = make_pose(None, centre), True
+
+    grasps: dict[str, np.ndarray] = {}
+    object_in_anchor = None
+    relative: dict[str, np.ndarray] = {}
+    if mode.group != 1:
+        assert T_WO is not None
+        T_OW = inverse_pose(T_WO)
+        grasps = {a: _ro(T_OW @ T_WE[a]) for a in held}
+        anchor = mode.bases[0] if mode.group in (3, 5) else None
+        if anchor is not None:
+            object_in_anchor = _ro(inverse_pose(pose_from_planar(base_planar[anchor])) @ T_WO)
+        if mode.group in (5, 6):
+            lead = base_planar[mode.bases[0]]
+            relative = {f: _ro(relative_planar(lead, base_planar[f])) for f in mode.followers}
+
+    return Captured(
+        mode=mode,
+        robots=robots,
+        grasping=grasping,
+        object_pose=None if T_WO is None else _ro(T_WO),
+        object_virtual=virtual,
+        grasps=MappingProxyType(grasps),
+        ee_in_base=MappingProxyType(ee_in_base),
+        base_planar=MappingProxyType(base_planar),
+        object_in_anchor=object_in_anchor,
+        relative_bases=MappingProxyType(relative),
+        command_frame=command_frame,
+        sphere_to_object=sphere_to_object,
+        reference=reference,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# couple
+
+
+def follower_twist(leader_twist: np.ndarray, relative: np.ndarray) -> np.ndarray:
+    """The follower's base twist that keeps its planar pose relative to the leader.
+
+    ``v_f = R_lf^T (v_l + w_l x p_lf)``, ``w_f = w_l`` (the SE(2) adjoint of ``inv(T_lf)``).
+
+    Args:
+        leader_twist: ``(vx, vy, yaw_rate)`` in the leader frame [m/s, m/s, rad/s].
+        relative: the follower's planar pose in the leader frame ``(x, y, yaw)``.
+    """
+    vx, vy, w = leader_twist
+    x, y, yaw = relative
+    ux, uy = vx - w * y, vy + w * x  # follower's origin velocity, leader frame
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * ux + s * uy, -s * ux + c * uy, w])
+
+
+def couple(
+    mode: Mode,
+    axes: np.ndarray,
+    dt: float,
+    state: TeamState,
+    captured: Captured,
+    limits: RateLimits | None = None,
+) -> CouplingOutput:
+    """Base twists and EE targets for one control period of ``mode``.
+
+    Args:
+        mode: the current mode (the one ``captured`` was recorded for).
+        axes: ``(x, y, z, roll, pitch, yaw)`` in [-1, 1], shape (6,); scaled by ``limits``.
+        dt: the control period [s], in (0, 1].
+        state: the estimated state now.
+        captured: from :func:`capture` on entry, or the previous output's ``captured``.
+        limits: rate limits; :class:`RateLimits` defaults when ``None``.
+
+    Raises:
+        InvalidAction: malformed axes (the message names the axis).
+        ConfigError: a dt outside (0, 1] s, or limits that are not a :class:`RateLimits`.
+        ModeError: ``captured`` belongs to another mode, or the grasps changed since it was
+            captured (capture again).
+        InvalidState: a malformed state, or one whose robots differ from those at entry.
+    """
+    a = check_axes(axes)
+    dt = _check_dt(dt)
+    if limits is None:
+        limits = RateLimits()
+    elif not isinstance(limits, RateLimits):
+        raise ConfigError(f"limits must be a RateLimits, got {type(limits).__name__}")
+    if not isinstance(state, TeamState):
+        raise InvalidState(f"state must be a TeamState, got {type(state).__name__}")
+    if not isinstance(captured, Captured):
+        raise ModeError(f"captured must come from capture(), got {type(captured).__name__}")
+    if captured.mode != mode:
+        raise ModeError(f"captured was recorded for mode {captured.mode.label!r}, not "
+                        f"{getattr(mode, 'label', mode)!r}; call capture() on mode entry")
+    if state.robots != captured.robots:
+        raise InvalidState(f"state robots {list(state.robots)} differ from those at capture "
+                           f"{list(captured.robots)}")
+    if state.grasping != captured.grasping:
+        raise ModeError(f"the grasping arms changed from {sorted(captured.grasping)} to "
+                        f"{sorted(state.grasping)} since capture; call capture() again")
+
+    T_WB = state.base_poses
+    twists = {r: np.zeros(3) for r in state.robots}
+    followers: dict[str, np.ndarray] = {}
+    ref = captured.reference
+    g = mode.group
+    T_WO: np.ndarray | None = None
+
+    if g in (1, 2, 3) and mode.bases:
+        twists[mode.bases[0]] = limits.base_twist(a)
+    if g == 1 and mode.arms:
+        target = np.array(ref.arm_target)
+        target[:3, 3] += limits.ee_linear * a[:3] * dt  # Eq. (2), in the arm's base frame
+        ref = replace(ref, arm_target=_ro(target))
+    elif g == 2 or g == 6:
+        T_WO = captured.object_pose  # Eqs. (15), (19): fixed in the world
+    elif g == 3:
+        anchor = pose_from_planar(planar_pose(T_WB[mode.bases[0]]))
+        T_WO = anchor @ captured.object_in_anchor  # Eq. (16)
+    elif g == 4:
+        R_WG = captured.command_frame
+        pos = ref.object_position + R_WG @ (limits.object_linear * a[:3]) * dt  # Eq. (9)
+        rate = limits.object_angular * np.array([a[5], a[3], a[4]])  # yaw, roll, pitch
+        ang = ref.object_angles + rate * dt
+        R_WS = R_WG @ _rot_z(ang[0]) @ _rot_x(ang[1]) @ _rot_y(ang[2])
+        T_WO = make_pose(R_WS @ captured.sphere_to_object, pos)
+        ref = replace(ref, object_position=_ro(pos), object_angles=_ro(ang))
+    if g == 5:
+        anchor = pose_from_planar(planar_pose(T_WB[mode.bases[0]]))
+        T_WO = anchor @ captured.object_in_anchor  # object fixed in the leader's frame
+    if g in (5, 6):
+        lead = mode.bases[0]
+        lead_twist = limits.base_twist(a)
+        twists[lead] = lead_twist
+        lead_now = planar_pose(T_WB[lead])
+        for f in mode.followers:
+            rel = captured.relative_bases[f]
+            twists[f] = follower_twist(lead_twist, rel)  # Eqs. (17)-(18), feed-forward
+            followers[f] = _ro(compose_planar(lead_now, rel))
+
+    ee: dict[str, np.ndarray] = {}
+    for r in state.robots:
+        if T_WO is not None and r in captured.grasps:
+            ee[r] = _ro(T_WO @ captured.grasps[r])
+        elif g == 1 and mode.arms and r == mode.arms[0]:
+            ee[r] = _ro(T_WB[r] @ ref.arm_target)
+        else:
+            ee[r] = _ro(T_WB[r] @ captured.ee_in_base[r])
+    ee_base = {r: _ro(inverse_pose(T_WB[r]) @ ee[r]) for r in state.robots}
+    ref = replace(ref, elapsed=ref.elapsed + dt)
+    return CouplingOutput(
+        base_twists=MappingProxyType({r: _ro(v) for r, v in twists.items()}),
+        ee_targets=MappingProxyType(ee),
+        ee_targets_base=MappingProxyType(ee_base),
+        object_target=None if T_WO is None else _ro(T_WO),
+        follower_targets=MappingProxyType(followers),
+        captured=replace(captured, reference=ref),
+    )
+
+
+__all__ = [
+    "AXES",
+    "Captured",
+    "CouplingOutput",
+    "RateLimits",
+    "Reference",
+    "TeamState",
+    "capture",
+    "check_axes",
+    "compose_planar",
+    "couple",
+    "follower_twist",
+    "inverse_pose",
+    "make_pose",
+    "planar_pose",
+    "pose_from_planar",
+    "pose_from_pos_quat",
+    "pose_to_pos_quat",
+    "relative_planar",
+]

@@ -1,0 +1,837 @@
+"""Legged locomotion: a base twist (vx, vy, yaw rate) -> leg torques for A1/Aliengo-class robots.
+
+A model-based trotting controller with torque-driven legs on real foot contacts:
+
+- gait scheduler: a trot (diagonal pairs half a period apart) with a duty factor above 0.5, so
+  each step has a short four-foot phase; with a zero twist and the feet back under the hips the
+  robot stops stepping and stands on four feet (and starts again when pushed);
+- swing legs: Raibert foot placement (hip under the foot at mid-stance, plus velocity-error
+  feedback and a shift for the arm's wrench, below) and a smooth swing curve tracked by a
+  Cartesian PD through the leg Jacobian;
+- stance legs: a force-distribution QP (daqp): ground forces whose wrench on the robot's centre
+  of mass best matches a desired wrench (PD on the integrated desired pose and the commanded
+  velocity, plus the arm's wrench, plus gravity), under friction pyramids and normal-force
+  bounds; torques are ``-J^T f`` plus the leg's gravity/Coriolis terms ``qfrc_bias``.
+
+Arm wrench. The arm is a subtree of the trunk; what it does to the trunk (its weight, its
+inertial forces while it moves, and whatever the grasp does through it) is one wrench at the
+mount. The controller reads it as a six-axis force/torque sensor at the mount would:
+``-cfrc_int`` of the arm's root body (the interaction force between trunk and arm, computed by
+``mj_rnePostConstraint``; the quadruped parts carry an accelerometer, so ``mj_step`` computes it
+already). It enters twice:
+
+1. in the QP's desired wrench, so the stance legs carry it;
+2. in foot placement: a horizontal force at the end effector, or a weight ahead of the trunk,
+   needs the centre of pressure away from under the centre of mass. In a trot only two feet are
+   down, and no ground force can make a moment about the line through them, so the controller
+   moves the footholds (all by the same shift) until that line passes under the needed centre of
+   pressure. Without this shift a quasi-static QP controller tips over under a sustained
+   lateral force of about 10 N at the end effector of an A1.
+
+Everything is expressed for a flat floor at z = 0 with gravity along -z. The controller reads
+joint positions and velocities from ``data`` (encoders); the base pose and velocity come from a
+:class:`BaseState` (an estimate) or, if none is given, from the trunk's free joint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import daqp
+import mujoco
+import numpy as np
+
+from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
+from coopmanip.models.robots import LEG_NAMES, BaseSpec
+
+__all__ = ["BaseState", "GaitConfig", "LeggedController", "gait_config", "is_fallen"]
+
+_G = 9.81
+_COS45 = math.cos(math.radians(45.0))
+_ZERO4 = [(0.0, 0.0, 0.0)] * 4
+# diagonal pairs: FR+RL lift together, FL+RR half a period later
+_TROT_OFFSETS = (0.0, 0.5, 0.5, 0.0)
+
+
+@dataclass(frozen=True)
+class BaseState:
+    """An estimate of the trunk's pose and velocity.
+
+    Attributes:
+        pos: trunk origin in the world, shape (3,) [m].
+        quat: trunk orientation, world from body, w x y z, shape (4,).
+        lin_vel: trunk origin's linear velocity in the world frame, shape (3,) [m/s].
+        ang_vel: angular velocity in the trunk (body) frame, shape (3,) [rad/s] (a gyro).
+    """
+
+    pos: np.ndarray
+    quat: np.ndarray
+    lin_vel: np.ndarray
+    ang_vel: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name, n in (("pos", 3), ("quat", 4), ("lin_vel", 3), ("ang_vel", 3)):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (n,):
+                raise InvalidState(f"BaseState.{name} must have shape ({n},), got {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise InvalidState(f"BaseState.{name} has a non-finite value: {v}")
+            object.__setattr__(self, name, v)
+        norm = float(np.linalg.norm(self.quat))
+        if not 0.5 < norm < 1.5:
+            raise InvalidState(f"BaseState.quat {self.quat} is not a unit quaternion")
+        object.__setattr__(self, "quat", self.quat / norm)
+
+    @classmethod
+    def from_data(cls, model: mujoco.MjModel, data: mujoco.MjData, root_joint: str) -> BaseState:
+        """The ground-truth state of the free joint ``root_joint`` (e.g. ``'r1/root'``)."""
+        j = model.joint(root_joint)
+        qa, va = int(j.qposadr[0]), int(j.dofadr[0])
+        return cls(
+            data.qpos[qa : qa + 3].copy(),
+            data.qpos[qa + 3 : qa + 7].copy(),
+            data.qvel[va : va + 3].copy(),
+            data.qvel[va + 3 : va + 6].copy(),
+        )
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """Gait, gains and limits of :class:`LeggedController`.
+
+    Attributes:
+        period: gait cycle [s].
+        duty: fraction of the cycle a foot is on the ground, in (0.5, 0.9).
+        step_height: swing apex above the floor [m].
+        control_dt: the rate the controller is meant to run at [s] (it adapts to the actual
+            time between calls; this sets its filters).
+        kp_pos, kd_pos: trunk position / velocity gains per world axis (x, y, z) [1/s^2, 1/s].
+        kp_rot, kd_rot: trunk orientation / angular velocity gains (roll, pitch, yaw)
+            [1/s^2, 1/s].
+        max_pos_error: desired position runs at most this far ahead of the trunk [m].
+        max_yaw_error: desired heading runs at most this far ahead [rad].
+        qp_weights: weights of the six wrench components (force x y z, torque x y z) [1].
+        qp_reg: weight of the force magnitude in the QP [1/N^2 relative].
+        qp_smooth: weight of the change from the last forces.
+        friction: friction coefficient the QP assumes (below the feet's 0.8, for margin).
+        fz_min, fz_max: normal force bounds of a stance foot [N].
+        swing_kp, swing_kd: Cartesian swing-foot gains [N/m, N s/m].
+        raibert_k: foot placement gain on the velocity error [s].
+        max_step: largest foothold offset from the hip's nominal point, x and y [m].
+        max_vx, max_vy, max_yaw_rate: command limits [m/s, m/s, rad/s]; commands are clipped.
+        max_acc, max_yaw_acc: how fast the reference follows a new command [m/s^2, rad/s^2].
+        wrench_filter: time constant of the low-pass on the measured arm wrench [s].
+        use_arm_wrench: compensate the arm's wrench at the mount (else treat it as unknown).
+        stand_when_idle: stop stepping when the twist is zero and the feet are home.
+    """
+
+    period: float = 0.36
+    duty: float = 0.6
+    step_height: float = 0.07
+    control_dt: float = 0.002
+    kp_pos: tuple[float, float, float] = (40.0, 40.0, 150.0)
+    kd_pos: tuple[float, float, float] = (12.0, 12.0, 20.0)
+    kp_rot: tuple[float, float, float] = (250.0, 250.0, 80.0)
+    kd_rot: tuple[float, float, float] = (25.0, 25.0, 15.0)
+    max_pos_error: float = 0.1
+    max_yaw_error: float = 0.3
+    qp_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 20.0, 20.0, 10.0)
+    qp_reg: float = 1e-4
+    qp_smooth: float = 1e-4
+    friction: float = 0.6
+    fz_min: float = 3.0
+    fz_max: float = 200.0
+    swing_kp: float = 500.0
+    swing_kd: float = 12.0
+    raibert_k: float = 0.05
+    max_step: tuple[float, float] = (0.12, 0.08)
+    max_vx: float = 0.4
+    max_vy: float = 0.3
+    max_yaw_rate: float = 0.5
+    max_acc: float = 1.0
+    max_yaw_acc: float = 2.0
+    wrench_filter: float = 0.02
+    use_arm_wrench: bool = True
+    stand_when_idle: bool = True
+
+    def __post_init__(self) -> None:
+        pos = ("period", "step_height", "control_dt", "friction", "fz_max", "swing_kp",
+               "max_vx", "max_vy", "max_yaw_rate", "max_acc", "max_yaw_acc")
+        for name in pos:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"GaitConfig.{name} must be a positive number, got {v!r}")
+        if not 0.5 < self.duty < 0.9:
+            raise ConfigError(f"GaitConfig.duty {self.duty!r} must be in (0.5, 0.9)")
+        if not 0 <= self.fz_min < self.fz_max:
+            raise ConfigError(
+                f"GaitConfig.fz_min {self.fz_min!r} must be in [0, fz_max={self.fz_max!r})"
+            )
+        if len(self.qp_weights) != 6 or min(self.qp_weights) <= 0:
+            raise ConfigError("GaitConfig.qp_weights must be six positive numbers")
+        for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"GaitConfig.{name} must have three entries (x, y, z)")
+
+
+_PRESETS: dict[str, GaitConfig] = {
+    "a1": GaitConfig(),
+    "aliengo": GaitConfig(period=0.4, step_height=0.08, fz_max=300.0, swing_kp=700.0,
+                          swing_kd=15.0, max_step=(0.15, 0.1)),
+}
+
+
+def gait_config(base: str) -> GaitConfig:
+    """The tuned :class:`GaitConfig` of the legged base ``base`` (``'a1'`` or ``'aliengo'``)."""
+    try:
+        return _PRESETS[base]
+    except KeyError:
+        raise UnknownNameError("legged base", base, _PRESETS) from None
+
+
+def is_fallen(model: mujoco.MjModel, data: mujoco.MjData, prefix: str, spec: BaseSpec) -> bool:
+    """Whether the legged robot ``prefix`` (e.g. ``'r1/'``) has fallen: its trunk below half its
+    standing height above a floor at z = 0, or tilted over 45 degrees."""
+    b = model.body(prefix + spec.root_body).id
+    return bool(data.xpos[b, 2] < 0.5 * spec.height or data.xmat[b, 8] < _COS45)
+
+
+class LeggedController:
+    """Trotting controller of one legged robot in a compiled scene.
+
+    Args:
+        model: the compiled scene.
+        prefix: the robot's name prefix, e.g. ``'r1/'``.
+        spec: the base part (``coopmanip.models.robots.base_spec('a1')``).
+        config: gait and gains; :func:`gait_config` of ``spec.name`` when omitted.
+        arm_root: the arm's root body under the prefix (``'arm/base_link'``), or ``None``; a
+            missing body means no arm.
+
+    Use: :meth:`reset` once after the state is set, :meth:`set_command` whenever the operator
+    changes the twist, :meth:`compute` at every control step (it writes the 12 leg torques into
+    ``data.ctrl``).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        prefix: str,
+        spec: BaseSpec,
+        config: GaitConfig | None = None,
+        arm_root: str | None = "arm/base_link",
+    ) -> None:
+        if spec.kind != "legged":
+            raise ConfigError(f"LeggedController needs a legged base, got {spec.name!r} "
+                              f"(kind {spec.kind!r})")
+        self.model = model
+        self.prefix = prefix
+        self.spec = spec
+        self.config = config if config is not None else gait_config(spec.name)
+        self._lookup(model, prefix, spec, arm_root)
+        self._inertial_model(model)
+        self._allocate()
+        self._cmd = [0.0, 0.0, 0.0]
+        self._ref_cmd = [0.0, 0.0, 0.0]
+
+    # ------------------------------------------------------------------ set-up
+
+    def _id(self, objtype: mujoco.mjtObj, name: str, what: str) -> int:
+        i = mujoco.mj_name2id(self.model, objtype, self.prefix + name)
+        if i < 0:
+            raise UnknownNameError(what, self.prefix + name, [])
+        return i
+
+    def _lookup(self, model: mujoco.MjModel, prefix: str, spec: BaseSpec,
+                arm_root: str | None) -> None:
+        self.trunk = self._id(mujoco.mjtObj.mjOBJ_BODY, spec.root_body, "body")
+        root = next((j for j in range(model.njnt) if model.jnt_bodyid[j] == self.trunk
+                     and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE), None)
+        if root is None:
+            raise ConfigError(f"{prefix}{spec.root_body} has no free joint; a legged base at "
+                              "'gait' fidelity needs one")
+        self._root_joint = model.joint(root).name
+        self._root_q = int(model.jnt_qposadr[root])
+        self._root_v = int(model.jnt_dofadr[root])
+        jids = [self._id(mujoco.mjtObj.mjOBJ_JOINT, j, "joint") for j in spec.joints]
+        acts = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, j, "actuator") for j in spec.joints]
+        qadr = np.array([model.jnt_qposadr[j] for j in jids])
+        vadr = np.array([model.jnt_dofadr[j] for j in jids])
+        acts_a = np.array(acts)
+        # contiguous blocks (the usual case) are read through views, without copies
+        self._q_idx = _as_slice(qadr)
+        self._v_idx = _as_slice(vadr)
+        self._u_idx = _as_slice(acts_a)
+        self._lo = model.actuator_ctrlrange[acts_a, 0].tolist()
+        self._hi = model.actuator_ctrlrange[acts_a, 1].tolist()
+        self.home = np.array(spec.home, dtype=float).reshape(4, 3)
+        # leg geometry, read from the model: hip joint positions in the trunk frame, the thigh's
+        # lateral offset, thigh and calf lengths, foot radius
+        hips, yoff, l1, l2, rad = [], [], [], [], []
+        for leg in LEG_NAMES:
+            hip = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_hip", "body")
+            thigh = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_thigh", "body")
+            calf = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_calf", "body")
+            foot = self._id(mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot", "geom")
+            if model.body_parentid[hip] != self.trunk:
+                raise ConfigError(f"{prefix}{leg}_hip is not a child of the trunk")
+            hips.append(model.body_pos[hip].copy())
+            yoff.append(model.body_pos[thigh][1])
+            l1.append(-model.body_pos[calf][2])
+            l2.append(-model.geom_pos[foot][2])
+            rad.append(model.geom_size[foot][0])
+            axes = [model.jnt_axis[jids[3 * LEG_NAMES.index(leg) + k]] for k in range(3)]
+            if not (np.allclose(axes[0], [1, 0, 0]) and np.allclose(axes[1], [0, 1, 0])
+                    and np.allclose(axes[2], [0, 1, 0])):
+                raise ConfigError(f"{prefix}{leg} joint axes must be x, y, y (Unitree layout)")
+        self._hip_t = tuple(tuple(float(v) for v in h) for h in hips)
+        self._yoff = [float(v) for v in yoff]
+        self._l1 = [float(v) for v in l1]
+        self._l2 = [float(v) for v in l2]
+        self.foot_radius = float(rad[0])
+        # where a foot sits under its hip at rest (trunk frame, x and y)
+        self._nominal_t = tuple((h[0], h[1] + y) for h, y in zip(self._hip_t, self._yoff))
+        self._arm = -1
+        if arm_root is not None:
+            self._arm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + arm_root)
+        if self._arm >= 0 and model.body_rootid[self._arm] != model.body_rootid[self.trunk]:
+            raise ConfigError(f"{prefix}{arm_root} is not carried by {prefix}{spec.root_body}")
+        # mj_step fills cfrc_int only if some sensor needs it; otherwise we call it ourselves
+        needs = {mujoco.mjtSensor.mjSENS_ACCELEROMETER, mujoco.mjtSensor.mjSENS_FORCE,
+                 mujoco.mjtSensor.mjSENS_TORQUE, mujoco.mjtSensor.mjSENS_FRAMELINACC,
+                 mujoco.mjtSensor.mjSENS_FRAMEANGACC}
+        self._rne_in_step = any(int(t) in {int(n) for n in needs} for t in model.sensor_type)
+        self._use_arm = self._arm >= 0 and self.config.use_arm_wrench
+
+    def _inertial_model(self, model: mujoco.MjModel) -> None:
+        """Mass and composite inertia of the robot without its arm, at the home pose."""
+        data = mujoco.MjData(model)
+        data.qpos[self._root_q + 3 : self._root_q + 7] = [1, 0, 0, 0]
+        data.qpos[self._q_idx] = self.home.ravel()
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        bodies = [b for b in range(model.nbody) if self._in_subtree(model, b, self.trunk)
+                  and not (self._arm >= 0 and self._in_subtree(model, b, self._arm))]
+        m = model.body_mass[bodies]
+        self.mass = float(m.sum())
+        self.arm_mass = float(model.body_subtreemass[self._arm]) if self._arm >= 0 else 0.0
+        com = (m[:, None] * data.xipos[bodies]).sum(0) / self.mass
+        inertia = np.zeros((3, 3))
+        for b in bodies:
+            rot = data.ximat[b].reshape(3, 3)
+            d = data.xipos[b] - com
+            inertia += rot @ np.diag(model.body_inertia[b]) @ rot.T
+            inertia += model.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        # trunk at identity orientation here, so these are in the trunk frame
+        self._com_b = tuple((com - data.xpos[self.trunk]).tolist())
+        self.inertia = inertia
+        self._inertia_t = tuple(tuple(row) for row in inertia.tolist())
+
+    @staticmethod
+    def _in_subtree(model: mujoco.MjModel, b: int, root: int) -> bool:
+        while b > 0:
+            if b == root:
+                return True
+            b = int(model.body_parentid[b])
+        return root == 0
+
+    def _allocate(self) -> None:
+        c = self.config
+        self._Sf = tuple(float(v) for v in c.qp_weights[:3])
+        self._St = np.array(c.qp_weights[3:])
+        # force part of the QP Hessian, T' S_f T with T = [I ... I], plus the regularisation
+        self._H0 = {}
+        for n in range(1, 5):
+            T = np.tile(np.eye(3), (1, n))
+            reg = (c.qp_reg + c.qp_smooth) * np.eye(3 * n)
+            self._H0[n] = (T.T * np.array(self._Sf)) @ T + reg
+        # friction pyramid rows and bounds for 1..4 stance feet (simple bounds first: daqp)
+        self._qp_const = {}
+        mu = c.friction
+        for n in range(1, 5):
+            nv = 3 * n
+            C = np.zeros((4 * n, nv))
+            bu = np.full(nv + 4 * n, 1e30)
+            bl = np.full(nv + 4 * n, -1e30)
+            for i in range(n):
+                for k, (ax, sgn) in enumerate(((0, -1), (0, 1), (1, -1), (1, 1))):
+                    C[4 * i + k, 3 * i + ax] = 1.0
+                    C[4 * i + k, 3 * i + 2] = sgn * mu
+                    if sgn < 0:
+                        bu[nv + 4 * i + k] = 0.0  # f_t - mu f_z <= 0
+                    else:
+                        bl[nv + 4 * i + k] = 0.0  # f_t + mu f_z >= 0
+                bl[3 * i + 2] = c.fz_min
+                bu[3 * i + 2] = c.fz_max
+            self._qp_const[n] = (C, bu, bl, np.zeros(nv + 4 * n, dtype=np.int32))
+        self._tau = [0.0] * 12
+        self._smooth = float(c.qp_smooth)
+
+    # ------------------------------------------------------------------ public API
+
+    def reset(self, data: mujoco.MjData, base_state: BaseState | None = None) -> None:
+        """Start standing still at the current pose (call after setting the state)."""
+        if base_state is None:
+            base_state = BaseState.from_data(self.model, data, self._root_joint)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, base_state.quat)
+        self._t_last = float(data.time)
+        self._phase = 0.0
+        self._walking = False
+        self._idle_time = 0.0
+        self._yaw_d = math.atan2(R[3], R[0])
+        self._pos_d = [float(base_state.pos[0]), float(base_state.pos[1])]
+        self._cmd[:] = [0.0, 0.0, 0.0]
+        self._ref_cmd[:] = [0.0, 0.0, 0.0]
+        self._stance = [True] * 4
+        self._swing_start = [(0.0, 0.0, 0.0)] * 4
+        self._f_prev = [(0.0, 0.0, self.mass * _G / 4) for _ in range(4)]
+        self._wrench = [0.0] * 6
+        self._wrench_init = False
+        self._z_floor = float(base_state.pos[2]) - self.spec.height
+        self.last_forces = np.zeros((4, 3))
+        self.last_qp_status = 1
+
+    def set_command(self, vx: float, vy: float, yaw_rate: float) -> None:
+        """The base twist in the trunk's heading frame [m/s, m/s, rad/s], clipped to the
+        config's limits (``max_vx``, ``max_vy``, ``max_yaw_rate``)."""
+        c = self.config
+        vals = (float(vx), float(vy), float(yaw_rate))
+        if not all(math.isfinite(v) for v in vals):
+            raise InvalidState(f"twist command must be finite, got {vals}")
+        self._cmd[0] = min(max(vals[0], -c.max_vx), c.max_vx)
+        self._cmd[1] = min(max(vals[1], -c.max_vy), c.max_vy)
+        self._cmd[2] = min(max(vals[2], -c.max_yaw_rate), c.max_yaw_rate)
+
+    @property
+    def command(self) -> np.ndarray:
+        """The clipped command (vx, vy, yaw rate), shape (3,) [m/s, m/s, rad/s]."""
+        return np.array(self._cmd)
+
+    @property
+    def walking(self) -> bool:
+        """Whether the gait is stepping (else the robot stands on four feet)."""
+        return self._walking
+
+    def arm_wrench(self, data: mujoco.MjData) -> np.ndarray:
+        """What the arm does to the trunk: force [N] and torque about the mount's parent point
+        ``data.subtree_com`` of the trunk [N m], world frame, shape (6,) (force first).
+
+        This is ``-cfrc_int`` of the arm's root body, i.e. a perfect six-axis force/torque sensor
+        at the mount; zeros without an arm.
+        """
+        out = np.zeros(6)
+        if self._arm < 0:
+            return out
+        if not self._rne_in_step:
+            mujoco.mj_rnePostConstraint(self.model, data)
+        out[:3] = -data.cfrc_int[self._arm, 3:]
+        out[3:] = -data.cfrc_int[self._arm, :3]
+        return out
+
+    def compute(
+        self,
+        data: mujoco.MjData,
+        base_state: BaseState | None = None,
+        external_wrench: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Leg torques for this instant, written into ``data.ctrl``; returns them, shape (12,)
+        [N m], in ``spec.joints`` order.
+
+        Args:
+            data: the simulation state (joint encoders are read from it; so is the base unless
+                ``base_state`` is given).
+            base_state: an estimate of the trunk's pose and velocity; ``None`` reads the free
+                joint (ground truth).
+            external_wrench: what the arm (or anything on the mount) does to the trunk: force
+                [N] and torque [N m] about the point ``data.subtree_com`` of the trunk, world
+                frame, shape (6,); ``None`` measures it with :meth:`arm_wrench` (if the config
+                says to compensate it).
+        """
+        # The hot path works on Python floats: on 3-vectors and 3x3 matrices a numpy call
+        # costs more than the arithmetic it does, and this runs at 500 Hz per robot.
+        c = self.config
+        t = float(data.time)
+        dt = t - self._t_last
+        if not 0.0 < dt <= 0.1:
+            dt = c.control_dt
+        self._t_last = t
+        if base_state is None:
+            qa, va = self._root_q, self._root_v
+            px, py, pz, qw, qx, qy, qz = data.qpos[qa : qa + 7].tolist()
+            vx, vy, vz, wbx, wby, wbz = data.qvel[va : va + 6].tolist()
+        else:
+            if not isinstance(base_state, BaseState):
+                raise InvalidState(
+                    f"base_state must be a BaseState or None, got {type(base_state).__name__}"
+                )
+            px, py, pz = base_state.pos.tolist()
+            qw, qx, qy, qz = base_state.quat.tolist()
+            vx, vy, vz = base_state.lin_vel.tolist()
+            wbx, wby, wbz = base_state.ang_vel.tolist()
+        # world-from-trunk rotation of the unit quaternion
+        r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+        r01 = 2.0 * (qx * qy - qw * qz)
+        r02 = 2.0 * (qx * qz + qw * qy)
+        r10 = 2.0 * (qx * qy + qw * qz)
+        r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+        r12 = 2.0 * (qy * qz - qw * qx)
+        r20 = 2.0 * (qx * qz - qw * qy)
+        r21 = 2.0 * (qy * qz + qw * qx)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        yaw = math.atan2(r10, r00)
+
+        # --- legs: foot centres (trunk frame), Jacobians, foot velocities, world positions
+        q = data.qpos[self._q_idx].tolist()
+        qd = data.qvel[self._v_idx].tolist()
+        kin = [self._leg(i, q[3 * i], q[3 * i + 1], q[3 * i + 2]) for i in range(4)]
+        feet_w = []
+        v_b = []
+        for i, (bx, by, bz, J) in enumerate(kin):
+            feet_w.append((px + r00 * bx + r01 * by + r02 * bz,
+                           py + r10 * bx + r11 * by + r12 * bz,
+                           pz + r20 * bx + r21 * by + r22 * bz))
+            d1, d2, d3 = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
+            v_b.append((J[1] * d2 + J[2] * d3,
+                        J[3] * d1 + J[4] * d2 + J[5] * d3,
+                        J[6] * d1 + J[7] * d2 + J[8] * d3))
+
+        # --- the arm's wrench (low-passed), and the robot's centre of mass
+        if external_wrench is None:
+            if self._use_arm:
+                if not self._rne_in_step:
+                    mujoco.mj_rnePostConstraint(self.model, data)
+                t0, t1, t2, f0, f1, f2 = data.cfrc_int[self._arm].tolist()
+                w = (-f0, -f1, -f2, -t0, -t1, -t2)
+            else:
+                w = (0.0,) * 6
+        else:
+            wa = np.asarray(external_wrench, dtype=float)
+            if wa.shape != (6,) or not np.all(np.isfinite(wa)):
+                raise InvalidState(
+                    f"external_wrench must be 6 finite numbers (force, torque), got {wa!r}"
+                )
+            w = tuple(wa.tolist())
+        wf = self._wrench
+        if not self._wrench_init:
+            wf[:] = w
+            self._wrench_init = True
+        else:
+            a = min(1.0, dt / c.wrench_filter)
+            for k in range(6):
+                wf[k] += a * (w[k] - wf[k])
+        fex, fey, fez, mex, mey, mez = wf
+        ox, oy, oz = data.subtree_com[self.trunk].tolist()
+        cbx, cby, cbz = self._com_b
+        cx = px + r00 * cbx + r01 * cby + r02 * cbz
+        cy_ = py + r10 * cbx + r11 * cby + r12 * cbz
+        cz = pz + r20 * cbx + r21 * cby + r22 * cbz
+        # torque of the arm's wrench about the centre of mass: M + (o - c) x F
+        dox, doy, doz = ox - cx, oy - cy_, oz - cz
+        tex = mex + doy * fez - doz * fey
+        tey = mey + doz * fex - dox * fez
+        tez = mez + dox * fey - doy * fex
+
+        # --- reference: rate-limited command integrated into a desired pose
+        ref = self._ref_cmd
+        lim_v, lim_w = c.max_acc * dt, c.max_yaw_acc * dt
+        for k, lim in ((0, lim_v), (1, lim_v), (2, lim_w)):
+            ref[k] += min(max(self._cmd[k] - ref[k], -lim), lim)
+        self._yaw_d = _wrap(self._yaw_d + ref[2] * dt)
+        cyd, syd = math.cos(self._yaw_d), math.sin(self._yaw_d)
+        vdx = cyd * ref[0] - syd * ref[1]
+        vdy = syd * ref[0] + cyd * ref[1]
+        pd = self._pos_d
+        pd[0] += vdx * dt
+        pd[1] += vdy * dt
+        ex, ey = pd[0] - px, pd[1] - py
+        n = math.hypot(ex, ey)
+        if n > c.max_pos_error:  # do not chase a pose the trunk was pushed far away from
+            pd[0] = px + ex * (c.max_pos_error / n)
+            pd[1] = py + ey * (c.max_pos_error / n)
+            ex, ey = pd[0] - px, pd[1] - py
+        yaw_err = _wrap(self._yaw_d - yaw)
+        if abs(yaw_err) > c.max_yaw_error:
+            yaw_err = math.copysign(c.max_yaw_error, yaw_err)
+            self._yaw_d = _wrap(yaw + yaw_err)
+
+        # --- gait schedule
+        self._update_gait(dt, kin, vx - vdx, vy - vdy, vx, vy)
+        phases = self._phases()
+        duty = c.duty
+        stance = [(not self._walking) or ph < duty for ph in phases]
+        for i in range(4):
+            if self._stance[i] and not stance[i]:
+                self._swing_start[i] = feet_w[i]
+        self._stance = stance
+        idx = [i for i in range(4) if stance[i]]
+
+        # --- desired wrench on the robot's centre of mass (world frame)
+        if idx:
+            self._z_floor = sum(feet_w[i][2] for i in idx) / len(idx) - self.foot_radius
+        ez = self._z_floor + self.spec.height - pz
+        kp, kd, m = c.kp_pos, c.kd_pos, self.mass
+        fdx = m * (kp[0] * ex + kd[0] * (vdx - vx)) - fex
+        fdy = m * (kp[1] * ey + kd[1] * (vdy - vy)) - fey
+        fdz = m * (kp[2] * ez + kd[2] * (0.0 - vz) + _G) - fez
+        # orientation error (world, small-angle): z_trunk x e_z levels the trunk; yaw to target
+        wwx = r00 * wbx + r01 * wby + r02 * wbz
+        wwy = r10 * wbx + r11 * wby + r12 * wbz
+        wwz = r20 * wbx + r21 * wby + r22 * wbz
+        kr, kw = c.kp_rot, c.kd_rot
+        ax = kr[0] * r12 + kw[0] * (0.0 - wwx)
+        ay = kr[1] * (-r02) + kw[1] * (0.0 - wwy)
+        az = kr[2] * yaw_err + kw[2] * (ref[2] - wwz)
+        # torque = R I R^T alpha - arm torque
+        bx_ = r00 * ax + r10 * ay + r20 * az
+        by_ = r01 * ax + r11 * ay + r21 * az
+        bz_ = r02 * ax + r12 * ay + r22 * az
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._inertia_t
+        jx = i00 * bx_ + i01 * by_ + i02 * bz_
+        jy = i10 * bx_ + i11 * by_ + i12 * bz_
+        jz = i20 * bx_ + i21 * by_ + i22 * bz_
+        tdx = r00 * jx + r01 * jy + r02 * jz - tex
+        tdy = r10 * jx + r11 * jy + r12 * jz - tey
+        tdz = r20 * jx + r21 * jy + r22 * jz - tez
+
+        # --- forces at the feet, in the trunk frame: what each leg pushes on its foot with
+        forces_b = [(0.0, 0.0, 0.0)] * 4
+        last = self.last_forces
+        last[:] = 0.0
+        if idx:
+            rel = [(feet_w[i][0] - cx, feet_w[i][1] - cy_, feet_w[i][2] - cz) for i in idx]
+            f = self._solve_qp(idx, rel, (fdx, fdy, fdz, tdx, tdy, tdz))
+            for k, i in enumerate(idx):
+                gx, gy, gz = f[3 * k], f[3 * k + 1], f[3 * k + 2]
+                last[i] = (gx, gy, gz)
+                # the leg pushes the ground with -f: in the trunk frame, -R^T f
+                forces_b[i] = (-(r00 * gx + r10 * gy + r20 * gz),
+                               -(r01 * gx + r11 * gy + r21 * gz),
+                               -(r02 * gx + r12 * gy + r22 * gz))
+        if len(idx) < 4:
+            rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
+            shift = self._cop_shift((cx, cy_, cz), (ox, oy, oz))
+            for i in range(4):
+                if not stance[i]:
+                    forces_b[i] = self._swing_force(
+                        i, phases[i], (px, py, pz), rot, (vx, vy, vz), (wbx, wby, wbz),
+                        kin[i], v_b[i], (vdx, vdy), yaw, shift,
+                    )
+
+        # --- joint torques: J^T F + gravity/Coriolis of the legs, clipped to the motors
+        bias = data.qfrc_bias[self._v_idx].tolist()
+        out = self._tau
+        lo, hi = self._lo, self._hi
+        for i in range(4):
+            J = kin[i][3]
+            fx, fy, fz = forces_b[i]
+            k = 3 * i
+            t_a = J[3] * fy + J[6] * fz + bias[k]
+            t_b = J[1] * fx + J[4] * fy + J[7] * fz + bias[k + 1]
+            t_c = J[2] * fx + J[5] * fy + J[8] * fz + bias[k + 2]
+            out[k] = min(max(t_a, lo[k]), hi[k])
+            out[k + 1] = min(max(t_b, lo[k + 1]), hi[k + 1])
+            out[k + 2] = min(max(t_c, lo[k + 2]), hi[k + 2])
+        data.ctrl[self._u_idx] = out
+        return np.array(out)
+
+    def is_fallen(self, data: mujoco.MjData) -> bool:
+        """Whether this robot has fallen: trunk below half its standing height, or tilted over
+        45 degrees (ground truth from ``data``)."""
+        b = self.trunk
+        return bool(data.xpos[b, 2] < self._z_floor + 0.5 * self.spec.height
+                    or data.xmat[b, 8] < _COS45)
+
+    def leg_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Foot centres in the trunk frame, shape (4, 3) [m], and their Jacobians with respect
+        to each leg's three joints, shape (4, 3, 3), for leg joint angles ``q`` (12,) [rad]."""
+        q = np.asarray(q, dtype=float).ravel()
+        if q.shape != (12,):
+            raise InvalidState(f"q must have 12 leg joint angles, got shape {q.shape}")
+        kin = [self._leg(i, *q[3 * i : 3 * i + 3].tolist()) for i in range(4)]
+        return (np.array([k[:3] for k in kin]), np.array([k[3] for k in kin]).reshape(4, 3, 3))
+
+    # ------------------------------------------------------------------ pieces
+
+    def _leg(self, i: int, q1: float, q2: float, q3: float) -> tuple[
+        float, float, float, tuple[float, ...]
+    ]:
+        """Foot centre of leg ``i`` in the trunk frame and its 3x3 Jacobian, row-major.
+
+        Hip abduction about x, then thigh and calf about y, with the thigh's lateral offset
+        between the hip and thigh joints (the Unitree layout)."""
+        l1, l2, y0 = self._l1[i], self._l2[i], self._yoff[i]
+        s1, c1 = math.sin(q1), math.cos(q1)
+        s2, c2 = math.sin(q2), math.cos(q2)
+        s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
+        x = -l1 * s2 - l2 * s23
+        z0 = -l1 * c2 - l2 * c23
+        y = y0 * c1 - z0 * s1
+        z = y0 * s1 + z0 * c1
+        hx, hy, hz = self._hip_t[i]
+        dz3 = l2 * s23
+        return (hx + x, hy + y, hz + z,
+                (0.0, z0, -l2 * c23, -z, s1 * x, -s1 * dz3, y, -c1 * x, c1 * dz3))
+
+    def _phases(self) -> list[float]:
+        p = self._phase
+        return [(p + o) % 1.0 for o in _TROT_OFFSETS]
+
+    def _update_gait(self, dt: float, kin: list, evx: float, evy: float, vx: float,
+                     vy: float) -> None:
+        c = self.config
+        cmd, ref = self._cmd, self._ref_cmd
+        moving = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]), abs(ref[0]), abs(ref[1]),
+                     abs(ref[2])) > 1e-3
+        if not self._walking:
+            off = self._foot_offset(kin)
+            pushed = math.hypot(evx, evy) > 0.25 or off > 0.08
+            if moving or pushed or not c.stand_when_idle:
+                self._walking = True
+                self._idle_time = 0.0
+                # the pair FL+RR lifts first: start right at the end of the four-foot phase
+                self._phase = c.duty - 0.5
+            return
+        self._phase = (self._phase + dt / c.period) % 1.0
+        if not c.stand_when_idle:
+            return
+        self._idle_time = 0.0 if moving else self._idle_time + dt
+        if self._idle_time > c.period:
+            # stop only in a four-foot phase, with the feet home and the trunk still
+            all_down = all(ph < c.duty for ph in self._phases())
+            if all_down and math.hypot(vx, vy) < 0.05 and self._foot_offset(kin) < 0.03:
+                self._walking = False
+
+    def _foot_offset(self, kin: list) -> float:
+        """Largest horizontal distance of a foot from its nominal point under the hip [m]."""
+        return max(max(abs(k[0] - n[0]), abs(k[1] - n[1])) for k, n in zip(kin, self._nominal_t))
+
+    def _solve_qp(self, idx: list[int], rel: list[tuple[float, float, float]],
+                  wrench: tuple[float, ...]) -> list[float]:
+        """Ground forces on the stance feet ``idx`` (world frame, 3 per foot) [N], at ``rel``
+        from the centre of mass, whose wrench best matches ``wrench`` (force, torque).
+
+        min (A f - w)' S (A f - w) + reg |f|^2 + smooth |f - f_prev|^2 under friction pyramids
+        and normal-force bounds; A = [I ... I; [r_1]x ... [r_n]x]."""
+        n = len(idx)
+        # A = [T; K]: T = [I ... I] is constant, so H = T'S_f T (precomputed, with the
+        # regularisation) + K'S_t K, and g = -(T'S_f F + K'S_t tau + smooth f_prev)
+        a3: list[float] = []
+        a4: list[float] = []
+        a5: list[float] = []
+        for rx, ry, rz in rel:
+            a3 += (0.0, -rz, ry)
+            a4 += (rz, 0.0, -rx)
+            a5 += (-ry, rx, 0.0)
+        K = np.array((a3, a4, a5))
+        KS = K.T * self._St
+        H = KS @ K
+        H += self._H0[n]
+        fx, fy, fz, tx, ty, tz = wrench
+        sfx, sfy, sfz = self._Sf
+        fx, fy, fz = sfx * fx, sfy * fy, sfz * fz
+        b = self._smooth
+        fp = self._f_prev
+        lin: list[float] = []
+        for i in idx:
+            px_, py_, pz_ = fp[i]
+            lin += (fx + b * px_, fy + b * py_, fz + b * pz_)
+        g = KS @ np.array((tx, ty, tz))
+        g += np.array(lin)
+        np.negative(g, out=g)
+        C, bu, bl, sense = self._qp_const[n]
+        x, _, status, _ = daqp.solve(H, g, C, bu, bl, sense)
+        self.last_qp_status = int(status)
+        if status < 0:  # infeasible or failed: share the weight evenly
+            f = [0.0, 0.0, max(wrench[2], 0.0) / n] * n
+        else:
+            f = x.tolist()
+        fp[:] = _ZERO4
+        for k, i in enumerate(idx):
+            fp[i] = (f[3 * k], f[3 * k + 1], f[3 * k + 2])
+        return f
+
+    def _swing_force(self, i: int, phase: float, pos: tuple, rot: tuple, vel: tuple,
+                     omega_b: tuple, kin_i: tuple, v_i: tuple, v_d: tuple, yaw: float,
+                     shift: tuple[float, float]) -> tuple[float, float, float]:
+        """Cartesian PD force on swing foot ``i`` (trunk frame) [N] toward its swing curve."""
+        c = self.config
+        t_sw = (1.0 - c.duty) * c.period
+        t_st = c.duty * c.period
+        s = (phase - c.duty) / (1.0 - c.duty)
+        tr = (1.0 - s) * t_sw
+        wz = self._ref_cmd[2]
+        px, py, pz = pos
+        vdx, vdy = v_d
+        # nominal foothold: under the hip where the hip will be at touchdown
+        yaw_td = yaw + wz * tr
+        ct, st = math.cos(yaw_td), math.sin(yaw_td)
+        nx, ny = self._nominal_t[i]
+        hx = px + vdx * tr + ct * nx - st * ny
+        hy = py + vdy * tr + st * nx + ct * ny
+        # the hip's velocity over the coming stance (translation plus the turn)
+        vhx = vdx - wz * (st * nx + ct * ny)
+        vhy = vdy + wz * (ct * nx - st * ny)
+        k = c.raibert_k
+        dx = 0.5 * t_st * vhx + k * (vel[0] - vdx) + shift[0]
+        dy = 0.5 * t_st * vhy + k * (vel[1] - vdy) + shift[1]
+        # clip the foothold around the hip, in the heading frame
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        lx = min(max(cy * dx + sy * dy, -c.max_step[0]), c.max_step[0])
+        ly = min(max(-sy * dx + cy * dy, -c.max_step[1]), c.max_step[1])
+        tx = hx + cy * lx - sy * ly
+        ty = hy + sy * lx + cy * ly
+        x0, y0, z0 = self._swing_start[i]
+        blend = s * s * (3.0 - 2.0 * s)
+        dblend = 6.0 * s * (1.0 - s) / t_sw
+        z_end = self._z_floor + self.foot_radius - 0.005  # aim slightly into the floor
+        u = s * (1.0 - s)
+        bump = 64.0 * u * u * u
+        dbump = 192.0 * u * u * (1.0 - 2.0 * s) / t_sw
+        h = c.step_height
+        pwx = x0 + (tx - x0) * blend - px
+        pwy = y0 + (ty - y0) * blend - py
+        pwz = z0 + (z_end - z0) * blend + h * bump - pz
+        vwx = (tx - x0) * dblend - vel[0]
+        vwy = (ty - y0) * dblend - vel[1]
+        vwz = (z_end - z0) * dblend + h * dbump - vel[2]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        # desired foot position and velocity relative to the trunk, in the trunk frame
+        bx = r00 * pwx + r10 * pwy + r20 * pwz
+        by = r01 * pwx + r11 * pwy + r21 * pwz
+        bz = r02 * pwx + r12 * pwy + r22 * pwz
+        wx, wy, wzb = omega_b
+        ux = r00 * vwx + r10 * vwy + r20 * vwz - (wy * bz - wzb * by)
+        uy = r01 * vwx + r11 * vwy + r21 * vwz - (wzb * bx - wx * bz)
+        uz = r02 * vwx + r12 * vwy + r22 * vwz - (wx * by - wy * bx)
+        kp, kd = c.swing_kp, c.swing_kd
+        return (kp * (bx - kin_i[0]) + kd * (ux - v_i[0]),
+                kp * (by - kin_i[1]) + kd * (uy - v_i[1]),
+                kp * (bz - kin_i[2]) + kd * (uz - v_i[2]))
+
+    def _cop_shift(self, com: tuple, origin: tuple) -> tuple[float, float]:
+        """Horizontal offset of the needed centre of pressure from under the centre of mass
+        [m]: where the ground reaction must act so that gravity and the arm's wrench (force F,
+        torque M about ``origin``) make no tipping moment, in statics.
+
+        With the load on the feet N = m g - F_z and the origin's height o_z above the floor:
+        d_x = (o_z F_x - (o_x - c_x) F_z + M_y) / N, d_y = (o_z F_y - (o_y - c_y) F_z - M_x) / N.
+        """
+        fx, fy, fz, mx, my, _ = self._wrench
+        n = max(self.mass * _G - fz, 0.3 * self.mass * _G)
+        oz = origin[2] - self._z_floor
+        dx = (oz * fx - (origin[0] - com[0]) * fz + my) / n
+        dy = (oz * fy - (origin[1] - com[1]) * fz - mx) / n
+        lim = self.config.max_step[1]
+        return (min(max(dx, -lim), lim), min(max(dy, -lim), lim))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    if idx.size and np.all(np.diff(idx) == 1):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+

@@ -1,0 +1,265 @@
+"""Tasks: what an episode asks for. Observation extras, reward terms, success and termination.
+
+A task never touches MuJoCo directly: it reads the :class:`StepView` the environment gives it.
+Reward terms are reported in ``info['reward_terms']`` and sum exactly to the reward.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from coopmanip.errors import ConfigError, UnknownNameError
+
+
+@dataclass
+class StepView:
+    """What a task sees after a step (all world frame, as the environment estimates it).
+
+    Attributes:
+        object_pos: (3,) [m]; object_quat: (4,) wxyz; object_yaw: [rad].
+        object_start_pos / object_start_quat: at reset.
+        base_planar: (n, 3) x, y, yaw of every base [m, m, rad].
+        base_start_planar: the same at reset.
+        internal_force: the internal force between the holding hands [N].
+        grasped: (n,) bool.
+        dt: control period [s].
+    """
+
+    object_pos: np.ndarray
+    object_quat: np.ndarray
+    object_yaw: float
+    object_start_pos: np.ndarray
+    object_start_quat: np.ndarray
+    base_planar: np.ndarray
+    base_start_planar: np.ndarray
+    internal_force: float
+    grasped: np.ndarray
+    dt: float
+
+
+def _quat_angle(a: np.ndarray, b: np.ndarray) -> float:
+    d = abs(float(np.dot(a, b)))
+    return 2.0 * math.acos(min(1.0, d))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class Task:
+    """The base task: no reward, never succeeds (teleoperation and replay)."""
+
+    name = "teleop"
+
+    def observation_space(self) -> dict[str, gym.Space]:
+        return {}
+
+    def reset(self, view: StepView, rng: np.random.Generator, options: dict) -> None:
+        """Pick the episode's goal (if any)."""
+
+    def observe(self, view: StepView) -> dict[str, np.ndarray]:
+        return {}
+
+    def reward_terms(self, view: StepView) -> dict[str, float]:
+        return {}
+
+    def success(self, view: StepView) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class CarryParams:
+    """Carry: bring the held object to a goal position and yaw a few metres away.
+
+    Attributes:
+        goal_distance: (min, max) distance of the goal from the object's start [m].
+        goal_yaw: (min, max) goal yaw change [rad].
+        pos_tolerance: success radius [m]; yaw_tolerance: [rad].
+        progress_weight / yaw_weight / force_weight / time_penalty: reward weights.
+        success_bonus: added once the goal is reached.
+        force_free: internal force below which no penalty is paid [N].
+    """
+
+    goal_distance: tuple[float, float] = (1.0, 2.0)
+    goal_yaw: tuple[float, float] = (-0.5, 0.5)
+    pos_tolerance: float = 0.15
+    yaw_tolerance: float = 0.2
+    progress_weight: float = 10.0
+    yaw_weight: float = 2.0
+    force_weight: float = 0.01
+    force_free: float = 20.0
+    time_penalty: float = 0.01
+    success_bonus: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("goal_distance", "goal_yaw"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ConfigError(f"CarryParams.{name} must be (min, max) with min <= max")
+        if self.goal_distance[0] < 0:
+            raise ConfigError("CarryParams.goal_distance must be >= 0 [m]")
+
+
+class Carry(Task):
+    """Carry the held object to a goal position and yaw (the bases walk, the arms hold)."""
+
+    name = "carry"
+
+    def __init__(self, params: CarryParams | None = None) -> None:
+        self.params = params or CarryParams()
+        self.goal = np.zeros(3)  # x, y, yaw
+        self._prev_dist = 0.0
+        self._prev_yaw_err = 0.0
+
+    def observation_space(self) -> dict[str, gym.Space]:
+        w = 50.0
+        lim = np.array([w, w, math.pi])
+        return {"goal": gym.spaces.Box(-lim, lim, (3,), np.float64),
+                "goal_delta": gym.spaces.Box(-2 * lim, 2 * lim, (3,), np.float64)}
+
+    def reset(self, view: StepView, rng: np.random.Generator, options: dict) -> None:
+        goal = options.get("goal")
+        if goal is not None:
+            g = np.asarray(goal, dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ConfigError(f"options['goal'] must be (x, y, yaw) finite, got {goal!r}")
+            self.goal = g
+        else:
+            p = self.params
+            d = rng.uniform(*p.goal_distance)
+            ang = rng.uniform(-math.pi, math.pi)
+            self.goal = np.array([view.object_start_pos[0] + d * math.cos(ang),
+                                  view.object_start_pos[1] + d * math.sin(ang),
+                                  _wrap(view.object_yaw + rng.uniform(*p.goal_yaw))])
+        self._prev_dist, self._prev_yaw_err = self._errors(view)
+
+    def _errors(self, view: StepView) -> tuple[float, float]:
+        dist = float(np.linalg.norm(view.object_pos[:2] - self.goal[:2]))
+        yaw_err = abs(_wrap(view.object_yaw - self.goal[2]))
+        return dist, yaw_err
+
+    def _delta(self, view: StepView) -> np.ndarray:
+        # goal relative to the object, in the object's heading frame
+        c, s = math.cos(view.object_yaw), math.sin(view.object_yaw)
+        dx, dy = self.goal[0] - view.object_pos[0], self.goal[1] - view.object_pos[1]
+        return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(self.goal[2] - view.object_yaw)])
+
+    def observe(self, view: StepView) -> dict[str, np.ndarray]:
+        return {"goal": self.goal.copy(), "goal_delta": self._delta(view)}
+
+    def reward_terms(self, view: StepView) -> dict[str, float]:
+        p = self.params
+        dist, yaw_err = self._errors(view)
+        terms = {
+            "progress": p.progress_weight * (self._prev_dist - dist),
+            "yaw_progress": p.yaw_weight * (self._prev_yaw_err - yaw_err),
+            "internal_force": -p.force_weight * max(0.0, view.internal_force - p.force_free),
+            "time": -p.time_penalty,
+            "success": p.success_bonus if self.success(view) else 0.0,
+        }
+        self._prev_dist, self._prev_yaw_err = dist, yaw_err
+        return terms
+
+    def success(self, view: StepView) -> bool:
+        dist, yaw_err = self._errors(view)
+        return dist <= self.params.pos_tolerance and yaw_err <= self.params.yaw_tolerance
+
+
+@dataclass(frozen=True)
+class ReorientParams:
+    """Reorient: bring the held object to a goal orientation without moving the bases.
+
+    Attributes:
+        goal_angle: (min, max) rotation of the goal from the start orientation [rad].
+        tolerance: success angle [rad].
+        progress_weight / base_weight / force_weight / time_penalty / success_bonus: weights.
+        force_free: internal force below which no penalty is paid [N].
+    """
+
+    goal_angle: tuple[float, float] = (0.2, 0.5)
+    tolerance: float = 0.08
+    progress_weight: float = 10.0
+    base_weight: float = 5.0
+    force_weight: float = 0.01
+    force_free: float = 20.0
+    time_penalty: float = 0.01
+    success_bonus: float = 10.0
+
+
+class Reorient(Task):
+    """Rotate the held object to a goal orientation; moving the bases is penalised."""
+
+    name = "reorient"
+
+    def __init__(self, params: ReorientParams | None = None) -> None:
+        self.params = params or ReorientParams()
+        self.goal = np.array([1.0, 0.0, 0.0, 0.0])
+        self._prev = 0.0
+
+    def observation_space(self) -> dict[str, gym.Space]:
+        return {"goal_quat": gym.spaces.Box(-1.0, 1.0, (4,), np.float64),
+                "angle_to_goal": gym.spaces.Box(0.0, math.pi, (1,), np.float64)}
+
+    def reset(self, view: StepView, rng: np.random.Generator, options: dict) -> None:
+        goal = options.get("goal_quat")
+        if goal is not None:
+            g = np.asarray(goal, dtype=float)
+            if g.shape != (4,) or not np.all(np.isfinite(g)) or np.linalg.norm(g) < 1e-6:
+                raise ConfigError("options['goal_quat'] must be a finite wxyz quaternion")
+            self.goal = g / np.linalg.norm(g)
+        else:
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            ang = rng.uniform(*self.params.goal_angle)
+            dq = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * axis)])
+            q0 = view.object_start_quat
+            # goal = dq * q0 (a world-frame rotation of the start orientation)
+            w0, x0, y0, z0 = q0
+            w1, x1, y1, z1 = dq
+            self.goal = np.array([
+                w1 * w0 - x1 * x0 - y1 * y0 - z1 * z0,
+                w1 * x0 + x1 * w0 + y1 * z0 - z1 * y0,
+                w1 * y0 - x1 * z0 + y1 * w0 + z1 * x0,
+                w1 * z0 + x1 * y0 - y1 * x0 + z1 * w0,
+            ])
+        self._prev = _quat_angle(view.object_quat, self.goal)
+
+    def observe(self, view: StepView) -> dict[str, np.ndarray]:
+        return {"goal_quat": self.goal.copy(),
+                "angle_to_goal": np.array([_quat_angle(view.object_quat, self.goal)])}
+
+    def reward_terms(self, view: StepView) -> dict[str, float]:
+        p = self.params
+        ang = _quat_angle(view.object_quat, self.goal)
+        base_move = float(np.linalg.norm(view.base_planar[:, :2] - view.base_start_planar[:, :2],
+                                         axis=1).sum())
+        terms = {
+            "progress": p.progress_weight * (self._prev - ang),
+            "base_motion": -p.base_weight * base_move * view.dt,
+            "internal_force": -p.force_weight * max(0.0, view.internal_force - p.force_free),
+            "time": -p.time_penalty,
+            "success": p.success_bonus if ang <= p.tolerance else 0.0,
+        }
+        self._prev = ang
+        return terms
+
+    def success(self, view: StepView) -> bool:
+        return _quat_angle(view.object_quat, self.goal) <= self.params.tolerance
+
+
+TASKS = {"teleop": Task, "carry": Carry, "reorient": Reorient}
+
+
+def make_task(task: str | Task, params: object | None = None) -> Task:
+    if isinstance(task, Task):
+        return task
+    if task not in TASKS:
+        raise UnknownNameError("task", task, TASKS)
+    cls = TASKS[task]
+    if params is None:
+        return cls()
+    return cls(params)  # type: ignore[call-arg]

@@ -1,0 +1,525 @@
+"""The Gymnasium environment: a mode-and-axes command in, the team's estimated state out.
+
+Orchestration only; each job lives in its module. One ``step``:
+
+1. check the action (:class:`~coopmanip.errors.InvalidAction` names the bad field);
+2. grip: close (attach within tolerance) or open each gripper;
+3. mode: on a change, :func:`~coopmanip.controllers.coupling.capture` what it holds fixed; a
+   mode whose grasps do not exist is refused for this step (the team holds still and
+   ``info['mode_refused']`` says why), never an exception mid-episode;
+4. estimate the team's state from the localiser (bases) and the arms' joint encoders (EEs);
+5. coupling -> base twists and EE targets; formation feedback on followers (groups 5, 6);
+6. mink IK -> arm joint targets; base drivers get their twists;
+7. physics for one control period, low-level loops at the physics rate (arm servo, gait);
+8. the task: observation, reward terms (summing to the reward), termination and its reason.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from coopmanip.controllers.arm_ik import ArmIK, IKConfig
+from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
+from coopmanip.controllers.bases import make_driver
+from coopmanip.controllers.coupling import (
+    Captured,
+    RateLimits,
+    TeamState,
+    capture,
+    couple,
+)
+from coopmanip.controllers.formation import FormationController, FormationGains
+from coopmanip.controllers.grasp import GraspConfig, GraspManager
+from coopmanip.controllers.modes import Mode, enumerate_modes
+from coopmanip.envs.tasks import StepView, Task, make_task
+from coopmanip.errors import ConfigError, CoopManipError, InvalidAction, UnknownNameError
+from coopmanip.localisation import TrackerConfig, make_localiser
+from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
+from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
+
+LOCALISATIONS = ("optitrack", "ground-truth")
+#: half-size of the world the observation spaces cover [m]; positions are clipped to it
+WORLD = 50.0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Episode limits that end an episode, with the reason in ``info['termination']``.
+
+    Attributes:
+        drop_height: the object below this height [m] is dropped.
+        max_tilt_deg: a base tilted over this is fallen (legged bases use their own test).
+        stop_on_slip: a grasp slipping over its force limit ends the episode.
+    """
+
+    drop_height: float = 0.15
+    stop_on_slip: bool = True
+
+
+def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, quat)
+    T[:3, :3] = m.reshape(3, 3)
+    T[:3, 3] = pos
+    return T
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+class CoopManipEnv(gym.Env):
+    """A team of manipulators holding one object, driven by mode-and-axes commands.
+
+    Args:
+        scene: a preset name or a :class:`SceneConfig` (default ``'paper-real'``).
+        base_fidelity: ``'gait'`` (default) or ``'ideal'``; overrides the scene's.
+        localisation: ``'optitrack'`` (default), ``'ground-truth'`` or a
+            :class:`~coopmanip.localisation.TrackerConfig`.
+        start: ``'grasped'`` (default) or ``'free'``; overrides the scene's.
+        control_hz: operator command rate [Hz] (default 20); must divide the physics rate.
+        render_mode: ``None``, ``'rgb_array'`` or ``'human'``.
+        task: ``'teleop'`` (default), ``'carry'``, ``'reorient'`` or a :class:`Task`.
+        task_params: the task's parameter dataclass (``CarryParams``, ``ReorientParams``).
+        rate_limits, ik, servo, grasp, formation, limits: controller configs.
+        max_episode_seconds: truncation time [s] (``None``: never truncates).
+        width, height: render size [px].
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(
+        self,
+        scene: SceneConfig | str = "paper-real",
+        base_fidelity: str | None = None,
+        localisation: str | TrackerConfig = "optitrack",
+        start: str | None = None,
+        control_hz: float = 20.0,
+        render_mode: str | None = None,
+        task: str | Task = "teleop",
+        task_params: object | None = None,
+        rate_limits: RateLimits | None = None,
+        ik: IKConfig | None = None,
+        servo: ServoConfig | None = None,
+        grasp: GraspConfig | None = None,
+        formation: FormationGains | None = None,
+        limits: Limits | None = None,
+        max_episode_seconds: float | None = None,
+        width: int = 640,
+        height: int = 480,
+    ) -> None:
+        cfg = scene_preset(scene) if isinstance(scene, str) else scene
+        if not isinstance(cfg, SceneConfig):
+            raise ConfigError(f"scene must be a preset name or a SceneConfig, got {scene!r}")
+        if base_fidelity is not None:
+            if base_fidelity not in BASE_FIDELITIES:
+                raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
+            cfg = _replace(cfg, base_fidelity=base_fidelity)
+        if start is not None:
+            if start not in OBJECT_STARTS:
+                raise UnknownNameError("start", start, OBJECT_STARTS)
+            cfg = _replace(cfg, start=start)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise UnknownNameError("render_mode", render_mode, self.metadata["render_modes"])
+        if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
+            raise UnknownNameError("localisation", localisation, LOCALISATIONS)
+        physics_hz = 1.0 / cfg.timestep
+        n_sub = physics_hz / float(control_hz) if control_hz > 0 else 0
+        if not (control_hz > 0 and abs(n_sub - round(n_sub)) < 1e-6 and round(n_sub) >= 1):
+            raise ConfigError(f"control_hz {control_hz!r} must divide the physics rate "
+                              f"{physics_hz:g} Hz (e.g. 10, 20, 25, 50, 100)")
+        self.cfg = cfg
+        self.layout = scene_layout(cfg)
+        self.model = build_scene(cfg)
+        self.data = mujoco.MjData(self.model)
+        self.n_sub = int(round(n_sub))
+        self.control_dt = self.n_sub * cfg.timestep
+        self.metadata = dict(self.metadata, render_fps=int(round(control_hz)))
+        self.render_mode = render_mode
+        self.modes: tuple[Mode, ...] = enumerate_modes(cfg)
+        self.rate_limits = rate_limits or RateLimits()
+        self.limits = limits or Limits()
+        self.max_episode_seconds = max_episode_seconds
+        self._names = tuple(r.name for r in self.layout.robots)
+        n = len(self._names)
+        self.ik = ArmIK(cfg, ik)
+        self.servo = ArmServo(self.model, self.layout, servo)
+        self.grasp = GraspManager(self.model, self.layout, grasp)
+        self.drivers = [make_driver(self.model, rl, rc.base if rc.custom is None else None)
+                        for rl, rc in zip(self.layout.robots, cfg.robots)]
+        self._formation_gains = formation or FormationGains()
+        self._formation: dict[str, FormationController] = {}
+        self.localisation_kind = ("optitrack" if isinstance(localisation, TrackerConfig)
+                                  else localisation)
+        tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
+        self.localiser = make_localiser(localisation, self.model, tracked, 0)
+        self.task = make_task(task, task_params)
+        self._arm_qadr = {rl.name: np.array([self.model.joint(j).qposadr[0]
+                                             for j in rl.arm_joints]) for rl in self.layout.robots}
+        self._object_id = self.model.body(self.layout.object_body).id
+        self._ee_sites = [self.model.site(rl.ee_site).id for rl in self.layout.robots]
+
+        T = len(self.modes)
+        self.action_space = gym.spaces.Dict({
+            "mode": gym.spaces.Discrete(T),
+            "axes": gym.spaces.Box(-1.0, 1.0, (6,), np.float32),
+            "grip": gym.spaces.MultiBinary(n),
+        })
+        pose_lo = np.tile([-WORLD, -WORLD, -math.pi], (n, 1))
+        obs = {
+            "base_pose": gym.spaces.Box(pose_lo, -pose_lo, (n, 3), np.float64),
+            "ee_pos": gym.spaces.Box(-WORLD, WORLD, (n, 3), np.float64),
+            "ee_quat": gym.spaces.Box(-1.0, 1.0, (n, 4), np.float64),
+            "object_pos": gym.spaces.Box(-WORLD, WORLD, (3,), np.float64),
+            "object_quat": gym.spaces.Box(-1.0, 1.0, (4,), np.float64),
+            "grasped": gym.spaces.MultiBinary(n),
+            "mode": gym.spaces.Discrete(T),
+        }
+        obs.update(self.task.observation_space())
+        self.observation_space = gym.spaces.Dict(obs)
+        self._renderer: mujoco.Renderer | None = None
+        self._viewer: Any = None
+        self._width, self._height = int(width), int(height)
+        self._mode_id = 0
+        self._captured: Captured | None = None
+        self._reset_done = False
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def mode(self) -> Mode:
+        return self.modes[self._mode_id]
+
+    def _estimate(self) -> tuple[TeamState, dict[str, np.ndarray], str]:
+        """The team's estimated state, the estimates of base poses, and the worst status."""
+        bases: dict[str, np.ndarray] = {}
+        worst = "tracked"
+        rank = {"tracked": 0, "bridged": 1, "lost": 2}
+        for rl in self.layout.robots:
+            est = self.localiser.estimate(rl.base_body)
+            bases[rl.name] = _pose(est.pos, est.quat)
+            if rank[est.status] > rank[worst]:
+                worst = est.status
+        arm_q = {n: self.data.qpos[a].copy() for n, a in self._arm_qadr.items()}
+        ees = self.ik.forward(bases, arm_q)
+        obj = self.localiser.estimate(self.layout.object_body)
+        grasped = self.grasp.grasped(self.data)
+        state = TeamState(bases, ees, _pose(obj.pos, obj.quat),
+                          frozenset(n for n, g in zip(self._names, grasped) if g))
+        return state, bases, worst
+
+    def _view(self, state: TeamState, internal: float) -> StepView:
+        T_o = state.object_pose
+        assert T_o is not None
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, T_o[:3, :3].ravel())
+        planar = np.array([[T[0, 3], T[1, 3], _yaw_of(T)] for T in state.base_poses.values()])
+        return StepView(
+            object_pos=T_o[:3, 3].copy(), object_quat=q, object_yaw=_yaw_of(T_o),
+            object_start_pos=self._object_start[0], object_start_quat=self._object_start[1],
+            base_planar=planar, base_start_planar=self._base_start, internal_force=internal,
+            grasped=self.grasp.grasped(self.data), dt=self.control_dt)
+
+    def _obs(self, state: TeamState, view: StepView) -> dict[str, np.ndarray]:
+        n = len(self._names)
+        ee_pos = np.zeros((n, 3))
+        ee_quat = np.zeros((n, 4))
+        for i, name in enumerate(self._names):
+            T = state.ee_poses[name]
+            ee_pos[i] = T[:3, 3]
+            mujoco.mju_mat2Quat(ee_quat[i], T[:3, :3].ravel())
+        base = view.base_planar.copy()
+        base[:, :2] = np.clip(base[:, :2], -WORLD, WORLD)
+        obs = {
+            "base_pose": base,
+            "ee_pos": np.clip(ee_pos, -WORLD, WORLD),
+            "ee_quat": ee_quat,
+            "object_pos": np.clip(view.object_pos, -WORLD, WORLD),
+            "object_quat": view.object_quat.copy(),
+            "grasped": self.grasp.grasped(self.data).astype(np.int8),
+            "mode": np.int64(self._mode_id),
+        }
+        obs.update(self.task.observe(view))
+        return obs
+
+    def _check_action(self, action: Any) -> tuple[int, np.ndarray, np.ndarray]:
+        if not isinstance(action, dict):
+            raise InvalidAction(f"action must be a dict with keys 'mode', 'axes', 'grip', got "
+                                f"{type(action).__name__}")
+        missing = [k for k in ("mode", "axes", "grip") if k not in action]
+        extra = [k for k in action if k not in ("mode", "axes", "grip")]
+        if missing or extra:
+            raise InvalidAction(f"action keys must be 'mode', 'axes', 'grip'; missing {missing}, "
+                                f"unexpected {extra}")
+        mode = action["mode"]
+        try:
+            mode_i = int(mode)
+        except (TypeError, ValueError):
+            raise InvalidAction(f"action['mode'] must be an integer id in 0..{len(self.modes) - 1}"
+                                f", got {mode!r}") from None
+        if np.ndim(mode) != 0 or mode_i != mode or not 0 <= mode_i < len(self.modes):
+            raise InvalidAction(f"action['mode'] = {mode!r} is out of range; valid ids: 0.."
+                                f"{len(self.modes) - 1} (see coopmanip.enumerate_modes)")
+        axes = np.asarray(action["axes"], dtype=float)
+        if axes.shape != (6,):
+            raise InvalidAction(f"action['axes'] must have shape (6,) (x, y, z, roll, pitch, "
+                                f"yaw), got {axes.shape}")
+        if not np.all(np.isfinite(axes)):
+            raise InvalidAction(f"action['axes'] must be finite, got {axes.tolist()}")
+        if np.any(np.abs(axes) > 1.0 + 1e-6):
+            raise InvalidAction(f"action['axes'] must lie in [-1, 1], got {axes.tolist()}")
+        grip = np.asarray(action["grip"])
+        n = len(self._names)
+        if grip.shape != (n,):
+            raise InvalidAction(f"action['grip'] must have shape ({n},) (one per arm: "
+                                f"{', '.join(self._names)}), got {grip.shape}")
+        if not np.all((grip == 0) | (grip == 1)):
+            raise InvalidAction(f"action['grip'] must hold 0 (open) or 1 (close), got "
+                                f"{grip.tolist()}")
+        return mode_i, np.clip(axes, -1.0, 1.0), grip.astype(np.int8)
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        m, d = self.model, self.data
+        reset_to_start(m, d)
+        self.grasp.reset(d)
+        self._randomise(options)
+        mujoco.mj_forward(m, d)
+        tracker_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.localiser.reset(d, tracker_seed)
+        for drv in self.drivers:
+            drv.reset(d)
+        self.servo.reset(d)
+        self.ik.sync(m, d)
+        mode = options.get("mode", 0)
+        if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(self.modes)):
+            raise ConfigError(f"options['mode'] must be a mode id in 0..{len(self.modes) - 1}")
+        self._mode_id = int(mode)
+        self._captured = None
+        self._formation = {}
+        self._grip = self.grasp.grasped(d).astype(np.int8)
+        state, bases, _ = self._estimate()
+        self.ik.set_bases(bases, state.object_pose)
+        obj = state.object_pose
+        assert obj is not None
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, obj[:3, :3].ravel())
+        self._object_start = (obj[:3, 3].copy(), q)
+        self._base_start = np.array([[T[0, 3], T[1, 3], _yaw_of(T)]
+                                     for T in state.base_poses.values()])
+        view = self._view(state, 0.0)
+        self.task.reset(view, self.np_random, options)
+        self._steps = 0
+        self._reset_done = True
+        info = {"mode_label": self.mode.label, "fidelity": self.cfg.base_fidelity,
+                "localisation": self.localisation_kind}
+        return self._obs(state, view), info
+
+    def _randomise(self, options: dict) -> None:
+        """Optional start randomisation: ``options['base_jitter']`` = (dx_dy [m], dyaw [rad])
+        moves each mobile base's start pose uniformly within +-those bounds (free start only,
+        where nothing is held)."""
+        jitter = options.get("base_jitter")
+        if jitter is None:
+            return
+        try:
+            dxy, dyaw = (float(v) for v in jitter)
+        except (TypeError, ValueError):
+            raise ConfigError("options['base_jitter'] must be (dxy [m], dyaw [rad])") from None
+        if not (0 <= dxy <= 0.5 and 0 <= dyaw <= 0.5):
+            raise ConfigError("options['base_jitter'] bounds must be in [0, 0.5]")
+        if self.cfg.start != "free":
+            raise ConfigError("options['base_jitter'] needs start='free' (a held object would "
+                              "tear the grasps)")
+        m, d = self.model, self.data
+        for rl in self.layout.robots:
+            if not rl.mobile:
+                continue
+            ex, ey, eyaw = self.np_random.uniform(-1, 1, 3) * np.array([dxy, dxy, dyaw])
+            if rl.planar:
+                for j, e in zip(rl.base_joints, (ex, ey, eyaw)):
+                    d.qpos[m.joint(j).qposadr[0]] += e
+            else:
+                jid = int(m.body(rl.base_body).jntadr[0])
+                qa = int(m.jnt_qposadr[jid])
+                d.qpos[qa] += ex
+                d.qpos[qa + 1] += ey
+                q = d.qpos[qa + 3:qa + 7].copy()
+                dq = np.array([math.cos(eyaw / 2), 0.0, 0.0, math.sin(eyaw / 2)])
+                out = np.zeros(4)
+                mujoco.mju_mulQuat(out, dq, q)
+                d.qpos[qa + 3:qa + 7] = out
+
+    def step(self, action: dict):
+        if not self._reset_done:
+            raise CoopManipError("call reset() before step()")
+        mode_i, axes, grip = self._check_action(action)
+        m, d = self.model, self.data
+        info: dict[str, Any] = {"grasp_events": [], "notes": []}
+        # 2. grip
+        for i, name in enumerate(self._names):
+            if grip[i] and not self._grip[i]:
+                ev = self.grasp.close(d, name)
+                info["grasp_events"].append(ev)
+            elif not grip[i] and self._grip[i]:
+                ev = self.grasp.open(d, name)
+                if ev is not None:
+                    info["grasp_events"].append(ev)
+            elif grip[i] and self.grasp.held_site(d, name) is None:
+                # keep trying while the operator holds the button: attach once within reach
+                ev = self.grasp.close(d, name)
+                if ev.kind == "attached":
+                    info["grasp_events"].append(ev)
+        self._grip = grip.copy()
+        state, bases, worst = self._estimate()
+        # 3. mode
+        if mode_i != self._mode_id or self._captured is None \
+                or self._captured.grasping != state.grasping:
+            self._mode_id = mode_i
+            self._captured = None
+            self._formation = {}
+            self.ik.sync(m, d)
+        mode = self.mode
+        refused = ""
+        if self._captured is None:
+            try:
+                self._captured = capture(mode, state)
+            except CoopManipError as exc:
+                refused = str(exc)
+        # 5. coupling and formation
+        twists = {n: np.zeros(3) for n in self._names}
+        targets: dict[str, np.ndarray | None] = dict.fromkeys(self._names)
+        formation_err: dict[str, tuple[float, float]] = {}
+        lost = worst == "lost"
+        if lost:
+            refused = refused or "tracking lost: the bases are stopped"
+        if not refused and self._captured is not None:
+            out = couple(mode, axes, self.control_dt, state, self._captured, self.rate_limits)
+            self._captured = out.captured
+            twists = {n: np.asarray(v, dtype=float).copy() for n, v in out.base_twists.items()}
+            targets = dict(out.ee_targets)
+            for f, desired in out.follower_targets.items():
+                ctrl = self._formation.get(f)
+                if ctrl is None:
+                    holonomic = self.layout.robot(f).kind != "skid_steer"
+                    gains = self._formation_gains
+                    if not holonomic:
+                        gains = _replace(gains, holonomic=False)
+                    ctrl = self._formation[f] = FormationController(gains)
+                T_f = state.base_poses[f]
+                est = self.localiser.estimate(self.layout.robot(f).base_body)
+                res = ctrl.track(np.asarray(desired, dtype=float),
+                                 np.array([T_f[0, 3], T_f[1, 3], _yaw_of(T_f)]), twists[f],
+                                 self.control_dt, est.status)
+                twists[f] = res.twist
+                formation_err[f] = (res.pos_error_m, res.yaw_error_rad)
+        if refused:
+            info["mode_refused"] = refused
+        # 6. IK and drivers
+        self.ik.set_bases(bases, state.object_pose)
+        ik_res = self.ik.solve(targets, self.control_dt)
+        self.servo.set_targets(ik_res.q, self.control_dt)
+        for drv in self.drivers:
+            drv.set_twist(twists[drv.robot])
+            if drv.note:
+                info["notes"].append(drv.note)
+        # 7. physics
+        slip_events = []
+        internal_max = 0.0
+        for k in range(self.n_sub):
+            self.servo.apply(d, m.opt.timestep)
+            for drv in self.drivers:
+                drv.apply(d)
+            mujoco.mj_step(m, d)
+            self.localiser.update(d)
+            if k % 5 == 4 or k == self.n_sub - 1:
+                w = self.grasp.wrenches(d)
+                internal_max = max(internal_max, self.grasp.internal_force(w))
+                slip_events += self.grasp.check_slip(d, w, 5 * m.opt.timestep)
+        info["grasp_events"] += slip_events
+        self._steps += 1
+        # 8. task
+        state, _, worst = self._estimate()
+        view = self._view(state, internal_max)
+        terms = self.task.reward_terms(view)
+        reward = float(sum(terms.values()))
+        termination = ""
+        fallen = [drv.robot for drv in self.drivers if drv.is_fallen(d)]
+        if fallen:
+            termination = f"fall: {', '.join(fallen)} fell"
+        elif d.xpos[self._object_id][2] < self.limits.drop_height:
+            termination = (f"drop: the object fell to {d.xpos[self._object_id][2]:.2f} m "
+                           f"(below {self.limits.drop_height} m)")
+        elif worst == "lost" and any(drv.fidelity != "fixed" for drv in self.drivers):
+            termination = "tracking lost: a base was unseen longer than max_loss_s; bases stopped"
+        elif slip_events and self.limits.stop_on_slip:
+            termination = "force limit: " + slip_events[0].reason
+        elif not np.all(np.isfinite(d.qpos)):
+            termination = "physics diverged (non-finite state)"
+        success = self.task.success(view)
+        terminated = bool(termination) or (success and self.task.name != "teleop")
+        truncated = (self.max_episode_seconds is not None
+                     and self._steps * self.control_dt >= self.max_episode_seconds - 1e-9
+                     and not terminated)
+        info.update({
+            "mode_label": mode.label,
+            "internal_force": internal_max,
+            "formation_error": formation_err,
+            "tracking_residual": dict(ik_res.pos_error),
+            "tracking_status": worst,
+            "reward_terms": terms,
+            "is_success": bool(success),
+            "termination": termination,
+            "fidelity": self.cfg.base_fidelity,
+        })
+        obs = self._obs(state, view)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, bool(truncated), info
+
+    # ------------------------------------------------------------------ render
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to make()")
+            return None
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                os.environ.setdefault("MUJOCO_GL", "egl")
+                self.model.vis.global_.offwidth = max(self._width, self.model.vis.global_.offwidth)
+                self.model.vis.global_.offheight = max(self._height,
+                                                       self.model.vis.global_.offheight)
+                self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+            self._renderer.update_scene(self.data, camera=self.layout.camera)
+            return self._renderer.render()
+        if self._viewer is None:
+            from mujoco import viewer as mj_viewer
+
+            self._viewer = mj_viewer.launch_passive(self.model, self.data)
+        self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+
+def _replace(obj, **changes):
+    import dataclasses
+
+    return dataclasses.replace(obj, **changes)

@@ -1,0 +1,123 @@
+"""Wrappers that give RL libraries the action and observation spaces they expect.
+
+- :class:`SingleMode`: one fixed mode; the action is the six axes alone (``Box(-1, 1, (6,))``),
+  grips held closed (or as given).
+- :class:`DiscreteCommands`: ``MultiDiscrete([T, 7, 2])`` = (mode, axis, sign): push one axis
+  (or none: axis 6) full stick in one direction, the gamepad's d-pad as an action space.
+- :class:`FlatObservation`: the Dict observation flattened to one float32 vector (for
+  algorithms without Dict support); the layout is in :attr:`FlatObservation.keys`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from coopmanip.errors import ConfigError, InvalidAction
+
+
+def _base(env: gym.Env) -> Any:
+    return env.unwrapped
+
+
+def _mode_id(env: gym.Env, mode: int | str) -> int:
+    modes = _base(env).modes
+    if isinstance(mode, str):
+        for m in modes:
+            if m.label == mode:
+                return m.id
+        raise ConfigError(f"unknown mode label {mode!r}; valid labels: "
+                          + ", ".join(repr(m.label) for m in modes))
+    if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(modes)):
+        raise ConfigError(f"mode must be an id in 0..{len(modes) - 1} or a label")
+    return int(mode)
+
+
+class SingleMode(gym.ActionWrapper):
+    """Fix the mode (an id or a label); the agent sends the six axes.
+
+    Args:
+        env: a coopmanip environment.
+        mode: the mode id or label, e.g. ``'5 bases r1+r2 with object'``.
+        grip: grip command held every step, one 0/1 per arm (default: all closed).
+    """
+
+    def __init__(self, env: gym.Env, mode: int | str, grip: np.ndarray | None = None) -> None:
+        super().__init__(env)
+        self.mode = _mode_id(env, mode)
+        n = _base(env).action_space["grip"].n
+        self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
+        if self.grip.shape != (n,):
+            raise ConfigError(f"grip must have shape ({n},), got {self.grip.shape}")
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+    def action(self, action: np.ndarray) -> dict:
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != (6,):
+            raise InvalidAction(f"SingleMode action must have shape (6,), got {a.shape}")
+        return {"mode": self.mode, "axes": np.clip(a, -1.0, 1.0), "grip": self.grip}
+
+
+class DiscreteCommands(gym.ActionWrapper):
+    """``MultiDiscrete([T, 7, 2])``: mode id, axis (0-5, or 6 for none), sign (0: -, 1: +).
+
+    Args:
+        env: a coopmanip environment.
+        modes: restrict to these mode ids or labels (default: every mode).
+        magnitude: stick deflection applied to the chosen axis, in (0, 1].
+        grip: grip command held every step (default: all closed).
+    """
+
+    def __init__(self, env: gym.Env, modes: list[int | str] | None = None,
+                 magnitude: float = 1.0, grip: np.ndarray | None = None) -> None:
+        super().__init__(env)
+        all_modes = _base(env).modes
+        self.modes = ([_mode_id(env, m) for m in modes] if modes is not None
+                      else [m.id for m in all_modes])
+        if not self.modes:
+            raise ConfigError("DiscreteCommands needs at least one mode")
+        if not 0 < magnitude <= 1:
+            raise ConfigError(f"magnitude must be in (0, 1], got {magnitude!r}")
+        self.magnitude = float(magnitude)
+        n = _base(env).action_space["grip"].n
+        self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
+        self.action_space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])
+
+    def action(self, action: np.ndarray) -> dict:
+        a = np.asarray(action).astype(int)
+        if a.shape != (3,) or not self.action_space.contains(a.astype(np.int64)):
+            raise InvalidAction(f"DiscreteCommands action must be (mode, axis, sign) within "
+                                f"{self.action_space.nvec.tolist()}, got {action!r}")
+        axes = np.zeros(6, np.float32)
+        if a[1] < 6:
+            axes[a[1]] = self.magnitude if a[2] == 1 else -self.magnitude
+        return {"mode": self.modes[a[0]], "axes": axes, "grip": self.grip}
+
+
+class FlatObservation(gym.ObservationWrapper):
+    """Flatten the Dict observation to float32 (one-hot for the mode)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        space = env.observation_space
+        assert isinstance(space, gym.spaces.Dict)
+        self.keys = tuple(space.spaces)
+        size = 0
+        for k in self.keys:
+            s = space[k]
+            size += s.n if isinstance(s, gym.spaces.Discrete) else int(np.prod(s.shape))
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+
+    def observation(self, obs: dict) -> np.ndarray:
+        parts = []
+        for k in self.keys:
+            s = self.env.observation_space[k]
+            if isinstance(s, gym.spaces.Discrete):
+                one = np.zeros(s.n, np.float32)
+                one[int(obs[k])] = 1.0
+                parts.append(one)
+            else:
+                parts.append(np.asarray(obs[k], np.float32).ravel())
+        return np.concatenate(parts)
