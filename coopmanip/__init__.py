@@ -52,6 +52,7 @@ _EXPORTS: dict[str, str] = {
     "SingleMode": "coopmanip.envs.wrappers",
     "DiscreteCommands": "coopmanip.envs.wrappers",
     "FlatObservation": "coopmanip.envs.wrappers",
+    "write_mp4": "coopmanip.envs.video",
 }
 
 #: Gymnasium ids -> (task, max episode steps at the default 20 Hz)
