@@ -53,3 +53,13 @@ def test_byo_example_runs(tmp_path):
                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "mine/tcp at" in proc.stdout
+
+
+def test_readme_ppo_example_trains_and_saves(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "train_ppo.py"), "--steps",
+                           "512", "--out", str(tmp_path / "ppo")], capture_output=True,
+                          text=True, timeout=600, cwd=tmp_path,
+                          env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "ppo.zip").stat().st_size > 1000
