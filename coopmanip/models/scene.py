@@ -314,8 +314,9 @@ def _idealise_legged(spec: mujoco.MjSpec, layout_spec, r: RobotConfig) -> None:
             g.contype = 0
             g.conaffinity = 0
     mass = 12.0 if layout_spec.name == "a1" else 22.0
-    _make_planar(spec, root, r, layout_spec.height, kv=(40 * mass, 40 * mass, 30.0),
-                 frc=(20 * mass, 20 * mass, 40.0))
+    # stiff velocity servos: the ideal base tracks its twist even when the held object pushes
+    _make_planar(spec, root, r, layout_spec.height, kv=(400 * mass, 400 * mass, 400.0),
+                 frc=(50 * mass, 50 * mass, 300.0))
 
 
 def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.MjsBody, bool]:

@@ -42,8 +42,9 @@
   </worldbody>
   <actuator>
     <!-- planar velocity servos [m/s, m/s, rad/s]; world-frame slides -->
-    <velocity name="x" joint="x" kv="600" ctrlrange="-1.3 1.3" forcerange="-300 300"/>
-    <velocity name="y" joint="y" kv="600" ctrlrange="-1.3 1.3" forcerange="-300 300"/>
-    <velocity name="yaw" joint="yaw" kv="80" ctrlrange="-2 2" forcerange="-80 80"/>
+    <!-- stiff, as a wheel-speed-controlled base is against the small forces of a held object -->
+    <velocity name="x" joint="x" kv="6000" ctrlrange="-1.3 1.3" forcerange="-400 400"/>
+    <velocity name="y" joint="y" kv="6000" ctrlrange="-1.3 1.3" forcerange="-400 400"/>
+    <velocity name="yaw" joint="yaw" kv="600" ctrlrange="-2 2" forcerange="-200 200"/>
   </actuator>
 </mujoco>
