@@ -62,6 +62,10 @@ ENV_IDS = {
     "coopmanip/Reorient-v0": ("reorient", 400),
 }
 
+#: Carry-v0's tracker: the paper's 4.5 m x 3 m volume cannot hold a team carrying an object
+#: 1-2 m in any direction, so Carry tracks in a larger 8 m x 8 m hall (same rate, noise, latency)
+CARRY_VOLUME = ((-4.0, 4.0), (-4.0, 4.0), (0.0, 2.5))
+
 __all__ = sorted([*_EXPORTS, "__version__", "ENV_IDS"])
 
 
@@ -71,8 +75,11 @@ def _register() -> None:
 
     for env_id, (task, steps) in ENV_IDS.items():
         if env_id not in registry:
+            kwargs: dict[str, Any] = {"task": task}
+            if task == "carry":
+                kwargs["localisation"] = {"volume": CARRY_VOLUME}
             register(id=env_id, entry_point="coopmanip.envs.teleop_env:CoopManipEnv",
-                     kwargs={"task": task}, max_episode_steps=steps)
+                     kwargs=kwargs, max_episode_steps=steps)
 
 
 _register()

@@ -82,8 +82,8 @@ class CoopManipEnv(gym.Env):
     Args:
         scene: a preset name or a :class:`SceneConfig` (default ``'paper-real'``).
         base_fidelity: ``'gait'`` (default) or ``'ideal'``; overrides the scene's.
-        localisation: ``'optitrack'`` (default), ``'ground-truth'`` or a
-            :class:`~coopmanip.localisation.TrackerConfig`.
+        localisation: ``'optitrack'`` (default), ``'ground-truth'``, a
+            :class:`~coopmanip.localisation.TrackerConfig` or a dict of its fields.
         start: ``'grasped'`` (default) or ``'free'``; overrides the scene's.
         control_hz: operator command rate [Hz] (default 20); must divide the physics rate.
         render_mode: ``None``, ``'rgb_array'`` or ``'human'``.
@@ -129,6 +129,12 @@ class CoopManipEnv(gym.Env):
             cfg = _replace(cfg, start=start)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise UnknownNameError("render_mode", render_mode, self.metadata["render_modes"])
+        if isinstance(localisation, dict):  # TrackerConfig fields, e.g. {"volume": ...}
+            try:
+                localisation = TrackerConfig(**localisation)
+            except TypeError as exc:
+                raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
+                                  ) from None
         if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
             raise UnknownNameError("localisation", localisation, LOCALISATIONS)
         physics_hz = 1.0 / cfg.timestep
