@@ -6,7 +6,13 @@ The public surface is ``__all__``. Importing the package is cheap: submodules lo
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
+
+# headless machines: MuJoCo picks its GL backend when it is first imported; without a display,
+# offscreen EGL is the one that works (set MUJOCO_GL yourself to choose another)
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
 
 __version__ = "0.1.0"
 

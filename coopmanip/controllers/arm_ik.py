@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import mink
 import mujoco
 import numpy as np
+import qpsolvers
 
-from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
+from coopmanip.errors import ConfigError, InvalidState, UnknownNameError, choices
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import OBJECT_BODY, SceneLayout, build_spec, scene_layout
 
@@ -38,6 +39,9 @@ class IKConfig:
         lm_damping: Levenberg-Marquardt damping of the frame tasks (smooth near singularities).
         damping: global QP damping.
         iterations: QP solves per call (each integrates the solution over ``dt / iterations``).
+            Each solve is one Newton step toward the target; one leaves the arm's nonlinearity
+            over a control step as residual (fixed-pair, 0.3 rad/s yaw: 0.4 mm and 2 mrad per
+            arm, which the rigid grasp turns into ~17 N of internal force); two leave 0.02 mm.
         max_joint_speed: joint speed limit [rad/s] (also bounded by each joint's own range).
         collision: whether to add collision avoidance.
         collision_min_distance: distance kept between geoms [m].
@@ -50,7 +54,7 @@ class IKConfig:
     posture_cost: float = 1e-3
     lm_damping: float = 1e-4
     damping: float = 1e-5
-    iterations: int = 1
+    iterations: int = 2
     max_joint_speed: float = math.pi
     collision: bool = True
     collision_min_distance: float = 0.01
@@ -67,6 +71,16 @@ class IKConfig:
         if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 50):
             raise ConfigError(f"IKConfig.iterations must be an int in 1..50, got "
                               f"{self.iterations!r}")
+        if not isinstance(self.collision, bool):
+            raise ConfigError(f"IKConfig.collision must be True or False, got "
+                              f"{self.collision!r}")
+        if self.collision_detection_distance < self.collision_min_distance:
+            raise ConfigError(
+                f"IKConfig.collision_detection_distance ({self.collision_detection_distance!r})"
+                f" must be >= collision_min_distance ({self.collision_min_distance!r}) [m]")
+        if self.solver not in qpsolvers.available_solvers:
+            raise ConfigError(f"IKConfig.solver {self.solver!r} is not installed; installed "
+                              f"solvers: {choices(qpsolvers.available_solvers)}")
 
 
 @dataclass
@@ -88,19 +102,74 @@ class IKResult:
     solver_failed: tuple[str, ...] = field(default_factory=tuple)
 
 
+class _CollisionLimit(mink.CollisionAvoidanceLimit):
+    """mink's collision avoidance with its bound in the QP's units.
+
+    The QP's unknown is the displacement ``dq`` over ``dt`` (mink's own velocity limit bounds it
+    by ``dt * v_max``), but mink 1.3 bounds each pair's approach by ``gain * (d - d_min) / dt``:
+    at a 25 ms sub-step a pair may close 34 times its gap in one solve, so the limit only acts
+    once a pair is already inside ``d_min`` (fixed-pair, r1's hand driven into r2's: 0.4 mm left
+    of the 10 mm asked for). Scaled by ``dt`` the bound is the intended ``gain`` fraction of the
+    gap per solve.
+    """
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        c = super().compute_qp_inequalities(configuration, dt)
+        if c.h is None:
+            return c
+        return mink.Constraint(G=c.G, h=c.h * dt)
+
+
+class _HoldLimit(mink.Limit):
+    """Pins the joints of the arms that have no target this call (``dq = 0`` inside the QP).
+
+    Zeroing those joints after the solve instead would break the other limits: the QP could
+    have satisfied a collision constraint by moving the held arm away.
+    """
+
+    def __init__(self, nv: int) -> None:
+        self.nv = nv
+        self.dofs = np.zeros(0, dtype=int)
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        del configuration, dt
+        n = self.dofs.size
+        if n == 0:
+            return mink.Constraint()
+        P = np.zeros((n, self.nv))
+        P[np.arange(n), self.dofs] = 1.0
+        return mink.Constraint(G=np.vstack([P, -P]), h=np.zeros(2 * n))
+
+
 def _pose_to_se3(T: np.ndarray) -> mink.SE3:
     return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(T[:3, :3]), T[:3, 3])
 
 
 def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
+    """``T`` as a float 4x4 array, or :class:`InvalidState` naming ``name`` and the fault."""
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4):
         raise InvalidState(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
+    # every target and base pose of every control step passes here: on 3x3 blocks plain
+    # floats are several times faster than numpy calls
+    rows = T.tolist()
+    if not all(math.isfinite(v) for row in rows for v in row):
         raise InvalidState(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
-        raise InvalidState(f"{name} rotation block is not orthonormal")
+    if rows[3] != [0.0, 0.0, 0.0, 1.0]:
+        raise InvalidState(f"{name} bottom row must be [0, 0, 0, 1], got {rows[3]}")
+    c0, c1, c2 = zip(*(row[:3] for row in rows[:3]))  # the rotation's columns
+    for i, a in enumerate((c0, c1, c2)):
+        for j, b in enumerate((c0, c1, c2)):
+            if abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] - (i == j)) > 1e-6:
+                raise InvalidState(f"{name} rotation block is not orthonormal (R^T R != I)")
+    # an orthonormal matrix with determinant -1 is a reflection, not a rotation
+    det = (c0[0] * (c1[1] * c2[2] - c1[2] * c2[1]) - c0[1] * (c1[0] * c2[2] - c1[2] * c2[0])
+           + c0[2] * (c1[0] * c2[1] - c1[1] * c2[0]))
+    if det < 0:
+        raise InvalidState(f"{name} rotation block is a reflection (determinant -1), not a "
+                           "rotation")
     return T
 
 
@@ -133,7 +202,15 @@ def build_ik_model(cfg: SceneConfig | str) -> tuple[mujoco.MjModel, SceneLayout]
     spec.body(OBJECT_BODY).mocap = True
     if layout.stand_body is not None:
         spec.delete(spec.body(layout.stand_body))
-    return spec.compile(), layout
+    model = spec.compile()
+    # The model only answers distance queries; which geom pairs are checked is the explicit list
+    # ArmIK builds. mink drops every pair whose contype/conaffinity could not collide in MuJoCo,
+    # and the arm parts use contype 1 / conaffinity 0 (no arm-arm contacts in the physics), which
+    # silently dropped every arm-vs-arm pair: make each collidable geom collide with every other.
+    collidable = (model.geom_contype | model.geom_conaffinity) != 0
+    model.geom_contype[collidable] = 1
+    model.geom_conaffinity[collidable] = 1
+    return model, layout
 
 
 class ArmIK:
@@ -183,10 +260,11 @@ class ArmIK:
         ]
         pairs = self._collision_pairs()
         if self.config.collision and pairs:
-            self.limits.append(mink.CollisionAvoidanceLimit(
+            self.limits.append(_CollisionLimit(
                 m, pairs,
                 minimum_distance_from_collisions=self.config.collision_min_distance,
                 collision_detection_distance=self.config.collision_detection_distance))
+        self._hold = _HoldLimit(m.nv)
         self.reset()
 
     # ------------------------------------------------------------------ setup
@@ -332,46 +410,50 @@ class ArmIK:
                 raise UnknownNameError("robot", name, self._names)
         cfg = self.configuration
         tasks: list[mink.Task] = [self.posture]
-        active = []
+        targets: dict[str, np.ndarray] = {}
         for name in self._names:
             T = ee_targets.get(name)
             if T is None:
                 continue
-            self.frame_tasks[name].set_target(_pose_to_se3(_check_pose(
-                f"ee_targets[{name!r}]", T)))
+            T = targets[name] = _check_pose(f"ee_targets[{name!r}]", T)
+            self.frame_tasks[name].set_target(_pose_to_se3(T))
             tasks.append(self.frame_tasks[name])
-            active.append(name)
         q_before = cfg.q.copy()
-        # arms with no target hold still: pin them through the velocity limit
-        hold = [n for n in self._names if n not in active]
+        # arms with no target hold still, pinned inside the QP
+        hold = [self._vadr[n] for n in self._names if n not in targets]
+        self._hold.dofs = np.concatenate(hold) if hold else np.zeros(0, dtype=int)
+        limits = [*self.limits, self._hold] if hold else self.limits
         failed: list[str] = []
-        if active:
+        if targets:
             sub_dt = dt / self.config.iterations
             for _ in range(self.config.iterations):
                 try:
                     vel = mink.solve_ik(cfg, tasks, sub_dt, self.config.solver,
-                                        damping=self.config.damping, limits=self.limits)
+                                        damping=self.config.damping, limits=limits)
                 except (mink.NoSolutionFound, ValueError):
-                    failed = list(active)
+                    failed = list(targets)
                     break
-                if not np.all(np.isfinite(vel)):
-                    failed = list(active)
+                if not np.isfinite(vel).all():
+                    failed = list(targets)
                     break
-                for n in hold:
-                    vel[self._vadr[n]] = 0.0
+                for adr in hold:
+                    vel[adr] = 0.0  # exactly, whatever the QP's tolerance
                 cfg.integrate_inplace(vel, sub_dt)
         q_after = cfg.q
+        qdot_all = (q_after - q_before) / dt
+        d = cfg.data
         out_q, out_qd, pos_err, rot_err = {}, {}, {}, {}
         for name in self._names:
             qa = self._qadr[name]
-            out_q[name] = q_after[qa].copy()
-            out_qd[name] = (q_after[qa] - q_before[qa]) / dt
-            T = ee_targets.get(name)
+            out_q[name] = q_after[qa]
+            out_qd[name] = qdot_all[qa]
+            T = targets.get(name)
             if T is None:
                 pos_err[name], rot_err[name] = 0.0, 0.0
                 continue
-            E = self.ee_pose(name)
-            pos_err[name] = float(np.linalg.norm(E[:3, 3] - T[:3, 3]))
-            R = E[:3, :3].T @ T[:3, :3]
-            rot_err[name] = float(math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2))))
+            sid = self._sites[name]
+            pos_err[name] = float(np.linalg.norm(d.site_xpos[sid] - T[:3, 3]))
+            # trace(R_E^T R_T) = sum of the elementwise product of the two rotations
+            tr = float(np.vdot(d.site_xmat[sid], T[:3, :3].ravel()))
+            rot_err[name] = math.acos(max(-1.0, min(1.0, (tr - 1.0) / 2.0)))
         return IKResult(out_q, out_qd, pos_err, rot_err, tuple(failed))

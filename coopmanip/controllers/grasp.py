@@ -32,14 +32,18 @@ class GraspConfig:
         force_limit: force a grasp can transmit before it slips [N].
         torque_limit: torque a grasp can transmit before it slips [N m].
         slip_after_s: how long a limit must be exceeded before the grasp slips [s] (filters
-            single-step impulses).
+            the transients of foot touch-downs while the team walks).
+
+    The weld is a rigid grasp: the torque limit (15 N m) sits above what the arms' wrist servos
+    can exert (4-10 N m), so in practice a grasp slips on force, or when the arms are forced
+    apart; tighten it to model a weaker gripper.
     """
 
     max_distance: float = 0.02
     max_angle_deg: float = 15.0
     force_limit: float = 60.0
-    torque_limit: float = 8.0
-    slip_after_s: float = 0.02
+    torque_limit: float = 15.0
+    slip_after_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("max_distance", "max_angle_deg", "force_limit", "torque_limit"):
@@ -75,6 +79,12 @@ class Wrench:
     torque: np.ndarray
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~30 us a call; this runs for every contact every physics step
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _rot_angle(r: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0)))
 
@@ -103,11 +113,21 @@ class GraspManager:
         self._hand = {r.name: int(m.eq_obj1id[self._eq[r.name][0]]) for r in self.layout.robots}
         self._gripper = {r.name: (m.actuator(r.gripper_actuator).id if r.gripper_actuator
                                   else None) for r in self.layout.robots}
-        self._pad_geoms = {}
+        # boolean masks over geom ids: the contact scan in wrenches() runs every physics step
+        self._pad_mask: dict[str, np.ndarray] = {}
         for r in self.layout.robots:
-            fingers = {int(m.joint(j).bodyid[0]) for j in r.finger_joints}
-            self._pad_geoms[r.name] = {g for g in range(m.ngeom) if m.geom_bodyid[g] in fingers}
-        self._object_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._object}
+            fingers = [int(m.joint(j).bodyid[0]) for j in r.finger_joints]
+            self._pad_mask[r.name] = np.isin(m.geom_bodyid, fingers)
+        self._object_mask = m.geom_bodyid == self._object
+        # The weld is the grasp. Pads that also grip by friction are a second grip that
+        # disagrees with the weld by however far the object moved in the weld before they
+        # touched, and the two fight for as long as the grasp lasts (fixed-pair at rest: pads
+        # pushing the bar down 19 N against a 24 N weld pull, an 8.7 N m internal moment, over
+        # the slip limit). Frictionless pads (condim 1; they have contact priority) still stop
+        # the closing fingers on the object and squeeze it, but carry no load of their own.
+        for mask in self._pad_mask.values():
+            m.geom_condim[mask] = 1
+        self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
         # the build-time weld data, restored on reset (attach rewrites it)
         self._eq_data0 = m.eq_data.copy()
         self._over = dict.fromkeys(self._names, 0.0)
@@ -203,10 +223,20 @@ class GraspManager:
     def wrenches(self, data: mujoco.MjData) -> dict[str, Wrench]:
         """The wrench each holding hand applies to the object (weld + finger pads), world frame.
 
-        Needs the constraint forces of the last ``mj_step`` / ``mj_forward``.
+        Force [N] and torque [N m] about the hand's EE site. Needs the constraint forces of the
+        last ``mj_step`` / ``mj_forward``.
         """
         out: dict[str, Wrench] = {}
         m = self.model
+        p_obj = data.xpos[self._object]
+        r_obj = data.xmat[self._object].reshape(3, 3)
+        ncon = data.ncon
+        if ncon:
+            geom = data.contact.geom
+            pos = data.contact.pos
+            frames = data.contact.frame
+        weld_rows = data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        c6 = np.zeros(6)
         for r in self._names:
             k = self.held_site(data, r)
             if k is None:
@@ -214,10 +244,8 @@ class GraspManager:
             f = np.zeros(3)
             t = np.zeros(3)
             p_ee = data.site_xpos[self._ee[r]]
-            p_obj = data.xpos[self._object]
             eq = self._eq[r][k]
-            rows = np.flatnonzero((data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-                                  & (data.efc_id == eq))
+            rows = np.flatnonzero(weld_rows & (data.efc_id == eq))
             if rows.size:
                 # generalized force of this weld alone; its part on the object's free joint is
                 # the force (at the object origin) and torque the hand applies through the weld
@@ -225,38 +253,26 @@ class GraspManager:
                 sel[rows] = data.efc_force[rows]
                 qfrc = np.zeros(m.nv)
                 mujoco.mj_mulJacTVec(m, data, qfrc, sel)
-                f_obj, t_obj = self._body_wrench_from_qfrc(data, qfrc)
+                dof = self._free_dof
+                f_obj = qfrc[dof:dof + 3]
+                # free-joint angular dofs are in the body frame
+                t_obj = r_obj @ qfrc[dof + 3:dof + 6]
                 f += f_obj
-                t += t_obj + np.cross(p_obj - p_ee, f_obj)
-            c6 = np.zeros(6)
-            for i in range(data.ncon):
-                con = data.contact[i]
-                g1, g2 = int(con.geom[0]), int(con.geom[1])
-                pads = self._pad_geoms[r]
-                if g1 in pads and g2 in self._object_geoms:
-                    sign = 1.0  # force on geom2 (the object) is +frame normal
-                elif g2 in pads and g1 in self._object_geoms:
-                    sign = -1.0
-                else:
-                    continue
-                mujoco.mj_contactForce(m, data, i, c6)
-                frame = con.frame.reshape(3, 3)
-                fw = sign * (frame.T @ c6[:3])
-                f += fw
-                t += np.cross(con.pos - p_ee, fw)
+                t += t_obj + _cross(p_obj - p_ee, f_obj)
+            if ncon:
+                pads = self._pad_mask[r]
+                on2 = pads[geom[:, 0]] & self._object_mask[geom[:, 1]]  # pad is geom1
+                on1 = pads[geom[:, 1]] & self._object_mask[geom[:, 0]]  # pad is geom2
+                for i in np.flatnonzero(on1 | on2):
+                    mujoco.mj_contactForce(m, data, int(i), c6)
+                    # c6 is the force on geom2 in the contact frame (rows: normal, tangents)
+                    frame = frames[i].reshape(3, 3)
+                    sign = 1.0 if on2[i] else -1.0
+                    fw = sign * (frame.T @ c6[:3])
+                    f += fw
+                    t += sign * (frame.T @ c6[3:]) + _cross(pos[i] - p_ee, fw)
             out[r] = Wrench(f, t)
         return out
-
-    def _body_wrench_from_qfrc(self, data: mujoco.MjData,
-                               qfrc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Force and torque (about the object origin, world frame) behind the object's free-joint
-        generalized force ``qfrc``."""
-        jnt = int(self.model.body_jntadr[self._object])
-        dof = int(self.model.jnt_dofadr[jnt])
-        f = qfrc[dof:dof + 3].copy()
-        # free joint angular dofs are in the body frame
-        t = data.xmat[self._object].reshape(3, 3) @ qfrc[dof + 3:dof + 6]
-        return f, t
 
     def internal_force(self, wrenches: dict[str, Wrench]) -> float:
         """Magnitude of the internal (squeeze or stretch) force between the holding hands [N].

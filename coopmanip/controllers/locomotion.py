@@ -28,9 +28,10 @@ already). It enters twice:
    pressure. Without this shift a quasi-static QP controller tips over under a sustained
    lateral force of about 10 N at the end effector of an A1.
 
-Everything is expressed for a flat floor at z = 0 with gravity along -z. The controller reads
-joint positions and velocities from ``data`` (encoders); the base pose and velocity come from a
-:class:`BaseState` (an estimate) or, if none is given, from the trunk's free joint.
+The ground is taken flat and level (its height from the stance feet), gravity along -z. The
+controller reads joint positions and velocities from ``data`` (encoders) and the mount wrench
+from the simulated sensor; the base pose and velocity come from a :class:`BaseState` (an
+estimate) or, if none is given, from the trunk's free joint.
 """
 
 from __future__ import annotations
@@ -104,8 +105,9 @@ class GaitConfig:
         period: gait cycle [s].
         duty: fraction of the cycle a foot is on the ground, in (0.5, 0.9).
         step_height: swing apex above the floor [m].
-        control_dt: the rate the controller is meant to run at [s] (it adapts to the actual
-            time between calls; this sets its filters).
+        control_dt: the nominal time between calls [s] (500 Hz). The controller integrates
+            over the actual time between calls (``data.time``) and falls back to this on the
+            first call or when the clock jumps.
         kp_pos, kd_pos: trunk position / velocity gains per world axis (x, y, z) [1/s^2, 1/s].
         kp_rot, kd_rot: trunk orientation / angular velocity gains (roll, pitch, yaw)
             [1/s^2, 1/s].
@@ -123,6 +125,8 @@ class GaitConfig:
         max_acc, max_yaw_acc: how fast the reference follows a new command [m/s^2, rad/s^2].
         wrench_filter: time constant of the low-pass on the measured arm wrench [s].
         use_arm_wrench: compensate the arm's wrench at the mount (else treat it as unknown).
+        foot_shift: move the footholds to where the arm's wrench needs the centre of pressure
+            (off only to measure what it is worth).
         stand_when_idle: stop stepping when the twist is zero and the feet are home.
     """
 
@@ -153,6 +157,7 @@ class GaitConfig:
     max_yaw_acc: float = 2.0
     wrench_filter: float = 0.02
     use_arm_wrench: bool = True
+    foot_shift: bool = True
     stand_when_idle: bool = True
 
     def __post_init__(self) -> None:
@@ -170,6 +175,8 @@ class GaitConfig:
             )
         if len(self.qp_weights) != 6 or min(self.qp_weights) <= 0:
             raise ConfigError("GaitConfig.qp_weights must be six positive numbers")
+        if len(self.max_step) != 2 or min(self.max_step) <= 0:
+            raise ConfigError("GaitConfig.max_step must be two positive numbers (x, y) [m]")
         for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"GaitConfig.{name} must have three entries (x, y, z)")
@@ -302,6 +309,12 @@ class LeggedController:
                  mujoco.mjtSensor.mjSENS_FRAMEANGACC}
         self._rne_in_step = any(int(t) in {int(n) for n in needs} for t in model.sensor_type)
         self._use_arm = self._arm >= 0 and self.config.use_arm_wrench
+        self._tree_root = int(model.body_rootid[self.trunk])
+        self._mount = self._id(mujoco.mjtObj.mjOBJ_SITE, spec.mount_site, "site")
+        if model.site_bodyid[self._mount] != self.trunk:
+            raise ConfigError(f"{prefix}{spec.mount_site} must be a site of the trunk")
+        # the mount site in the trunk frame (a site's pos/quat are relative to its body)
+        self._mount_b = tuple(float(v) for v in model.site_pos[self._mount])
 
     def _inertial_model(self, model: mujoco.MjModel) -> None:
         """Mass and composite inertia of the robot without its arm, at the home pose."""
@@ -414,19 +427,23 @@ class LeggedController:
         return self._walking
 
     def arm_wrench(self, data: mujoco.MjData) -> np.ndarray:
-        """What the arm does to the trunk: force [N] and torque about the mount's parent point
-        ``data.subtree_com`` of the trunk [N m], world frame, shape (6,) (force first).
+        """What the arm does to the trunk: force [N] and torque about the mount point [N m],
+        world frame, shape (6,) (force first); zeros without an arm.
 
-        This is ``-cfrc_int`` of the arm's root body, i.e. a perfect six-axis force/torque sensor
-        at the mount; zeros without an arm.
+        This is ``-cfrc_int`` of the arm's root body moved to the mount point: what a perfect
+        six-axis force/torque sensor between trunk and arm reads (the arm's weight, its
+        inertial forces, and every force on it, the grasp included).
         """
         out = np.zeros(6)
         if self._arm < 0:
             return out
         if not self._rne_in_step:
             mujoco.mj_rnePostConstraint(self.model, data)
-        out[:3] = -data.cfrc_int[self._arm, 3:]
-        out[3:] = -data.cfrc_int[self._arm, :3]
+        f = -data.cfrc_int[self._arm, 3:]
+        # cfrc_int is about the subtree centre of mass of the tree's root body
+        lever = data.subtree_com[self._tree_root] - data.site_xpos[self._mount]
+        out[:3] = f
+        out[3:] = -data.cfrc_int[self._arm, :3] + np.cross(lever, f)
         return out
 
     def compute(
@@ -444,9 +461,9 @@ class LeggedController:
             base_state: an estimate of the trunk's pose and velocity; ``None`` reads the free
                 joint (ground truth).
             external_wrench: what the arm (or anything on the mount) does to the trunk: force
-                [N] and torque [N m] about the point ``data.subtree_com`` of the trunk, world
-                frame, shape (6,); ``None`` measures it with :meth:`arm_wrench` (if the config
-                says to compensate it).
+                [N] and torque [N m] about the mount point, world frame, shape (6,); ``None``
+                reads the mount force/torque sensor (:meth:`arm_wrench`) if the config says to
+                compensate the arm, else zeros.
         """
         # The hot path works on Python floats: on 3-vectors and 3x3 matrices a numpy call
         # costs more than the arithmetic it does, and this runs at 500 Hz per robot.
@@ -496,15 +513,9 @@ class LeggedController:
                         J[3] * d1 + J[4] * d2 + J[5] * d3,
                         J[6] * d1 + J[7] * d2 + J[8] * d3))
 
-        # --- the arm's wrench (low-passed), and the robot's centre of mass
+        # --- the arm's wrench at the mount (low-passed, world frame)
         if external_wrench is None:
-            if self._use_arm:
-                if not self._rne_in_step:
-                    mujoco.mj_rnePostConstraint(self.model, data)
-                t0, t1, t2, f0, f1, f2 = data.cfrc_int[self._arm].tolist()
-                w = (-f0, -f1, -f2, -t0, -t1, -t2)
-            else:
-                w = (0.0,) * 6
+            w = self._sensed_wrench(data, (r00, r01, r02, r10, r11, r12, r20, r21, r22))
         else:
             wa = np.asarray(external_wrench, dtype=float)
             if wa.shape != (6,) or not np.all(np.isfinite(wa)):
@@ -521,13 +532,16 @@ class LeggedController:
             for k in range(6):
                 wf[k] += a * (w[k] - wf[k])
         fex, fey, fez, mex, mey, mez = wf
-        ox, oy, oz = data.subtree_com[self.trunk].tolist()
+        # the robot's centre of mass and the mount point, from the (estimated) trunk pose
         cbx, cby, cbz = self._com_b
         cx = px + r00 * cbx + r01 * cby + r02 * cbz
         cy_ = py + r10 * cbx + r11 * cby + r12 * cbz
         cz = pz + r20 * cbx + r21 * cby + r22 * cbz
-        # torque of the arm's wrench about the centre of mass: M + (o - c) x F
-        dox, doy, doz = ox - cx, oy - cy_, oz - cz
+        mbx, mby, mbz = self._mount_b
+        dox = r00 * (mbx - cbx) + r01 * (mby - cby) + r02 * (mbz - cbz)
+        doy = r10 * (mbx - cbx) + r11 * (mby - cby) + r12 * (mbz - cbz)
+        doz = r20 * (mbx - cbx) + r21 * (mby - cby) + r22 * (mbz - cbz)
+        # the arm's torque about the centre of mass: M + (p_mount - c) x F
         tex = mex + doy * fez - doz * fey
         tey = mey + doz * fex - dox * fez
         tez = mez + dox * fey - doy * fex
@@ -610,7 +624,8 @@ class LeggedController:
                                -(r02 * gx + r12 * gy + r22 * gz))
         if len(idx) < 4:
             rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
-            shift = self._cop_shift((cx, cy_, cz), (ox, oy, oz))
+            shift = (self._cop_shift(cz, (fex, fey, fez, tex, tey)) if c.foot_shift
+                     else (0.0, 0.0))
             for i in range(4):
                 if not stance[i]:
                     forces_b[i] = self._swing_force(
@@ -652,6 +667,34 @@ class LeggedController:
         return (np.array([k[:3] for k in kin]), np.array([k[3] for k in kin]).reshape(4, 3, 3))
 
     # ------------------------------------------------------------------ pieces
+
+    def _sensed_wrench(self, data: mujoco.MjData, rot: tuple[float, ...]) -> tuple[float, ...]:
+        """The mount force/torque reading (see :meth:`arm_wrench`), taken in the trunk frame as a
+        sensor would and turned to the world with the (estimated) trunk rotation ``rot``."""
+        if not self._use_arm:
+            return (0.0,) * 6
+        if not self._rne_in_step:
+            mujoco.mj_rnePostConstraint(self.model, data)
+        t0, t1, t2, f0, f1, f2 = data.cfrc_int[self._arm].tolist()
+        ox, oy, oz = data.subtree_com[self._tree_root].tolist()
+        sx, sy, sz = data.site_xpos[self._mount].tolist()
+        lx, ly, lz = ox - sx, oy - sy, oz - sz
+        fx, fy, fz = -f0, -f1, -f2
+        mx = -t0 + ly * fz - lz * fy
+        my = -t1 + lz * fx - lx * fz
+        mz = -t2 + lx * fy - ly * fx
+        # into the trunk frame with the simulator's rotation, out with the estimate's
+        x = data.xmat[self.trunk].tolist()
+        fbx = x[0] * fx + x[3] * fy + x[6] * fz
+        fby = x[1] * fx + x[4] * fy + x[7] * fz
+        fbz = x[2] * fx + x[5] * fy + x[8] * fz
+        mbx = x[0] * mx + x[3] * my + x[6] * mz
+        mby = x[1] * mx + x[4] * my + x[7] * mz
+        mbz = x[2] * mx + x[5] * my + x[8] * mz
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        return (r00 * fbx + r01 * fby + r02 * fbz, r10 * fbx + r11 * fby + r12 * fbz,
+                r20 * fbx + r21 * fby + r22 * fbz, r00 * mbx + r01 * mby + r02 * mbz,
+                r10 * mbx + r11 * mby + r12 * mbz, r20 * mbx + r21 * mby + r22 * mbz)
 
     def _leg(self, i: int, q1: float, q2: float, q3: float) -> tuple[
         float, float, float, tuple[float, ...]
@@ -809,20 +852,21 @@ class LeggedController:
                 kp * (by - kin_i[1]) + kd * (uy - v_i[1]),
                 kp * (bz - kin_i[2]) + kd * (uz - v_i[2]))
 
-    def _cop_shift(self, com: tuple, origin: tuple) -> tuple[float, float]:
+    def _cop_shift(self, cz: float, w: tuple[float, ...]) -> tuple[float, float]:
         """Horizontal offset of the needed centre of pressure from under the centre of mass
-        [m]: where the ground reaction must act so that gravity and the arm's wrench (force F,
-        torque M about ``origin``) make no tipping moment, in statics.
+        [m]: where the ground reaction must act so that gravity and the arm's wrench make no
+        tipping moment, in statics.
 
-        With the load on the feet N = m g - F_z and the origin's height o_z above the floor:
-        d_x = (o_z F_x - (o_x - c_x) F_z + M_y) / N, d_y = (o_z F_y - (o_y - c_y) F_z - M_x) / N.
+        With the arm's force F and torque T about the centre of mass (at height h above the
+        floor) and the load on the feet N = m g - F_z: d_x = (h F_x + T_y) / N,
+        d_y = (h F_y - T_x) / N.
         """
-        fx, fy, fz, mx, my, _ = self._wrench
+        fx, fy, fz, tx, ty = w
         n = max(self.mass * _G - fz, 0.3 * self.mass * _G)
-        oz = origin[2] - self._z_floor
-        dx = (oz * fx - (origin[0] - com[0]) * fz + my) / n
-        dy = (oz * fy - (origin[1] - com[1]) * fz - mx) / n
+        h = cz - self._z_floor
         lim = self.config.max_step[1]
+        dx = (h * fx + ty) / n
+        dy = (h * fy - tx) / n
         return (min(max(dx, -lim), lim), min(max(dy, -lim), lim))
 
 
