@@ -45,6 +45,13 @@ _EXPORTS: dict[str, str] = {
     "Mode": "coopmanip.controllers.modes",
     "ModeEvent": "coopmanip.controllers.modes",
     "RateLimits": "coopmanip.controllers.coupling",
+    "get_mode": "coopmanip.controllers.modes",
+    "mode_groups": "coopmanip.controllers.modes",
+    "TeamState": "coopmanip.controllers.coupling",
+    "Captured": "coopmanip.controllers.coupling",
+    "CouplingOutput": "coopmanip.controllers.coupling",
+    "capture": "coopmanip.controllers.coupling",
+    "couple": "coopmanip.controllers.coupling",
     # localisation and formation
     "TrackerConfig": "coopmanip.localisation",
     "Dropout": "coopmanip.localisation",

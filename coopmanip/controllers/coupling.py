@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 from types import MappingProxyType
 
 import numpy as np
+import numpy.typing as npt
 
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import ConfigError, InvalidAction, InvalidState, ModeError, choices
@@ -52,7 +53,7 @@ _MAX_DT = 1.0  # [s]; a larger control period is a units mistake
 # small SE(3) / SE(2) helpers
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
+def _ro(a: npt.ArrayLike) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.flags.writeable = False  # captured and output arrays are shared; nobody may edit them
     return a
@@ -589,7 +590,7 @@ def couple(
     if captured.mode != mode:
         raise ModeError(f"captured was recorded for mode {captured.mode.label!r}, not "
                         f"{getattr(mode, 'label', mode)!r}; call capture() on mode entry")
-    if state.robots != captured.robots:
+    if set(state.robots) != set(captured.robots):
         raise InvalidState(f"state robots {list(state.robots)} differ from those at capture "
                            f"{list(captured.robots)}")
     if state.grasping != captured.grasping:
@@ -616,6 +617,8 @@ def couple(
         T_WO = anchor @ captured.object_in_anchor  # Eq. (16)
     elif g == 4:
         R_WG = captured.command_frame
+        assert R_WG is not None and captured.sphere_to_object is not None
+        assert ref.object_position is not None and ref.object_angles is not None
         pos = ref.object_position + R_WG @ (limits.object_linear * a[:3]) * dt  # Eq. (9)
         rate = limits.object_angular * np.array([a[5], a[3], a[4]])  # yaw, roll, pitch
         ang = ref.object_angles + rate * dt
