@@ -83,6 +83,7 @@ class Run:
     Attributes:
         errors: per robot, EE position error to its target at each control step [m].
         paths: per robot, EE world position at each physics step, (3,) each [m].
+        object_path: the object's world position at each physics step, (3,) each [m].
         internal: internal force at each physics step [N].
         force: per robot, norm of the wrench force on the object at each physics step [N].
         residual: per robot, the IK's own residual (its model's EE to the target) [m].
@@ -96,6 +97,7 @@ class Run:
 
     errors: dict[str, list[float]] = field(default_factory=dict)
     paths: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    object_path: list[np.ndarray] = field(default_factory=list)
     internal: list[float] = field(default_factory=list)
     force: dict[str, list[float]] = field(default_factory=dict)
     residual: dict[str, list[float]] = field(default_factory=dict)
@@ -191,8 +193,11 @@ class ArmLoop:
                         {n: t.copy() for n, t in self.t_oe.items()})
 
     def restore(self, snap: Snapshot) -> None:
-        """Put physics, servo, IK and grasps back to a snapshot (slip timers cleared)."""
-        self.data = copy.copy(snap.data)
+        """Put physics, servo, IK and grasps back to a snapshot (slip timers cleared).
+
+        ``self.data`` stays the same object (its contents are overwritten).
+        """
+        mujoco.mj_copyData(self.data, self.model, snap.data)
         self.servo = copy.deepcopy(snap.servo)
         self.grasp.reset(self.data)
         self.model.eq_data[:] = snap.eq_data
@@ -215,6 +220,7 @@ class ArmLoop:
                 out.force.setdefault(n, []).append(float(np.linalg.norm(wr.force)))
             for n in self.names:
                 out.paths.setdefault(n, []).append(self.data.site_xpos[self._ee[n]].copy())
+            out.object_path.append(self.data.xpos[self._obj].copy())
 
     def settle(self, seconds: float) -> None:
         for _ in range(int(round(seconds / self.dt))):
@@ -230,6 +236,7 @@ class ArmLoop:
             tg = targets(t)
             # the estimated poses: ground truth here; the object moves with the held EEs
             self.ik.set_bases(self.base_poses(), self.object_pose())
+            self.ik.set_holding(dict(zip(self.names, self.grasp.grasped(self.data).tolist())))
             t0 = time.perf_counter()
             res = self.ik.solve(tg, CONTROL_DT)
             out.ik_seconds.append(time.perf_counter() - t0)

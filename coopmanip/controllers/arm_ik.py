@@ -6,8 +6,8 @@ poses, so base and leg DoFs are frozen at the estimate by construction (locomoti
 bases, not IK), and the QP's unknowns are the arm joints alone. Tasks: one ``FrameTask`` per EE
 (the coupling's world-frame targets) and a ``PostureTask`` toward the arms' home poses; limits:
 ``ConfigurationLimit``, ``VelocityLimit`` and ``CollisionAvoidanceLimit`` between each arm and
-the other arms, every base and the object's body (gripper links are left out against the
-object: they hold it).
+the other arms, every base and the object's body (a holding arm's gripper links are left out
+against the object: they hold it; see :meth:`ArmIK.set_holding`).
 
 An infeasible target never raises and never yields NaN: the QP returns the best motion within
 the limits and the residual (position [m], rotation [rad]) is reported per arm.
@@ -36,7 +36,10 @@ class IKConfig:
         position_cost: FrameTask position cost [1/m].
         orientation_cost: FrameTask orientation cost [1/rad].
         posture_cost: PostureTask cost toward home (keeps redundant arms comfortable).
-        lm_damping: Levenberg-Marquardt damping of the frame tasks (smooth near singularities).
+        lm_damping: Levenberg-Marquardt damping of the frame tasks, scaled by the squared task
+            error, so it acts on unreachable targets and not on tracking: with 1e-4 an arm
+            stretched toward a target beyond reach spun its forearm roll and wrist rotate
+            (collinear there) at up to 2.8 rad/s; with 1.0 it settles straight.
         damping: global QP damping.
         iterations: QP solves per call (each integrates the solution over ``dt / iterations``).
             Each solve is one Newton step toward the target; one leaves the arm's nonlinearity
@@ -52,7 +55,7 @@ class IKConfig:
     position_cost: float = 1.0
     orientation_cost: float = 0.5
     posture_cost: float = 1e-3
-    lm_damping: float = 1e-4
+    lm_damping: float = 1.0
     damping: float = 1e-5
     iterations: int = 2
     max_joint_speed: float = math.pi
@@ -103,44 +106,41 @@ class IKResult:
 
 
 class _CollisionLimit(mink.CollisionAvoidanceLimit):
-    """mink's collision avoidance with its bound in the QP's units.
+    """mink's collision avoidance with its bound in the QP's units, and a way back out.
 
-    The QP's unknown is the displacement ``dq`` over ``dt`` (mink's own velocity limit bounds it
-    by ``dt * v_max``), but mink 1.3 bounds each pair's approach by ``gain * (d - d_min) / dt``:
-    at a 25 ms sub-step a pair may close 34 times its gap in one solve, so the limit only acts
-    once a pair is already inside ``d_min`` (fixed-pair, r1's hand driven into r2's: 0.4 mm left
-    of the 10 mm asked for). Scaled by ``dt`` the bound is the intended ``gain`` fraction of the
-    gap per solve.
+    Two changes to mink 1.3's bound on each active pair's approach over one solve:
+
+    - mink uses ``gain * (d - d_min) / dt``, but the QP's unknown is the displacement ``dq``
+      over ``dt`` (mink's own velocity limit bounds it by ``dt * v_max``): at a 25 ms sub-step
+      a pair could close 34 times its gap in one solve, so the limit acted only once a pair was
+      inside ``d_min`` (fixed-pair, r1's wrist driven into the bar's end: 0.9 mm left of the
+      10 mm asked for). Here the bound is ``gain * (d - d_min)``.
+    - inside ``d_min`` mink only forbids further approach, and the linearisation lets a pair
+      creep on (r1's fingers sliding along r2's: 0.25 mm a solve, into penetration). Here the
+      bound stays ``gain * (d - d_min)``, negative, which pushes the pair back out. Pairs that
+      cannot all be pushed out at once (a hand with the object between its fingers) make the QP
+      infeasible: :meth:`ArmIK.solve` then solves again with ``recover`` off (mink's bound).
     """
+
+    recover = True
 
     def compute_qp_inequalities(self, configuration: mink.Configuration,
                                 dt: float) -> mink.Constraint:
         c = super().compute_qp_inequalities(configuration, dt)
         if c.h is None:
             return c
-        return mink.Constraint(G=c.G, h=c.h * dt)
-
-
-class _HoldLimit(mink.Limit):
-    """Pins the joints of the arms that have no target this call (``dq = 0`` inside the QP).
-
-    Zeroing those joints after the solve instead would break the other limits: the QP could
-    have satisfied a collision constraint by moving the held arm away.
-    """
-
-    def __init__(self, nv: int) -> None:
-        self.nv = nv
-        self.dofs = np.zeros(0, dtype=int)
-
-    def compute_qp_inequalities(self, configuration: mink.Configuration,
-                                dt: float) -> mink.Constraint:
-        del configuration, dt
-        n = self.dofs.size
-        if n == 0:
-            return mink.Constraint()
-        P = np.zeros((n, self.nv))
-        P[np.arange(n), self.dofs] = 1.0
-        return mink.Constraint(G=np.vstack([P, -P]), h=np.zeros(2 * n))
+        h = c.h * dt
+        if not self.recover:
+            return mink.Constraint(G=c.G, h=h)
+        # mink's bound is exactly 0 (no relaxation here) for the pairs inside d_min: those are
+        # few, so their distance is asked again
+        fromto = np.zeros(6)
+        for idx in np.flatnonzero(h == 0.0):
+            g1, g2 = self.geom_id_pairs[idx]
+            dist = mujoco.mj_geomDistance(self.model, configuration.data, g1, g2,
+                                          self.collision_detection_distance, fromto)
+            h[idx] = self.gain * (dist - self.minimum_distance_from_collisions)
+        return mink.Constraint(G=c.G, h=h)
 
 
 def _pose_to_se3(T: np.ndarray) -> mink.SE3:
@@ -264,7 +264,20 @@ class ArmIK:
                 m, pairs,
                 minimum_distance_from_collisions=self.config.collision_min_distance,
                 collision_detection_distance=self.config.collision_detection_distance))
-        self._hold = _HoldLimit(m.nv)
+        # a hand that does not hold the object keeps its distance from it too
+        self._hand_limits: dict[str, _CollisionLimit] = {}
+        obj = self._subtree_geoms(m.body(OBJECT_BODY).id)
+        for rl in self.layout.robots:
+            hand = self._subtree_geoms(int(m.site_bodyid[m.site(rl.ee_site).id]))
+            if self.config.collision and hand and obj:
+                self._hand_limits[rl.name] = _CollisionLimit(
+                    m, [(hand, obj)],
+                    minimum_distance_from_collisions=self.config.collision_min_distance,
+                    collision_detection_distance=self.config.collision_detection_distance)
+        # as the scene starts: the object on its stand (free) or in every hand (grasped)
+        self._holding = dict.fromkeys(self._names, self.layout.stand_body is None)
+        # per set of arms without a target: the equality that pins their joints in the QP
+        self._freeze: dict[tuple[str, ...], mink.DofFreezingTask] = {}
         self.reset()
 
     # ------------------------------------------------------------------ setup
@@ -285,7 +298,7 @@ class ArmIK:
 
         Each arm against: every other robot's base, the arms after it (each pair once), its own
         base (all but its first link, which sits on the mount), and the object (all but its
-        gripper, which holds the object).
+        gripper, which may hold the object; a non-holding gripper has its own limit).
         """
         m = self.model
         arms, hands, bases, first_links = {}, {}, {}, {}
@@ -339,11 +352,33 @@ class ArmIK:
                                        for j in rl.arm_joints])
         self.reset(arm_q)
 
+    def set_holding(self, holding: dict[str, bool]) -> None:
+        """Say which robots hold the object (call on every attach, release and slip).
+
+        A holding robot's hand may touch the object; every other hand keeps the collision
+        distance from it, like the rest of the arms. Unnamed robots keep their state; the
+        default is the scene's start (all holding when it starts grasped, none when free).
+        """
+        for name, value in holding.items():
+            self._check_robot(name)
+            self._holding[name] = bool(value)
+
+    def holding(self) -> dict[str, bool]:
+        """Which robots the IK treats as holding the object."""
+        return dict(self._holding)
+
+    def _check_robot(self, name: str) -> None:
+        if name not in self._qadr:
+            raise UnknownNameError("robot", name, self._names)
+
     def arm_q(self, name: str) -> np.ndarray:
+        """Robot ``name``'s arm joints in the IK's configuration [rad], in the arm's order."""
+        self._check_robot(name)
         return self.configuration.q[self._qadr[name]].copy()
 
     def ee_pose(self, name: str) -> np.ndarray:
         """World pose of robot ``name``'s EE in the IK's model, 4x4."""
+        self._check_robot(name)
         d = self.configuration.data
         sid = self._sites[name]
         T = np.eye(4)
@@ -380,11 +415,13 @@ class ArmIK:
         d = self._fk_data
         quat = np.zeros(4)
         for name, T in base_poses.items():
+            self._check_robot(name)
             mid = self._mocap[name]
             d.mocap_pos[mid] = T[:3, 3]
             mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
             d.mocap_quat[mid] = quat
         for name, q in arm_q.items():
+            self._check_robot(name)
             d.qpos[self._qadr[name]] = q
         mujoco.mj_kinematics(m, d)
         out = {}
@@ -396,6 +433,24 @@ class ArmIK:
         return out
 
     # ------------------------------------------------------------------ solve
+
+    def _solve_qp(self, tasks: list[mink.Task], dt: float, limits: list[mink.Limit],
+                  constraints: list[mink.Task]) -> np.ndarray:
+        """One mink QP; if pushing every pair out of ``d_min`` is infeasible, one more without."""
+        kw = dict(damping=self.config.damping, limits=limits, constraints=constraints)
+        try:
+            return mink.solve_ik(self.configuration, tasks, dt, self.config.solver, **kw)
+        except mink.NoSolutionFound:
+            coll = [lim for lim in limits if isinstance(lim, _CollisionLimit)]
+            if not coll:
+                raise
+            for lim in coll:
+                lim.recover = False
+            try:
+                return mink.solve_ik(self.configuration, tasks, dt, self.config.solver, **kw)
+            finally:
+                for lim in coll:
+                    lim.recover = True
 
     def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float) -> IKResult:
         """Move the IK's arms toward the world-frame EE targets (4x4) over ``dt`` [s].
@@ -419,17 +474,25 @@ class ArmIK:
             self.frame_tasks[name].set_target(_pose_to_se3(T))
             tasks.append(self.frame_tasks[name])
         q_before = cfg.q.copy()
-        # arms with no target hold still, pinned inside the QP
-        hold = [self._vadr[n] for n in self._names if n not in targets]
-        self._hold.dofs = np.concatenate(hold) if hold else np.zeros(0, dtype=int)
-        limits = [*self.limits, self._hold] if hold else self.limits
+        # Arms with no target hold still, pinned inside the QP: zeroing their joints after the
+        # solve would break the other limits (the QP may have kept a collision constraint by
+        # moving the held arm away).
+        held = tuple(n for n in self._names if n not in targets)
+        hold = [self._vadr[n] for n in held]
+        constraints: list[mink.Task] = []
+        if held:
+            if held not in self._freeze:
+                self._freeze[held] = mink.DofFreezingTask(
+                    self.model, [int(i) for i in np.concatenate(hold)])
+            constraints.append(self._freeze[held])
+        limits = self.limits + [lim for n, lim in self._hand_limits.items()
+                                if not self._holding[n]]
         failed: list[str] = []
         if targets:
             sub_dt = dt / self.config.iterations
             for _ in range(self.config.iterations):
                 try:
-                    vel = mink.solve_ik(cfg, tasks, sub_dt, self.config.solver,
-                                        damping=self.config.damping, limits=limits)
+                    vel = self._solve_qp(tasks, sub_dt, limits, constraints)
                 except (mink.NoSolutionFound, ValueError):
                     failed = list(targets)
                     break

@@ -121,10 +121,11 @@ class GraspManager:
         self._object_mask = m.geom_bodyid == self._object
         # The weld is the grasp. Pads that also grip by friction are a second grip that
         # disagrees with the weld by however far the object moved in the weld before they
-        # touched, and the two fight for as long as the grasp lasts (fixed-pair at rest: pads
-        # pushing the bar down 19 N against a 24 N weld pull, an 8.7 N m internal moment, over
-        # the slip limit). Frictionless pads (condim 1; they have contact priority) still stop
-        # the closing fingers on the object and squeeze it, but carry no load of their own.
+        # touched, and the two fight for as long as the grasp lasts (fixed-pair held still
+        # for 3 s: pads pushing the bar down 19 N against a 24 N weld pull, an 8.7 N m internal
+        # moment; frictionless: 0.01 N). Frictionless pads (condim 1; they have contact
+        # priority) still stop the closing fingers on the object and squeeze it, but carry no
+        # load of their own.
         for mask in self._pad_mask.values():
             m.geom_condim[mask] = 1
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
