@@ -25,15 +25,22 @@ class ServoConfig:
     """Attributes:
     ki: integral gain [1/s] on the joint error (set-point correction per second per rad).
     i_limit: bound on the integral correction [rad].
+    holding_ki / holding_i_limit / holding_leak: the same for an arm that holds the shared
+        object, whose integral leaks at ``holding_leak`` [1/s]. Two stiff arms on one rigid
+        object must not integrate away each other's small errors: a 0.5 mm mismatch between
+        their EE targets would otherwise wind up tens of newtons of internal force.
     feedforward: whether to add velocity feed-forward.
     """
 
     ki: float = 8.0
     i_limit: float = 0.08
+    holding_ki: float = 2.0
+    holding_i_limit: float = 0.03
+    holding_leak: float = 1.0
     feedforward: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("ki", "i_limit"):
+        for name in ("ki", "i_limit", "holding_ki", "holding_i_limit", "holding_leak"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"ServoConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -83,8 +90,22 @@ class ArmServo:
         self._goal = np.zeros(n)
         self._qdot = np.zeros(n)
         self._integral = np.zeros(n)
+        self._ki = np.full(n, self.config.ki)
+        self._ilim = np.full(n, self.config.i_limit)
+        self._leak = np.zeros(n)
         self._t = 0.0
         self._period = 1.0
+
+    def set_holding(self, holding: dict[str, bool]) -> None:
+        """Which arms hold the object (their integral action is softened, see ServoConfig)."""
+        c = self.config
+        for name, held in holding.items():
+            sl = self._slices.get(name)
+            if sl is None:
+                raise UnknownNameError("robot", name, self._names)
+            self._ki[sl] = c.holding_ki if held else c.ki
+            self._ilim[sl] = c.holding_i_limit if held else c.i_limit
+            self._leak[sl] = c.holding_leak if held else 0.0
 
     def reset(self, data: mujoco.MjData) -> None:
         """Hold every arm where it is, integral cleared."""
@@ -126,8 +147,8 @@ class ArmServo:
         cfg = self.config
         sp = self._current()
         integ = self._integral
-        integ += (cfg.ki * dt) * (sp - data.qpos[self._qadr])
-        np.clip(integ, -cfg.i_limit, cfg.i_limit, out=integ)
+        integ += dt * (self._ki * (sp - data.qpos[self._qadr]) - self._leak * integ)
+        np.clip(integ, -self._ilim, self._ilim, out=integ)
         u = sp + integ
         if cfg.feedforward and self._t <= self._period:
             u += self._ff * self._qdot

@@ -308,6 +308,9 @@ class CoopManipEnv(gym.Env):
             drv.reset(d)
         self.servo.reset(d)
         self.ik.sync(m, d)
+        holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
+        self.ik.set_holding(holding)
+        self.servo.set_holding(holding)
         mode = options.get("mode", 0)
         if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(self.modes)):
             raise ConfigError(f"options['mode'] must be a mode id in 0..{len(self.modes) - 1}")
@@ -433,6 +436,9 @@ class CoopManipEnv(gym.Env):
         if refused:
             info["mode_refused"] = refused
         # 6. IK and drivers
+        holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
+        self.ik.set_holding(holding)
+        self.servo.set_holding(holding)
         self.ik.set_bases(bases, state.object_pose)
         ik_res = self.ik.solve(targets, self.control_dt)
         self.servo.set_targets(ik_res.q, self.control_dt)
