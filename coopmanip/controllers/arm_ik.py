@@ -45,6 +45,12 @@ class IKConfig:
             Each solve is one Newton step toward the target; one leaves the arm's nonlinearity
             over a control step as residual (fixed-pair, 0.3 rad/s yaw: 0.4 mm and 2 mrad per
             arm, which the rigid grasp turns into ~17 N of internal force); two leave 0.02 mm.
+        refine: after the QP, one damped Gauss-Newton step per arm on the residual (cheap:
+            one 6x6 solve); with it one QP solve per call is as accurate as two without.
+        refine_below: only refine residuals under this [m] (reachable targets; an unreachable
+            one is the QP's business).
+        refine_damping: damping of the refinement's least squares.
+        refine_max_step: bound on the refinement per joint [rad].
         max_joint_speed: joint speed limit [rad/s] (also bounded by each joint's own range).
         collision: whether to add collision avoidance.
         collision_min_distance: distance kept between geoms [m].
@@ -57,7 +63,11 @@ class IKConfig:
     posture_cost: float = 1e-3
     lm_damping: float = 1.0
     damping: float = 1e-5
-    iterations: int = 2
+    iterations: int = 1
+    refine: bool = True
+    refine_below: float = 0.005
+    refine_damping: float = 1e-6
+    refine_max_step: float = 0.02
     max_joint_speed: float = math.pi
     collision: bool = True
     collision_min_distance: float = 0.01
@@ -67,7 +77,8 @@ class IKConfig:
     def __post_init__(self) -> None:
         for name in ("position_cost", "orientation_cost", "posture_cost", "lm_damping",
                      "damping", "max_joint_speed", "collision_min_distance",
-                     "collision_detection_distance"):
+                     "collision_detection_distance", "refine_below", "refine_damping",
+                     "refine_max_step"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"IKConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -227,6 +238,15 @@ class ArmIK:
         m = self.model
         self.configuration = mink.Configuration(m)
         self._fk_data = mujoco.MjData(m)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+        limited = m.jnt_limited.astype(bool)
+        self._q_lo = np.full(m.nq, -np.inf)
+        self._q_hi = np.full(m.nq, np.inf)
+        for j in range(m.njnt):
+            if limited[j]:
+                self._q_lo[m.jnt_qposadr[j]] = m.jnt_range[j, 0]
+                self._q_hi[m.jnt_qposadr[j]] = m.jnt_range[j, 1]
         self._names = tuple(rl.name for rl in self.layout.robots)
         self._qadr = {
             rl.name: np.array([m.joint(j).qposadr[0] for j in rl.arm_joints])
@@ -452,6 +472,43 @@ class ArmIK:
                 for lim in coll:
                     lim.recover = True
 
+    def _refine(self, targets: dict[str, np.ndarray]) -> None:
+        """One damped Gauss-Newton step per arm on what the QP step left (its linearisation
+        error, a fraction of a millimetre), within joint limits.
+
+        The QP already respected the velocity and collision limits; this correction is bounded
+        to ``refine_max_step`` per joint and only taken when the residual is below
+        ``refine_below`` (a reachable target), so it cannot undo them in any meaningful way.
+        """
+        cfg = self.configuration
+        d = cfg.data
+        m = self.model
+        q = cfg.q.copy()
+        moved = False
+        for name, T in targets.items():
+            sid = self._sites[name]
+            e_p = T[:3, 3] - d.site_xpos[sid]
+            if float(np.linalg.norm(e_p)) > self.config.refine_below:
+                continue
+            r_cur = d.site_xmat[sid].reshape(3, 3)
+            r_err = T[:3, :3] @ r_cur.T  # world-frame rotation error
+            e_r = 0.5 * np.array([r_err[2, 1] - r_err[1, 2], r_err[0, 2] - r_err[2, 0],
+                                  r_err[1, 0] - r_err[0, 1]])
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, sid)
+            vadr = self._vadr[name]
+            jac = np.vstack([self._jacp[:, vadr], self._jacr[:, vadr]])
+            err = np.concatenate([e_p, e_r])
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + self.config.refine_damping * np.eye(6),
+                                         err)
+            step = self.config.refine_max_step
+            qa = self._qadr[name]
+            q[qa] += np.clip(dq, -step, step)
+            moved = True
+        if moved:
+            lo, hi = self._q_lo, self._q_hi
+            np.clip(q, lo, hi, out=q)
+            cfg.update(q)
+
     def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float) -> IKResult:
         """Move the IK's arms toward the world-frame EE targets (4x4) over ``dt`` [s].
 
@@ -502,6 +559,8 @@ class ArmIK:
                 for adr in hold:
                     vel[adr] = 0.0  # exactly, whatever the QP's tolerance
                 cfg.integrate_inplace(vel, sub_dt)
+            if self.config.refine and not failed:
+                self._refine(targets)
         q_after = cfg.q
         qdot_all = (q_after - q_before) / dt
         d = cfg.data
