@@ -1,7 +1,8 @@
 """The ``coopmanip`` command line.
 
 Each sub-command lives in a small function; heavy modules are imported only by the command that
-needs them. A user's mistake exits with code 2 and a one-line message, never a traceback.
+needs them. A user's mistake exits with code 2 and a one-line message, never a traceback. A
+replay whose metrics miss its script's checks exits with code 1 (its outputs are written).
 """
 
 from __future__ import annotations
@@ -28,6 +29,107 @@ def _render_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def modes_table(scene: str) -> str:
+    """The mode table of a scene (the paper's Table 1 for ``paper-real``), as Markdown."""
+    from coopmanip.controllers.modes import GROUP_NAMES, enumerate_modes, mode_groups
+    from coopmanip.models.config import scene_preset
+    from coopmanip.policies.devices import axes_read, target_text
+
+    cfg = scene_preset(scene)
+    modes = enumerate_modes(cfg)
+    n, m = cfg.n_manipulators, cfg.n_mobile_bases
+    lines = [
+        f"scene {cfg.name}: n = {n} manipulators, m = {m} mobile bases -> {len(modes)} modes "
+        f"in {len(mode_groups(modes))} groups (Equation 1)",
+        "",
+        "| id | group | target | label | drives | object | axes read |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for md in modes:
+        k = [x.id for x in modes if x.group == md.group].index(md.id)
+        lines.append(f"| {md.id} | {md.group} {GROUP_NAMES[md.group]} | {k} | `{md.label}` | "
+                     f"{target_text(md)} | {md.object} | {', '.join(axes_read(md))} |")
+    lines += ["", "A script names a mode by its label or by [group, target]."]
+    return "\n".join(lines)
+
+
+def _modes(args: argparse.Namespace) -> int:
+    print(modes_table(args.scene))
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from coopmanip.policies.replay import replay
+
+    res = replay(args.script, args.out, scene=args.scene, base_fidelity=args.fidelity,
+                 seed=args.seed, video=args.video, plots=not args.no_plots,
+                 progress=None if not args.quiet else False)
+    print(res.summary())
+    for f in res.files:
+        print(f"wrote {f}")
+    if not res.passed:
+        term = res.trajectory.termination
+        why = f"ended early: {term}" if term else "see the FAIL lines"
+        print(f"coopmanip replay: {res.script.name} missed its checks ({why})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _teleop(args: argparse.Namespace) -> int:
+    from coopmanip.errors import ConfigError
+    from coopmanip.policies import devices
+    from coopmanip.policies.teleop import Session, run_teleop
+
+    session = Session(scene=args.scene, base_fidelity=args.fidelity,
+                      localisation=args.localisation, seed=args.seed)
+    # check the scene and the mapping before any window opens
+    from coopmanip.models.config import scene_preset
+
+    scene_preset(args.scene)
+    duration = args.duration
+    headless = args.headless
+
+    def robots_of(env):  # noqa: ANN001, ANN202
+        return tuple(r.name for r in env.layout.robots)
+
+    if args.device == "keyboard":
+        if headless:
+            raise ConfigError("--device keyboard reads keys from the MuJoCo viewer; it cannot "
+                              "run --headless (use --device gamepad or virtual)")
+        kmap = devices.load_keyboard_mapping(args.mapping)
+
+        def make(env):  # noqa: ANN001, ANN202
+            return devices.KeyboardOperator(env.modes, robots_of(env), kmap)
+    else:
+        gmap = devices.load_gamepad_mapping(args.mapping if args.device == "gamepad" else None)
+        if args.device == "gamepad":
+            backend = devices.SDLGamepad()
+            print(f"gamepad: {backend.name}")
+        else:
+            if args.input is None:
+                raise ConfigError("--device virtual needs --input EVENTS.yaml (a virtual "
+                                  "gamepad's timeline)")
+            backend, end = devices.load_virtual_input(args.input, 1.0 / session.control_hz)
+            duration = end if duration is None else min(duration, end)
+            headless = True
+
+        def make(env):  # noqa: ANN001, ANN202
+            return devices.GamepadOperator(env.modes, robots_of(env), backend, gmap)
+
+    if not headless and not os.environ.get("DISPLAY") and sys.platform.startswith("linux") \
+            and not os.environ.get("WAYLAND_DISPLAY"):
+        raise ConfigError("the viewer needs a display (DISPLAY is not set); run --headless "
+                          "(gamepad or virtual device)")
+    res = run_teleop(session, make, record=args.record, duration=duration,
+                     viewer=None if headless else "passive",
+                     realtime=not (args.device == "virtual" or args.fast),
+                     status=lambda line: print(line))
+    print(f"{res.steps} control steps in {res.episodes} episode(s); {res.reason}")
+    for f in res.files:
+        print(f"wrote {f}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="coopmanip",
@@ -44,6 +146,43 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=float, default=0.0,
                    help="simulate this long [s] under a joint hold before rendering")
     p.set_defaults(func=_render_scene)
+
+    p = sub.add_parser("modes", help="print the mode table (the paper's Table 1) of a scene")
+    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.set_defaults(func=_modes)
+
+    p = sub.add_parser("replay", help="replay a script headless: trajectory, metrics, plots")
+    p.add_argument("script", help="a script file, or a shipped script's name (fig7_roll, "
+                                  "fig8_yaw, fig9_sequence, fig13_following)")
+    p.add_argument("--out", default=None, help="output folder (default: write nothing)")
+    p.add_argument("--scene", default=None, help="run in this preset instead of the script's")
+    p.add_argument("--fidelity", default=None, choices=("gait", "ideal"),
+                   help="legged base fidelity instead of the script's")
+    p.add_argument("--seed", type=int, default=None, help="reset seed instead of the script's")
+    p.add_argument("--video", action="store_true", help="also write an mp4 (needs EGL)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_replay)
+
+    p = sub.add_parser("teleop", help="drive a team with a gamepad or the keyboard")
+    p.add_argument("--device", default="gamepad", choices=("gamepad", "keyboard", "virtual"),
+                   help="gamepad (SDL2, extra 'teleop'), keyboard (MuJoCo viewer keys) or "
+                        "virtual (a scripted gamepad: --input FILE, headless)")
+    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.add_argument("--fidelity", default=None, choices=("gait", "ideal"))
+    p.add_argument("--localisation", default="optitrack", choices=("optitrack",
+                                                                   "ground-truth"))
+    p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    p.add_argument("--mapping", default=None, help="your gamepad/keyboard mapping YAML "
+                                                   "(default: the shipped one)")
+    p.add_argument("--record", default=None, metavar="FILE",
+                   help="write the session as a replayable script FILE.yaml and its "
+                        "trajectory FILE_trajectory.csv")
+    p.add_argument("--duration", type=float, default=None, help="stop after this long [s]")
+    p.add_argument("--headless", action="store_true", help="no viewer (gamepad, virtual)")
+    p.add_argument("--fast", action="store_true", help="do not pace to real time")
+    p.add_argument("--input", default=None, help="the virtual gamepad's event file")
+    p.set_defaults(func=_teleop)
     return parser
 
 
@@ -54,7 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return func(args)
     except CoopManipError as exc:
-        print(f"coopmanip {args.command}: error: {exc}", file=sys.stderr)
+        msg = " ".join(str(exc).split())  # one line, whatever the message held
+        print(f"coopmanip {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 

@@ -63,3 +63,54 @@ def test_readme_ppo_example_trains_and_saves(tmp_path):
                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "ppo.zip").stat().st_size > 1000
+
+
+def test_modes_prints_table_1_for_paper_real_and_any_scene():
+    proc = _run("modes")
+    assert proc.returncode == 0, proc.stderr
+    rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("| ") and "---" not in ln]
+    assert len(rows) == 1 + 11  # header + Table 1's 11 modes
+    assert "11 modes in 6 groups" in proc.stdout
+    labels = [r.split("`")[1] for r in rows[1:]]
+    assert labels[0] == "1 base r1" and labels[8] == "4 bimanual r1+r2"
+    assert labels[10] == "6 bases r1+r2 about fixed object"
+    trio = _run("modes", "--scene", "trio")
+    assert trio.returncode == 0 and "24 modes" in trio.stdout
+    bad = _run("modes", "--scene", "paper-reel")
+    assert bad.returncode == 2 and "paper-real" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_replay_of_a_malformed_script_exits_2_as_a_process(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scene: fixed-pair\nsteps:\n  - {duration: 1.0}\n"
+                   "  - {duration: 1.0, mode: 4 bimanual r1+r2, axes: {yawn: 1}}\n")
+    proc = _run("replay", str(bad), "--out", str(tmp_path / "out"))
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "step 2" in proc.stderr and "'axes'" in proc.stderr
+    assert "yawn" in proc.stderr and not (tmp_path / "out").exists()
+
+
+def test_teleop_record_with_a_virtual_gamepad_then_replay_matches(tmp_path):
+    events = tmp_path / "pad.yaml"
+    events.write_text("end: 1.5\nevents:\n  - {time: 0.1, tap: [a]}\n  - {time: 0.2, tap: [a]}\n"
+                      "  - {time: 0.3, tap: [a]}\n  - {time: 0.4, set: {righty: -0.8}}\n"
+                      "  - {time: 1.0, set: {righty: 0.0, rightx: 0.5}}\n")
+    rec = tmp_path / "session.yaml"
+    proc = _run("teleop", "--device", "virtual", "--input", str(events), "--scene", "fixed-pair",
+                "--localisation", "ground-truth", "--record", str(rec))
+    assert proc.returncode == 0, proc.stderr
+    assert "30 control steps" in proc.stdout and rec.exists()
+    out = tmp_path / "out"
+    proc = _run("replay", str(rec), "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    from coopmanip.policies.trajectory import max_difference, read_csv
+
+    a = read_csv(tmp_path / "session_trajectory.csv")
+    b = read_csv(out / "session_trajectory.csv")
+    assert max_difference(a, b) <= 1e-9
+    assert a.mode_label[-1] == "4 bimanual r1+r2" and np.ptp(a.object_pos[:, 2]) > 0.02
+
+
+def test_teleop_keyboard_needs_the_viewer(tmp_path):
+    proc = _run("teleop", "--device", "keyboard", "--headless")
+    assert proc.returncode == 2 and "viewer" in proc.stderr and "Traceback" not in proc.stderr
