@@ -30,6 +30,10 @@ class ServoConfig:
         object must not integrate away each other's small errors: a 0.5 mm mismatch between
         their EE targets would otherwise wind up tens of newtons of internal force.
     feedforward: whether to add velocity feed-forward.
+    gravity_feedforward: whether to add the model's gravity (and Coriolis) torque at the arm
+        joints, ``qfrc_bias`` of the last step, as a set-point offset ``tau / kp`` (a
+        model-based gravity compensation, as arm controllers do; loads such as the held object
+        are left to the integral).
     """
 
     ki: float = 8.0
@@ -38,6 +42,7 @@ class ServoConfig:
     holding_i_limit: float = 0.03
     holding_leak: float = 1.0
     feedforward: bool = True
+    gravity_feedforward: bool = True
 
     def __post_init__(self) -> None:
         for name in ("ki", "i_limit", "holding_ki", "holding_i_limit", "holding_leak"):
@@ -62,7 +67,7 @@ class ArmServo:
                  config: ServoConfig | None = None) -> None:
         self.config = config or ServoConfig()
         self._names = tuple(r.name for r in layout.robots)
-        acts, qadr, ff, lo, hi = [], [], [], [], []
+        acts, qadr, dofs, kps, ff, lo, hi = [], [], [], [], [], [], []
         self._slices: dict[str, slice] = {}
         i = 0
         for r in layout.robots:
@@ -75,6 +80,8 @@ class ArmServo:
             limited = model.actuator_ctrllimited[act].astype(bool)
             acts.append(act)
             qadr.append([j.qposadr[0] for j in jnt])
+            dofs.append([j.dofadr[0] for j in jnt])
+            kps.append(np.maximum(kp, 1e-9))
             ff.append((kv + damping) / np.maximum(kp, 1e-9))
             lo.append(np.where(limited, rng[:, 0], -np.inf))
             hi.append(np.where(limited, rng[:, 1], np.inf))
@@ -82,6 +89,8 @@ class ArmServo:
             i += len(act)
         self._act = np.concatenate(acts)
         self._qadr = np.concatenate(qadr).astype(int)
+        self._dof = np.concatenate(dofs).astype(int)
+        self._inv_kp = 1.0 / np.concatenate(kps)
         self._ff = np.concatenate(ff)
         self._lo = np.concatenate(lo)
         self._hi = np.concatenate(hi)
@@ -152,4 +161,6 @@ class ArmServo:
         u = sp + integ
         if cfg.feedforward and self._t <= self._period:
             u += self._ff * self._qdot
+        if cfg.gravity_feedforward:
+            u += data.qfrc_bias[self._dof] * self._inv_kp
         data.ctrl[self._act] = np.minimum(np.maximum(u, self._lo), self._hi)

@@ -76,6 +76,28 @@ def _yaw_of(T: np.ndarray) -> float:
     return math.atan2(T[1, 0], T[0, 0])
 
 
+def _advance(T: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
+    """Pose ``T`` moved for ``h`` [s] by a planar body twist (vx, vy, yaw rate), exactly (SE(2)
+    exponential in the heading frame); roll and pitch are carried along."""
+    vx, vy, w = (float(v) for v in twist)
+    yaw = _yaw_of(T)
+    th = w * h
+    if abs(th) < 1e-9:
+        dx, dy = vx * h, vy * h
+    else:
+        s, c = math.sin(th), math.cos(th)
+        dx = (vx * s - vy * (1 - c)) / w
+        dy = (vx * (1 - c) + vy * s) / w
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out = T.copy()
+    out[0, 3] += cy * dx - sy * dy
+    out[1, 3] += sy * dx + cy * dy
+    cr, sr = math.cos(th), math.sin(th)
+    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    out[:3, :3] = rz @ T[:3, :3]
+    return out
+
+
 class CoopManipEnv(gym.Env):
     """A team of manipulators holding one object, driven by mode-and-axes commands.
 
@@ -439,7 +461,18 @@ class CoopManipEnv(gym.Env):
         holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
         self.ik.set_holding(holding)
         self.servo.set_holding(holding)
-        self.ik.set_bases(bases, state.object_pose)
+        # plan the arms for where the bases will be at the end of this control period (and
+        # make up the tracker's latency): joint targets held over a period in which the base
+        # moves would drag the EEs along with it and load the grasps
+        planned = {}
+        for n in self._names:
+            tw = twists[n]
+            if not np.any(tw):
+                planned[n] = bases[n]
+                continue
+            age = self.localiser.estimate(self.layout.robot(n).base_body).age_s
+            planned[n] = _advance(bases[n], tw, self.control_dt + min(age, 0.1))
+        self.ik.set_bases(planned, state.object_pose)
         ik_res = self.ik.solve(targets, self.control_dt)
         self.servo.set_targets(ik_res.q, self.control_dt)
         for drv in self.drivers:
