@@ -66,6 +66,13 @@ _EXPORTS: dict[str, str] = {
     "DiscreteCommands": "coopmanip.envs.wrappers",
     "FlatObservation": "coopmanip.envs.wrappers",
     "write_mp4": "coopmanip.envs.video",
+    # operators
+    "replay": "coopmanip.policies.replay",
+    "load_script": "coopmanip.policies.script",
+    "ScriptedOperator": "coopmanip.policies.script",
+    "GamepadOperator": "coopmanip.policies.devices",
+    "KeyboardOperator": "coopmanip.policies.devices",
+    "VirtualGamepad": "coopmanip.policies.devices",
 }
 
 #: Gymnasium ids -> (task, max episode steps at the default 20 Hz)

@@ -522,6 +522,8 @@ class CoopManipEnv(gym.Env):
             "internal_force": internal_max,
             "formation_error": formation_err,
             "tracking_residual": dict(ik_res.pos_error),
+            "ee_targets": {n: (None if T is None else np.asarray(T)[:3, 3].copy())
+                           for n, T in targets.items()},
             "tracking_status": worst,
             "reward_terms": terms,
             "is_success": bool(success),
