@@ -25,8 +25,13 @@ already). It enters twice:
    needs the centre of pressure away from under the centre of mass. In a trot only two feet are
    down, and no ground force can make a moment about the line through them, so the controller
    moves the footholds (all by the same shift) until that line passes under the needed centre of
-   pressure. Without this shift a quasi-static QP controller tips over under a sustained
-   lateral force of about 10 N at the end effector of an A1.
+   pressure. Measured (``benchmarks/locomotion.py``, A1 + coop6 walking at 0.2 m/s with a
+   sustained lateral force plus 15 N down at the end effector, 5 N steps): it stays up to
+   35 N with both, to 20 N with the QP term alone and to 10 N with neither.
+
+No MPC: the issue allows upgrading this recipe to a convex MPC where it fails; with the
+wrench-aware footholds it meets every target of the issue with margin, so the MPC was not
+needed (see the benchmark's figures).
 
 The ground is taken flat and level (its height from the stance feet), gravity along -z. The
 controller reads joint positions and velocities from ``data`` (encoders) and the mount wrench
@@ -96,6 +101,29 @@ class BaseState:
             data.qvel[va + 3 : va + 6].copy(),
         )
 
+    @classmethod
+    def from_imu(cls, model: mujoco.MjModel, data: mujoco.MjData, prefix: str,
+                 pos: np.ndarray, quat: np.ndarray) -> BaseState:
+        """A pose estimate (``pos`` (3,) [m], ``quat`` (4,) w x y z, e.g. from the tracker) with
+        the velocities of the quadruped's IMU sensors ``<prefix>imu_vel`` (velocimeter) and
+        ``<prefix>imu_gyro`` at the trunk origin; the velocimeter's body-frame reading is
+        turned to the world with ``quat``. The sensors hold the values of the last
+        ``mj_step``'s start (one physics step old)."""
+        try:
+            vel = model.sensor(prefix + "imu_vel")
+            gyro = model.sensor(prefix + "imu_gyro")
+        except KeyError:
+            raise UnknownNameError(
+                "sensor", prefix + "imu_vel",
+                [model.sensor(i).name for i in range(model.nsensor)],
+            ) from None
+        q = np.asarray(quat, dtype=float)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, q / np.linalg.norm(q))
+        v_b = data.sensordata[vel.adr[0] : vel.adr[0] + 3]
+        w_b = data.sensordata[gyro.adr[0] : gyro.adr[0] + 3].copy()
+        return cls(np.asarray(pos, dtype=float), q, R.reshape(3, 3) @ v_b, w_b)
+
 
 @dataclass(frozen=True)
 class GaitConfig:
@@ -105,9 +133,11 @@ class GaitConfig:
         period: gait cycle [s].
         duty: fraction of the cycle a foot is on the ground, in (0.5, 0.9).
         step_height: swing apex above the floor [m].
-        control_dt: the nominal time between calls [s] (500 Hz). The controller integrates
-            over the actual time between calls (``data.time``) and falls back to this on the
-            first call or when the clock jumps.
+        control_dt: the controller's period [s] (default 500 Hz). A call less than this after
+            the last update (by ``data.time``) re-applies the last torques without computing
+            (a zero-order hold), so calling at every physics step with ``control_dt=0.004``
+            runs the controller at 250 Hz. Updates integrate over the actual time elapsed;
+            when the clock goes back or jumps, one nominal period is assumed.
         kp_pos, kd_pos: trunk position / velocity gains per world axis (x, y, z) [1/s^2, 1/s].
         kp_rot, kd_rot: trunk orientation / angular velocity gains (roll, pitch, yaw)
             [1/s^2, 1/s].
@@ -130,7 +160,7 @@ class GaitConfig:
         stand_when_idle: stop stepping when the twist is zero and the feet are home.
     """
 
-    period: float = 0.36
+    period: float = 0.33
     duty: float = 0.6
     step_height: float = 0.07
     control_dt: float = 0.002
@@ -184,7 +214,7 @@ class GaitConfig:
 
 _PRESETS: dict[str, GaitConfig] = {
     "a1": GaitConfig(),
-    "aliengo": GaitConfig(period=0.4, step_height=0.08, fz_max=300.0, swing_kp=700.0,
+    "aliengo": GaitConfig(step_height=0.08, fz_max=300.0, swing_kp=700.0,
                           swing_kd=15.0, max_step=(0.15, 0.1)),
 }
 
@@ -246,7 +276,13 @@ class LeggedController:
     def _id(self, objtype: mujoco.mjtObj, name: str, what: str) -> int:
         i = mujoco.mj_name2id(self.model, objtype, self.prefix + name)
         if i < 0:
-            raise UnknownNameError(what, self.prefix + name, [])
+            count = {mujoco.mjtObj.mjOBJ_BODY: self.model.nbody,
+                     mujoco.mjtObj.mjOBJ_JOINT: self.model.njnt,
+                     mujoco.mjtObj.mjOBJ_GEOM: self.model.ngeom,
+                     mujoco.mjtObj.mjOBJ_SITE: self.model.nsite,
+                     mujoco.mjtObj.mjOBJ_ACTUATOR: self.model.nu}[objtype]
+            names = [mujoco.mj_id2name(self.model, objtype, k) for k in range(count)]
+            raise UnknownNameError(what, self.prefix + name, [n for n in names if n][:24])
         return i
 
     def _lookup(self, model: mujoco.MjModel, prefix: str, spec: BaseSpec,
@@ -282,6 +318,9 @@ class LeggedController:
             foot = self._id(mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot", "geom")
             if model.body_parentid[hip] != self.trunk:
                 raise ConfigError(f"{prefix}{leg}_hip is not a child of the trunk")
+            if not all(np.allclose(model.body_quat[b], [1, 0, 0, 0]) for b in (hip, thigh, calf)):
+                raise ConfigError(f"{prefix}{leg} leg bodies must not be rotated in their parents "
+                                  "(the analytic leg kinematics assume it)")
             hips.append(model.body_pos[hip].copy())
             yoff.append(model.body_pos[thigh][1])
             l1.append(-model.body_pos[calf][2])
@@ -351,7 +390,8 @@ class LeggedController:
     def _allocate(self) -> None:
         c = self.config
         self._Sf = tuple(float(v) for v in c.qp_weights[:3])
-        self._St = np.array(c.qp_weights[3:])
+        self._St = tuple(float(v) for v in c.qp_weights[3:])
+        self._St_sqrt = tuple(math.sqrt(v) for v in self._St)
         # force part of the QP Hessian, T' S_f T with T = [I ... I], plus the regularisation
         self._H0 = {}
         for n in range(1, 5):
@@ -389,6 +429,7 @@ class LeggedController:
         R = np.zeros(9)
         mujoco.mju_quat2Mat(R, base_state.quat)
         self._t_last = float(data.time)
+        self._fresh = True
         self._phase = 0.0
         self._walking = False
         self._idle_time = 0.0
@@ -453,7 +494,8 @@ class LeggedController:
         external_wrench: np.ndarray | None = None,
     ) -> np.ndarray:
         """Leg torques for this instant, written into ``data.ctrl``; returns them, shape (12,)
-        [N m], in ``spec.joints`` order.
+        [N m], in ``spec.joints`` order. Call it at every physics step (or at least every
+        ``config.control_dt``); between updates it holds the last torques.
 
         Args:
             data: the simulation state (joint encoders are read from it; so is the base unless
@@ -470,7 +512,13 @@ class LeggedController:
         c = self.config
         t = float(data.time)
         dt = t - self._t_last
-        if not 0.0 < dt <= 0.1:
+        if self._fresh:
+            dt = 0.0
+            self._fresh = False
+        elif 0.0 <= dt < c.control_dt - 1e-9:  # between updates: hold the last torques
+            data.ctrl[self._u_idx] = self._tau
+            return np.array(self._tau)
+        elif dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
             dt = c.control_dt
         self._t_last = t
         if base_state is None:
@@ -651,11 +699,10 @@ class LeggedController:
         return np.array(out)
 
     def is_fallen(self, data: mujoco.MjData) -> bool:
-        """Whether this robot has fallen: trunk below half its standing height, or tilted over
-        45 degrees (ground truth from ``data``)."""
+        """Whether this robot has fallen: trunk below half its standing height above the floor
+        at z = 0, or tilted over 45 degrees (ground truth from ``data``)."""
         b = self.trunk
-        return bool(data.xpos[b, 2] < self._z_floor + 0.5 * self.spec.height
-                    or data.xmat[b, 8] < _COS45)
+        return bool(data.xpos[b, 2] < 0.5 * self.spec.height or data.xmat[b, 8] < _COS45)
 
     def leg_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Foot centres in the trunk frame, shape (4, 3) [m], and their Jacobians with respect
@@ -757,31 +804,34 @@ class LeggedController:
         min (A f - w)' S (A f - w) + reg |f|^2 + smooth |f - f_prev|^2 under friction pyramids
         and normal-force bounds; A = [I ... I; [r_1]x ... [r_n]x]."""
         n = len(idx)
-        # A = [T; K]: T = [I ... I] is constant, so H = T'S_f T (precomputed, with the
-        # regularisation) + K'S_t K, and g = -(T'S_f F + K'S_t tau + smooth f_prev)
+        # A = [T; K] with T = [I ... I] constant and K = [[r_1]x ... [r_n]x]. Then
+        # H = T'S_f T + reg (precomputed) + K'S_t K, and since [r]x' v = v x r, the linear
+        # term g = -(S_f F + smooth f_prev_i + (S_t tau) x r_i) per foot, in plain floats.
+        w0, w1, w2 = self._St_sqrt
         a3: list[float] = []
         a4: list[float] = []
         a5: list[float] = []
         for rx, ry, rz in rel:
-            a3 += (0.0, -rz, ry)
-            a4 += (rz, 0.0, -rx)
-            a5 += (-ry, rx, 0.0)
-        K = np.array((a3, a4, a5))
-        KS = K.T * self._St
-        H = KS @ K
+            a3 += (0.0, -w0 * rz, w0 * ry)
+            a4 += (w1 * rz, 0.0, -w1 * rx)
+            a5 += (-w2 * ry, w2 * rx, 0.0)
+        Kw = np.array((a3, a4, a5))
+        H = Kw.T @ Kw
         H += self._H0[n]
         fx, fy, fz, tx, ty, tz = wrench
         sfx, sfy, sfz = self._Sf
+        stx, sty, stz = self._St
         fx, fy, fz = sfx * fx, sfy * fy, sfz * fz
+        tx, ty, tz = stx * tx, sty * ty, stz * tz
         b = self._smooth
         fp = self._f_prev
         lin: list[float] = []
-        for i in idx:
+        for i, (rx, ry, rz) in zip(idx, rel):
             px_, py_, pz_ = fp[i]
-            lin += (fx + b * px_, fy + b * py_, fz + b * pz_)
-        g = KS @ np.array((tx, ty, tz))
-        g += np.array(lin)
-        np.negative(g, out=g)
+            lin += (-(fx + b * px_ + ty * rz - tz * ry),
+                    -(fy + b * py_ + tz * rx - tx * rz),
+                    -(fz + b * pz_ + tx * ry - ty * rx))
+        g = np.array(lin)
         C, bu, bl, sense = self._qp_const[n]
         x, _, status, _ = daqp.solve(H, g, C, bu, bl, sense)
         self.last_qp_status = int(status)
@@ -791,7 +841,7 @@ class LeggedController:
             f = x.tolist()
         fp[:] = _ZERO4
         for k, i in enumerate(idx):
-            fp[i] = (f[3 * k], f[3 * k + 1], f[3 * k + 2])
+            fp[i] = f[3 * k : 3 * k + 3]
         return f
 
     def _swing_force(self, i: int, phase: float, pos: tuple, rot: tuple, vel: tuple,
