@@ -102,9 +102,13 @@ def test_closing_on_the_grasp_site_attaches_and_the_fingers_close_on_the_bar(fre
     loop.run(still(loop), 0.6)
     bar_width = FREE.object.width
     for r in loop.names:
-        # both pads stopped on the bar: in contact, short of the gripper's closed stop
+        # while the weld holds, the fingers rest on the bar's faces at the gripper's hold
+        # set-point, their contacts switched off (the weld is the grasp), short of the
+        # gripper's closed stop
         contacts = pad_contacts(loop, r)
-        assert contacts["left_pad"] > 0 and contacts["right_pad"] > 0, contacts
+        assert contacts == {"left_pad": 0, "right_pad": 0}, contacts
+        assert loop.grasp.hold_setpoint(r) == pytest.approx(d.ctrl[m.actuator(
+            loop.layout.robot(r).gripper_actuator).id])
         q = finger_q(loop, r)
         assert q[0] == pytest.approx(q[1], abs=1e-4)  # the fingers are coupled
         assert 0.015 < q[0] < 0.024  # closed stop (ctrl 1) is 25 mm a finger

@@ -16,12 +16,13 @@ Twists are in the base's heading frame: x forward, y left [m/s], yaw rate [rad/s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
 import numpy as np
 
-from coopmanip.controllers.locomotion import BaseState, LeggedController
+from coopmanip.controllers.locomotion import BaseState, LeggedController, gait_config
 from coopmanip.errors import InvalidState
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import RobotLayout
@@ -144,14 +145,19 @@ class SkidSteerDriver(BaseDriver):
 
 
 class LeggedDriver(BaseDriver):
-    """The model-based gait of :mod:`coopmanip.controllers.locomotion`."""
+    """The model-based gait of :mod:`coopmanip.controllers.locomotion`, updated at
+    ``CONTROL_HZ`` (it holds its torques between updates; 250 Hz walks and rejects the
+    issue's disturbances as well as 500 Hz, see ``benchmarks/locomotion.py``, at half the
+    cost)."""
 
     fidelity = "gait"
+    CONTROL_HZ = 250.0
 
     def __init__(self, model: mujoco.MjModel, robot: RobotLayout, base: str) -> None:
         super().__init__(model, robot)
         self.spec = base_spec(base)
-        self.controller = LeggedController(model, robot.prefix, self.spec)
+        config = dataclasses.replace(gait_config(base), control_dt=1.0 / self.CONTROL_HZ)
+        self.controller = LeggedController(model, robot.prefix, self.spec, config)
 
     def reset(self, data: mujoco.MjData) -> None:
         super().reset(data)

@@ -128,6 +128,13 @@ class GraspManager:
         # load of their own.
         for mask in self._pad_mask.values():
             m.geom_condim[mask] = 1
+        # While a weld holds, the pads need no contacts at all: the fingers are set to rest on
+        # the object's faces (the gripper's hold set-point) and the pad contacts are switched
+        # off, which takes 16 box-box contacts per pair of hands out of every physics step.
+        self._pad_ids = {r: np.flatnonzero(mask) for r, mask in self._pad_mask.items()}
+        self._pad_contype = m.geom_contype.copy()
+        self._pad_conaffinity = m.geom_conaffinity.copy()
+        self._hold_ctrl = {r.name: self._hold_setpoint(r) for r in self.layout.robots}
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
         # the build-time weld data, restored on reset (attach rewrites it)
         self._eq_data0 = m.eq_data.copy()
@@ -151,10 +158,81 @@ class GraspManager:
         """Per robot, whether its hand holds the object, (n,) bool."""
         return np.array([self.held_site(data, r) is not None for r in self._names])
 
+    def _hold_setpoint(self, r) -> float | None:
+        """The gripper set-point at which the pads rest on the object's faces (the object's
+        width across the grasp site's y axis, plus 0.5 mm), from the gripper's kinematics."""
+        m = self.model
+        act = self._gripper[r.name]
+        if act is None or not r.finger_joints or not len(self._pad_ids[r.name]):
+            return None
+        d = mujoco.MjData(m)
+        site = m.site(self.layout.grasp_sites[self.layout.robots.index(r)]).id
+        mujoco.mj_kinematics(m, d)
+        r_site = d.site_xmat[site].reshape(3, 3)
+        width = 0.0
+        for g in np.flatnonzero(self._object_mask):
+            rel = np.abs(r_site.T @ d.geom_xmat[g].reshape(3, 3))
+            width = max(width, 2.0 * float(rel[1] @ m.geom_size[g]))
+        jnts = [m.joint(j) for j in r.finger_joints]
+        lo = max(float(j.range[0]) for j in jnts)
+        hi = min(float(j.range[1]) for j in jnts)
+        tcp = self._ee[r.name]
+
+        def gap(q: float) -> tuple[float, float]:
+            for j in jnts:
+                d.qpos[j.qposadr[0]] = q
+            mujoco.mj_fwdPosition(m, d)
+            r_tcp = d.site_xmat[tcp].reshape(3, 3)
+            ys, halves = [], []
+            for g in self._pad_ids[r.name]:
+                ys.append(float(r_tcp[:, 1] @ (d.geom_xpos[g] - d.site_xpos[tcp])))
+                rel = np.abs(r_tcp.T @ d.geom_xmat[g].reshape(3, 3))
+                halves.append(float(rel[1] @ m.geom_size[g]))
+            i, k = int(np.argmax(ys)), int(np.argmin(ys))
+            return ys[i] - ys[k] - halves[i] - halves[k], float(d.actuator_length[act])
+
+        target = width + 0.0005
+        g_lo, _ = gap(lo)
+        g_hi, _ = gap(hi)
+        if not (min(g_lo, g_hi) <= target <= max(g_lo, g_hi)):
+            return None  # this gripper cannot rest on the object's faces
+        a, b = lo, hi
+        for _ in range(40):  # bisection: the gap is monotonic in the finger travel
+            mid = 0.5 * (a + b)
+            g_mid, _ = gap(mid)
+            if (g_mid - target) * (g_lo - target) > 0:
+                a = mid
+            else:
+                b = mid
+        _, length = gap(0.5 * (a + b))
+        lo_c, hi_c = m.actuator_ctrlrange[act]
+        return float(np.clip(length, lo_c, hi_c))
+
+    def _pads(self, data: mujoco.MjData, robot: str, held: bool) -> None:
+        """Switch ``robot``'s pad contacts off while it holds (gripper at its hold set-point),
+        back on when it lets go."""
+        ids = self._pad_ids[robot]
+        hold = self._hold_ctrl[robot]
+        if held and hold is not None:
+            self.model.geom_contype[ids] = 0
+            self.model.geom_conaffinity[ids] = 0
+            data.ctrl[self._gripper[robot]] = hold
+        else:
+            self.model.geom_contype[ids] = self._pad_contype[ids]
+            self.model.geom_conaffinity[ids] = self._pad_conaffinity[ids]
+
+    def hold_setpoint(self, robot: str) -> float | None:
+        """The gripper set-point used while ``robot`` holds (``None``: pads keep contacts)."""
+        self._check(robot)
+        return self._hold_ctrl[robot]
+
     def reset(self, data: mujoco.MjData) -> None:
-        """Restore the build-time weld data and slip timers (call after resetting ``data``)."""
+        """Restore the build-time weld data and slip timers (call after resetting ``data``);
+        hands that start holding rest their fingers on the object."""
         self.model.eq_data[:] = self._eq_data0
         self._over = dict.fromkeys(self._names, 0.0)
+        for r in self._names:
+            self._pads(data, r, self.held_site(data, r) is not None)
 
     # ------------------------------------------------------------------ commands
 
@@ -192,6 +270,7 @@ class GraspManager:
         self._set_relpose(data, eq)
         data.eq_active[eq] = 1
         self._over[robot] = 0.0
+        self._pads(data, robot, True)
         return GraspEvent(robot, "attached", site, f"within {best_d * 100:.1f} cm, {best_a:.0f} "
                           "deg")
 
@@ -201,6 +280,7 @@ class GraspManager:
         if self._gripper[robot] is not None:
             data.ctrl[self._gripper[robot]] = 0.0
         held = self.held_site(data, robot)
+        self._pads(data, robot, False)
         if held is None:
             return None
         data.eq_active[self._eq[robot][held]] = 0
@@ -302,6 +382,7 @@ class GraspManager:
                 k = self.held_site(data, r)
                 assert k is not None
                 data.eq_active[self._eq[r][k]] = 0
+                self._pads(data, r, False)
                 self._over[r] = 0.0
                 events.append(GraspEvent(
                     r, "slipped", self.layout.grasp_sites[k],
