@@ -48,9 +48,12 @@ class GraspConfig:
     def __post_init__(self) -> None:
         for name in ("max_distance", "max_angle_deg", "force_limit", "torque_limit"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
+                                           and v > 0):
                 raise ConfigError(f"GraspConfig.{name} must be a positive number, got {v!r}")
-        if not (math.isfinite(self.slip_after_s) and self.slip_after_s >= 0):
+        v = self.slip_after_s
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v >= 0):
             raise ConfigError(f"GraspConfig.slip_after_s must be >= 0, got {self.slip_after_s!r}")
 
 

@@ -89,7 +89,7 @@ class CarryParams:
     pos_tolerance: float = 0.15
     yaw_tolerance: float = 0.2
     progress_weight: float = 10.0
-    yaw_weight: float = 2.0
+    yaw_weight: float = 5.0  # 1 rad of yaw is worth 0.5 m of progress (see docs/rl.md)
     force_weight: float = 0.01
     force_free: float = 20.0
     time_penalty: float = 0.01
@@ -257,9 +257,13 @@ TASKS = {"teleop": Task, "carry": Carry, "reorient": Reorient}
 def make_task(task: str | Task, params: object | None = None) -> Task:
     if isinstance(task, Task):
         return task
-    if task not in TASKS:
+    if not isinstance(task, str) or task not in TASKS:
         raise UnknownNameError("task", task, TASKS)
     cls = TASKS[task]
     if params is None:
         return cls()
+    expected = {"carry": CarryParams, "reorient": ReorientParams}.get(task)
+    if expected is None or not isinstance(params, expected):
+        allowed = expected.__name__ if expected else "none (the teleop task has no parameters)"
+        raise ConfigError(f"task_params for task {task!r} must be a {allowed}, got {params!r}")
     return cls(params)  # type: ignore[call-arg]

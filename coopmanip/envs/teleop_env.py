@@ -16,6 +16,7 @@ Orchestration only; each job lives in its module. One ``step``:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -47,6 +48,8 @@ from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
 LOCALISATIONS = ("optitrack", "ground-truth")
 #: half-size of the world the observation spaces cover [m]; positions are clipped to it
 WORLD = 50.0
+#: the largest rate a RateLimits field may ask for [m/s or rad/s]
+MAX_RATE = 5.0
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,24 @@ class CoopManipEnv(gym.Env):
                                   ) from None
         if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
             raise UnknownNameError("localisation", localisation, LOCALISATIONS)
+        for opt, value, cls in (("rate_limits", rate_limits, RateLimits), ("ik", ik, IKConfig),
+                                ("servo", servo, ServoConfig), ("grasp", grasp, GraspConfig),
+                                ("formation", formation, FormationGains),
+                                ("limits", limits, Limits)):
+            if value is not None and not isinstance(value, cls):
+                raise ConfigError(f"{opt} must be a {cls.__name__} or None, got {value!r}")
+        if rate_limits is not None:
+            for f in dataclasses.fields(RateLimits):
+                v = getattr(rate_limits, f.name)
+                if v > MAX_RATE:
+                    raise ConfigError(f"rate_limits.{f.name} = {v!r} exceeds {MAX_RATE} (m/s or "
+                                      "rad/s): no base or arm here moves that fast")
+        if max_episode_seconds is not None and (
+                isinstance(max_episode_seconds, bool)
+                or not isinstance(max_episode_seconds, (int, float))
+                or not (math.isfinite(max_episode_seconds) and max_episode_seconds > 0)):
+            raise ConfigError(f"max_episode_seconds must be a positive number of seconds or "
+                              f"None, got {max_episode_seconds!r}")
         physics_hz = 1.0 / cfg.timestep
         n_sub = physics_hz / float(control_hz) if control_hz > 0 else 0
         if not (control_hz > 0 and abs(n_sub - round(n_sub)) < 1e-6 and round(n_sub) >= 1):
@@ -290,13 +311,21 @@ class CoopManipEnv(gym.Env):
         mode = action["mode"]
         try:
             mode_i = int(mode)
-        except (TypeError, ValueError):
+            integral = np.ndim(mode) == 0 and not isinstance(mode, bool) and mode_i == mode
+        except (TypeError, ValueError, OverflowError):
             raise InvalidAction(f"action['mode'] must be an integer id in 0..{len(self.modes) - 1}"
                                 f", got {mode!r}") from None
-        if np.ndim(mode) != 0 or mode_i != mode or not 0 <= mode_i < len(self.modes):
+        if not integral or not 0 <= mode_i < len(self.modes):
             raise InvalidAction(f"action['mode'] = {mode!r} is out of range; valid ids: 0.."
                                 f"{len(self.modes) - 1} (see coopmanip.enumerate_modes)")
-        axes = np.asarray(action["axes"], dtype=float)
+        try:
+            raw = np.asarray(action["axes"])
+            if raw.dtype.kind not in "biuf":
+                raise TypeError(raw.dtype)
+            axes = raw.astype(float)
+        except (TypeError, ValueError):
+            raise InvalidAction(f"action['axes'] must be 6 real numbers (x, y, z, roll, pitch, "
+                                f"yaw) in [-1, 1], got {action['axes']!r}") from None
         if axes.shape != (6,):
             raise InvalidAction(f"action['axes'] must have shape (6,) (x, y, z, roll, pitch, "
                                 f"yaw), got {axes.shape}")
@@ -304,7 +333,13 @@ class CoopManipEnv(gym.Env):
             raise InvalidAction(f"action['axes'] must be finite, got {axes.tolist()}")
         if np.any(np.abs(axes) > 1.0 + 1e-6):
             raise InvalidAction(f"action['axes'] must lie in [-1, 1], got {axes.tolist()}")
-        grip = np.asarray(action["grip"])
+        try:
+            grip = np.asarray(action["grip"])
+            if grip.dtype.kind not in "biuf":
+                raise TypeError(grip.dtype)
+        except (TypeError, ValueError):
+            raise InvalidAction(f"action['grip'] must be 0/1 per arm, got {action['grip']!r}"
+                                ) from None
         n = len(self._names)
         if grip.shape != (n,):
             raise InvalidAction(f"action['grip'] must have shape ({n},) (one per arm: "

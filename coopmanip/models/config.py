@@ -15,6 +15,24 @@ from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.models.robots import ARMS, BASES, base_spec
 
 BASE_FIDELITIES = ("gait", "ideal")
+
+
+def _real(owner: str, name: str, value: object, lo: float = -math.inf, hi: float = math.inf,
+          unit: str = "") -> float:
+    """``value`` as a finite float in [lo, hi], else a ConfigError naming ``owner.name``."""
+    ok = (not isinstance(value, bool) and isinstance(value, (int, float))
+          and math.isfinite(float(value)) and lo <= float(value) <= hi)
+    if not ok:
+        rng = f" in [{lo:g}, {hi:g}]" if math.isfinite(lo) or math.isfinite(hi) else ""
+        raise ConfigError(f"{owner}.{name} must be a finite number{rng} {unit}".rstrip()
+                          + f", got {value!r}")
+    return float(value)
+
+
+def _name(owner: str, name: str, value: object) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{owner}.{name} must be a string, got {value!r}")
+    return value
 OBJECT_STARTS = ("grasped", "free")
 OBJECT_SHAPES = ("bar", "disc")
 
@@ -92,17 +110,23 @@ class RobotConfig:
     custom: CustomRobot | None = None
 
     def __post_init__(self) -> None:
+        _name("RobotConfig", "name", self.name)
         if not self.name or "/" in self.name:
             raise ConfigError(f"RobotConfig.name {self.name!r} must be non-empty without '/'")
+        if self.custom is not None and not isinstance(self.custom, CustomRobot):
+            raise ConfigError(f"RobotConfig.custom must be a CustomRobot or None, got "
+                              f"{self.custom!r}")
         if self.custom is None:
-            if self.base not in BASES:
+            if not isinstance(self.base, str) or self.base not in BASES:
                 raise UnknownNameError("base", self.base, BASES)
-            if self.arm not in ARMS:
+            if not isinstance(self.arm, str) or self.arm not in ARMS:
                 raise UnknownNameError("arm", self.arm, ARMS)
-        if len(self.pos) != 2 or not all(math.isfinite(float(v)) for v in self.pos):
+        if isinstance(self.pos, (str, bytes)) or not hasattr(self.pos, "__len__") \
+                or len(self.pos) != 2:
             raise ConfigError(f"RobotConfig.pos {self.pos!r} must be two finite numbers [m]")
-        if not math.isfinite(float(self.yaw)):
-            raise ConfigError(f"RobotConfig.yaw {self.yaw!r} must be finite [rad]")
+        pos = tuple(_real("RobotConfig", "pos", v, -100.0, 100.0, "[m]") for v in self.pos)
+        object.__setattr__(self, "pos", pos)
+        _real("RobotConfig", "yaw", self.yaw, unit="[rad]")
 
     @property
     def kind(self) -> str:
@@ -144,12 +168,15 @@ class ObjectConfig:
     friction: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.shape not in OBJECT_SHAPES:
+        if not isinstance(self.shape, str) or self.shape not in OBJECT_SHAPES:
             raise UnknownNameError("object shape", self.shape, OBJECT_SHAPES)
-        for fname in ("length", "width", "height", "mass", "stand_height", "friction"):
-            v = getattr(self, fname)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"ObjectConfig.{fname} must be a positive number, got {v!r}")
+        # bounds a pair of arms can hold: a gripper opens to 80 mm, the arms reach ~1 m
+        for fname, lo, hi, unit in (("length", 0.1, 3.0, "[m]"), ("width", 0.01, 0.07, "[m]"),
+                                    ("height", 0.01, 0.3, "[m]"), ("mass", 1e-3, 20.0, "[kg]"),
+                                    ("stand_height", 0.01, 2.0, "[m]"),
+                                    ("friction", 1e-3, 5.0, "")):
+            _real("ObjectConfig", fname, getattr(self, fname), lo, hi, unit)
+        _real("ObjectConfig", "grasp_inset", self.grasp_inset, unit="[m]")
         if not 0 <= self.grasp_inset < self.length / 2:
             raise ConfigError(
                 f"ObjectConfig.grasp_inset {self.grasp_inset!r} must be in [0, length/2)"
@@ -179,7 +206,16 @@ class SceneConfig:
     name: str = "custom"
 
     def __post_init__(self) -> None:
+        if isinstance(self.robots, (str, bytes)) or not hasattr(self.robots, "__iter__"):
+            raise ConfigError(f"SceneConfig.robots must be a tuple of RobotConfig, got "
+                              f"{self.robots!r}")
         robots = tuple(self.robots)
+        for r in robots:
+            if not isinstance(r, RobotConfig):
+                raise ConfigError(f"SceneConfig.robots must hold RobotConfig entries, got {r!r}")
+        if not isinstance(self.object, ObjectConfig):
+            raise ConfigError(f"SceneConfig.object must be an ObjectConfig, got {self.object!r}")
+        _real("SceneConfig", "timestep", self.timestep, unit="[s]")
         object.__setattr__(self, "robots", robots)
         if not 1 <= len(robots) <= 6:
             raise ConfigError(f"SceneConfig.robots has {len(robots)} robots; allowed: 1 to 6")

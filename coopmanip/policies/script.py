@@ -413,7 +413,12 @@ def load_script(path_or_name: str | Path) -> Script:
     """
     p = Path(path_or_name)
     if p.is_file():
-        text, source, stem = p.read_text(encoding="utf-8"), str(p), p.stem
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScriptError(f"{p}: not a UTF-8 text file ({exc.reason} at byte "
+                              f"{exc.start})") from None
+        source, stem = str(p), p.stem
     else:
         shipped = shipped_scripts()
         key = p.stem if p.suffix in (".yaml", ".yml") and p.parent == Path(".") else str(p)
