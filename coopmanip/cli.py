@@ -183,6 +183,12 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
     p.add_argument("--input", default=None, help="the virtual gamepad's event file")
     p.set_defaults(func=_teleop)
+
+    # train / eval (stable-baselines3, extra 'rl') and bench: their modules register themselves
+    from coopmanip import bench, rl
+
+    rl.add_cli(sub)
+    bench.add_cli(sub)
     return parser
 
 
