@@ -1,0 +1,709 @@
+"""``coopmanip bench``: how fast and how good the simulator is, from one command.
+
+Four sections, each printed as a table and written to one JSON document
+(``benchmarks/results/bench.json``, or ``bench_quick.json`` with ``--quick``):
+
+- **speed**: per preset and base fidelity, env control steps per second and the real-time
+  factor (simulated / wall time), next to bare ``mj_step`` on the same model and state (its
+  real-time factor, and the ratio of the two: what the controllers, the tracker and the env cost
+  on top of the physics); the arm IK's time per control step and the legged controller's time
+  per call (p50, p99), and the tracker's cost per control step.
+- **scaling**: 1 to 6 A1-class robots with the ``coop6`` arm around one object: wall time per
+  simulated second against robot count, for the env (2 to 6 robots: the env needs two
+  manipulators, Equation 1) and for physics plus the low-level controllers alone (1 to 6).
+- **quality**: the shipped experiment scripts replayed headless (``coopmanip replay``), with
+  the EE-tracking, internal-force and formation figures of issues 4 and 5 and their checks.
+- **peer**: robosuite's ``TwoArmLift`` (two fixed Pandas, default controller, 20 Hz) in the
+  same run, as steps/s and real-time factor, when robosuite can be run (see :func:`peer`).
+
+Workload of the speed rows: the command that moves the whole team with the object, held at
+half stick, forward for 2 s then back for 2 s (0.3 m out and back: the team stays in the
+tracker's volume and a fixed arm's reach):
+group 5 (all bases as a formation) when the scene has two or more mobile bases, group 3 (the
+base carries the object) with one, group 4 (the object moves: up/down and roll) with none. The
+simulated OptiTrack localisation and the 20 Hz control rate are the env defaults.
+
+Timing is wall time (``time.perf_counter``) on whatever else the machine is running: the load
+average at the start and the end is recorded, and figures on a shared machine are noisy.
+Run ``OPENBLAS_NUM_THREADS=1 coopmanip bench [--quick]``; ``--quick`` is a smoke test (short
+runs, ideal bases in the formation replay) that finishes in under 2 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+SECTIONS = ("speed", "scaling", "quality", "peer")
+#: presets whose legged bases make ``gait`` and ``ideal`` differ; the others run once
+_PRESETS = ("fixed-pair", "fixed-mobile", "paper-real", "paper-sim", "trio")
+_FULL_SCRIPTS = ("fig7_roll", "fig8_yaw", "fig13_following", "fig9_sequence")
+_QUICK_SCRIPTS = ("fig7_roll", "fig13_following")
+ROBOSUITE_ENV_VAR = "COOPMANIP_ROBOSUITE_PYTHON"
+
+
+# ------------------------------------------------------------------------------ helpers
+
+def _pct(xs: Sequence[float], q: float) -> float | None:
+    if not xs:
+        return None
+    import numpy as np
+
+    return float(np.percentile(np.asarray(xs, dtype=float), q))
+
+
+def _mean(xs: Sequence[float]) -> float | None:
+    return float(sum(xs) / len(xs)) if xs else None
+
+
+class _Clock:
+    """Accumulates the wall time of calls to one method of one object (wrapped in place)."""
+
+    def __init__(self) -> None:
+        self.calls: list[float] = []
+        self.total = 0.0
+
+    def wrap(self, obj: Any, name: str) -> bool:
+        fn = getattr(obj, name, None)
+        if fn is None:
+            return False
+        perf = time.perf_counter
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = perf()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                dt = perf() - t0
+                self.calls.append(dt)
+                self.total += dt
+
+        setattr(obj, name, timed)
+        return True
+
+
+def _fmt(v: float | None, spec: str = ".2f", scale: float = 1.0) -> str:
+    return "-" if v is None else format(v * scale, spec)
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table (also readable as plain text)."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _machine() -> dict[str, Any]:
+    import mujoco
+    import numpy as np
+
+    return {"python": platform.python_version(), "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(), "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+
+
+def _load() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # pragma: no cover - not on Linux/macOS
+        return None
+
+
+# ------------------------------------------------------------------------------ workloads
+
+def _workload(env: Any) -> tuple[int, Callable[[float], Any]]:
+    """The mode that moves the whole team with the object, and its axes as a function of time."""
+    import numpy as np
+
+    mobile = [r.name for r in env.layout.robots if r.kind != "fixed"]
+    modes = env.modes
+    if len(mobile) >= 2:
+        mode = max((m for m in modes if m.group == 5), key=lambda m: len(m.bases))
+    elif len(mobile) == 1:
+        mode = next(m for m in modes if m.group == 3)
+    else:
+        mode = max((m for m in modes if m.group == 4), key=lambda m: len(m.arms))
+
+    def axes(t: float) -> np.ndarray:
+        a = np.zeros(6, np.float32)
+        sign = 1.0 if (t % 4.0) < 2.0 else -1.0
+        if mode.group == 4:
+            a[2] = 0.5 * sign  # z
+            a[3] = 0.5 * sign  # roll
+        else:
+            a[0] = 0.5 * sign  # forward, then back
+        return a
+
+    return mode.id, axes
+
+
+def ring_scene(n: int, fidelity: str) -> Any:
+    """``n`` A1-class robots with the coop6 arm around one object (the scaling benchmark).
+
+    One or two robots face each other across the default bar (as ``paper-real`` places an
+    A1); three or more stand on a circle around a disc (three: the ``trio`` preset's layout;
+    four to six: a 0.8 m disc so that the robots do not touch).
+    """
+    from coopmanip.models.config import ObjectConfig, RobotConfig, SceneConfig
+
+    if n <= 2:
+        pair = (RobotConfig("r1", "a1", "coop6", pos=(-0.72, 0.0), yaw=0.0),
+                RobotConfig("r2", "a1", "coop6", pos=(0.72, 0.0), yaw=math.pi))
+        return SceneConfig(pair[:n], base_fidelity=fidelity, name=f"a1-ring-{n}")
+    diameter = 0.5 if n == 3 else 0.8
+    radius = diameter / 2 - 0.03 + 0.35  # grasp site radius plus the coop6's home reach [m]
+    robots = []
+    for i in range(n):
+        ang = 2 * math.pi * i / n + math.pi
+        yaw = math.atan2(math.sin(ang + math.pi), math.cos(ang + math.pi))
+        robots.append(RobotConfig(f"r{i + 1}", "a1", "coop6",
+                                  pos=(radius * math.cos(ang), radius * math.sin(ang)), yaw=yaw))
+    return SceneConfig(tuple(robots), object=ObjectConfig(shape="disc", length=diameter,
+                                                          height=0.03),
+                       base_fidelity=fidelity, name=f"a1-ring-{n}")
+
+
+def _bare_mj_step(model: Any, data: Any, steps: int) -> float:
+    """Mean wall time of ``mj_step`` [s] from a copy of ``data`` (controls as last written)."""
+    import copy
+
+    import mujoco
+
+    d = copy.copy(data)
+    mujoco.mj_step(model, d)  # first call allocates
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, d)
+    return (time.perf_counter() - t0) / steps
+
+
+# ------------------------------------------------------------------------------ speed
+
+def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: int,
+              **env_kwargs: Any) -> dict[str, Any]:
+    """One speed row: the env on ``scene`` at ``fidelity`` under the team workload.
+
+    An episode that ends (its reason is kept in ``terminations``) is reset and timing goes on.
+    """
+    import numpy as np
+
+    from coopmanip.envs.teleop_env import CoopManipEnv
+
+    t_build = time.perf_counter()
+    env = CoopManipEnv(scene=scene, base_fidelity=fidelity, **env_kwargs)
+    build_s = time.perf_counter() - t_build
+    try:
+        env.reset(seed=0)
+        mode, axes_of = _workload(env)
+        n = len(env.layout.robots)
+        grip = np.ones(n, np.int8)
+        ik, loco, track_u, track_e = _Clock(), _Clock(), _Clock(), _Clock()
+        ik.wrap(env.ik, "solve")
+        n_legged = 0
+        for drv in env.drivers:
+            ctrl = getattr(drv, "controller", None)
+            if ctrl is not None and loco.wrap(ctrl, "compute"):
+                n_legged += 1
+        track_u.wrap(env.localiser, "update")
+        track_e.wrap(env.localiser, "estimate")
+        step_s, ik_step, loco_step, track_step = [], [], [], []
+        terminations: list[str] = []
+        for k in range(warmup + steps):
+            a = {"mode": mode, "axes": axes_of(env.data.time), "grip": grip}
+            marks = (ik.total, loco.total, track_u.total + track_e.total)
+            t0 = time.perf_counter()
+            _, _, terminated, _, info = env.step(a)
+            dt = time.perf_counter() - t0
+            if k >= warmup:
+                step_s.append(dt)
+                ik_step.append(ik.total - marks[0])
+                loco_step.append(loco.total - marks[1])
+                track_step.append(track_u.total + track_e.total - marks[2])
+            if terminated:
+                terminations.append(info["termination"])
+                env.reset(seed=k)
+        if k < warmup:  # pragma: no cover - steps >= 1
+            raise AssertionError("no timed steps")
+        mean_step = _mean(step_s) or math.nan
+        mj = _bare_mj_step(env.model, env.data, bare_steps)
+        rtf = env.control_dt / mean_step
+        bare_rtf = env.model.opt.timestep / mj
+        loco_calls = loco.calls[warmup * env.n_sub * n_legged:]
+        return {
+            "scene": scene if isinstance(scene, str) else scene.name,
+            "fidelity": fidelity, "robots": n, "legged_bases": n_legged,
+            "mode": env.modes[mode].label,
+            "localisation": env.localisation_kind, "control_hz": 1.0 / env.control_dt,
+            "physics_hz": 1.0 / env.model.opt.timestep, "steps": steps,
+            "build_s": build_s,
+            "env_steps_per_s": 1.0 / mean_step, "env_rtf": rtf,
+            "env_step_ms_p50": 1e3 * (_pct(step_s, 50) or math.nan),
+            "env_step_ms_p99": 1e3 * (_pct(step_s, 99) or math.nan),
+            "mj_step_us": 1e6 * mj, "bare_rtf": bare_rtf, "bare_over_env": bare_rtf / rtf,
+            "physics_share": env.n_sub * mj / mean_step,
+            "ik_ms_p50": 1e3 * (_pct(ik_step, 50) or math.nan),
+            "ik_ms_p99": 1e3 * (_pct(ik_step, 99) or math.nan),
+            "locomotion_us_per_call_p50": None if not loco_calls else 1e6 * _pct(loco_calls, 50),
+            "locomotion_us_per_call_p99": None if not loco_calls else 1e6 * _pct(loco_calls, 99),
+            "locomotion_ms_per_step_p50": None if not n_legged else 1e3 * _pct(loco_step, 50),
+            "locomotion_ms_per_step_p99": None if not n_legged else 1e3 * _pct(loco_step, 99),
+            "tracker_us_per_step_p50": 1e6 * (_pct(track_step, 50) or math.nan),
+            "tracker_us_per_step_p99": 1e6 * (_pct(track_step, 99) or math.nan),
+            "tracker_share": (_mean(track_step) or 0.0) / mean_step,
+            "terminations": terminations,
+        }
+    finally:
+        env.close()
+
+
+def _speed_configs() -> list[tuple[str, str]]:
+    from coopmanip.models.config import scene_preset
+
+    out = []
+    for p in _PRESETS:
+        legged = any(r.kind == "legged" for r in scene_preset(p).robots)
+        out += [(p, "gait"), (p, "ideal")] if legged else [(p, "gait")]
+    return out
+
+
+def speed(quick: bool) -> list[dict[str, Any]]:
+    steps, warmup, bare = (20, 4, 250) if quick else (400, 20, 2000)
+    rows = []
+    for preset, fid in _speed_configs():
+        row = speed_row(preset, fid, steps, warmup, bare)
+        from coopmanip.models.config import scene_preset
+
+        if not any(r.kind == "legged" for r in scene_preset(preset).robots):
+            row["fidelity"] = "any"  # no legged base: gait and ideal are the same scene
+        rows.append(row)
+        _progress(f"speed {preset} {row['fidelity']}: {row['env_steps_per_s']:.1f} steps/s")
+    return rows
+
+
+def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
+    a = table(
+        ["scene", "fidelity", "robots", "env steps/s", "env RTF", "step p50 / p99 [ms]",
+         "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
+        [[r["scene"], r["fidelity"], r["robots"], _fmt(r["env_steps_per_s"], ".1f"),
+          _fmt(r["env_rtf"], ".2f"),
+          f"{_fmt(r['env_step_ms_p50'], '.1f')} / {_fmt(r['env_step_ms_p99'], '.1f')}",
+          _fmt(r["mj_step_us"], ".0f"), _fmt(r["bare_rtf"], ".1f"),
+          _fmt(r["bare_over_env"], ".1f"), _fmt(r["physics_share"], ".0%", 1.0)]
+         for r in rows])
+    b = table(
+        ["scene", "fidelity", "IK per step p50 / p99 [ms]",
+         "gait per call p50 / p99 [us]", "gait per step p50 / p99 [ms]",
+         "tracker per step p50 / p99 [us]", "tracker share"],
+        [[r["scene"], r["fidelity"],
+          f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
+          f"{_fmt(r['locomotion_us_per_call_p50'], '.0f')} / "
+          f"{_fmt(r['locomotion_us_per_call_p99'], '.0f')}",
+          f"{_fmt(r['locomotion_ms_per_step_p50'])} / {_fmt(r['locomotion_ms_per_step_p99'])}",
+          f"{_fmt(r['tracker_us_per_step_p50'], '.0f')} / "
+          f"{_fmt(r['tracker_us_per_step_p99'], '.0f')}",
+          _fmt(r["tracker_share"], ".1%")]
+         for r in rows])
+    return a + "\n\n" + b
+
+
+# ------------------------------------------------------------------------------ scaling
+
+def _low_level_wall_per_sim_s(n: int, fidelity: str, seconds: float) -> dict[str, float]:
+    """Physics + base drivers + arm servos (no env, no IK, no tracker), holding still."""
+    import mujoco
+
+    from coopmanip.controllers.arm_servo import ArmServo
+    from coopmanip.controllers.bases import make_driver
+    from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
+
+    cfg = ring_scene(n, fidelity)
+    model, layout = build_scene(cfg), scene_layout(cfg)
+    data = mujoco.MjData(model)
+    reset_to_start(model, data)
+    mujoco.mj_forward(model, data)
+    drivers = [make_driver(model, rl, rc.base) for rl, rc in zip(layout.robots, cfg.robots)]
+    for d in drivers:
+        d.reset(data)
+    servo = ArmServo(model, layout)
+    servo.reset(data)
+    dt = model.opt.timestep
+    steps = max(1, int(round(seconds / dt)))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        servo.apply(data, dt)
+        for d in drivers:
+            d.apply(data)
+        mujoco.mj_step(model, data)
+    wall = time.perf_counter() - t0
+    bare = _bare_mj_step(model, data, min(steps, 500))
+    return {"low_level_wall_per_sim_s": wall / (steps * dt), "mj_step_wall_per_sim_s": bare / dt,
+            "fell": any(d.is_fallen(data) for d in drivers), "nv": int(model.nv),
+            "nbody": int(model.nbody)}
+
+
+def scaling(quick: bool) -> dict[str, Any]:
+    from coopmanip.controllers.grasp import GraspConfig
+
+    steps, warmup = (8, 2) if quick else (200, 10)
+    low_s = 0.3 if quick else 4.0
+    # Cost, not quality: grasps that cannot slip, so that no run ends early (with the default
+    # limits a four- to six-robot grasped start holds 50-150 N of internal force at its first
+    # step and often slips within 0.5 s; see the issue note).
+    strong = GraspConfig(force_limit=1e4, torque_limit=1e4)
+    rows = []
+    for fid in ("ideal", "gait"):
+        for n in range(1, 7):
+            row: dict[str, Any] = {"robots": n, "fidelity": fid}
+            row.update(_low_level_wall_per_sim_s(n, fid, low_s))
+            if n >= 2:
+                r = speed_row(ring_scene(n, fid), fid, steps, warmup, 200, grasp=strong)
+                row.update({"env_wall_per_sim_s": 1.0 / r["env_rtf"], "env_mode": r["mode"],
+                            "env_terminations": r["terminations"], "ik_ms_p50": r["ik_ms_p50"],
+                            "build_s": r["build_s"]})
+            else:
+                row.update({"env_wall_per_sim_s": None,
+                            "env_mode": "none: the env needs >= 2 manipulators (Equation 1)"})
+            rows.append(row)
+            _progress(f"scaling {fid} n={n}: env "
+                      f"{_fmt(row['env_wall_per_sim_s'])} s/s, low-level "
+                      f"{row['low_level_wall_per_sim_s']:.2f} s/s")
+    return {"scene": "a1-ring-N (A1-class + coop6; N <= 2: bar, N >= 3: disc)",
+            "workload": "env: group 5 with every base (formation) at half stick, forward then "
+                        "back, grasps that cannot slip (GraspConfig(force_limit=1e4, "
+                        "torque_limit=1e4)); low level: holding still",
+            "rows": rows}
+
+
+def scaling_table(res: dict[str, Any]) -> str:
+    by = {(r["fidelity"], r["robots"]): r for r in res["rows"]}
+    rows = []
+    for n in range(1, 7):
+        i, g = by.get(("ideal", n), {}), by.get(("gait", n), {})
+        rows.append([n, _fmt(i.get("env_wall_per_sim_s")), _fmt(g.get("env_wall_per_sim_s")),
+                     _fmt(i.get("low_level_wall_per_sim_s")),
+                     _fmt(g.get("low_level_wall_per_sim_s")),
+                     _fmt(g.get("mj_step_wall_per_sim_s"), ".3f")])
+    return table(["robots", "env, ideal [s/s]", "env, gait [s/s]", "physics + low level, "
+                  "ideal [s/s]", "physics + low level, gait [s/s]", "bare mj_step, gait [s/s]"],
+                 rows)
+
+
+# ------------------------------------------------------------------------------ quality
+
+def quality(quick: bool) -> list[dict[str, Any]]:
+    from coopmanip.policies.replay import replay
+
+    rows = []
+    for name in (_QUICK_SCRIPTS if quick else _FULL_SCRIPTS):
+        # quick: formation replay on ideal bases (a smoke test; the full run uses the gait)
+        fid = "ideal" if quick and name == "fig13_following" else None
+        res = replay(name, None, base_fidelity=fid, plots=False, progress=False)
+        m = res.metrics
+        rows.append({
+            "script": name, "scene": m["scene"], "fidelity": m["base_fidelity"],
+            "legged": m["legged"], "localisation": m["localisation"],
+            "simulated_s": m["simulated_s"], "wall_s": m["wall_s"],
+            "termination": m["termination"], "passed": m["passed"], "overall": m["overall"],
+            "checks": m["checks"],
+        })
+        _progress(f"quality {name}: {'pass' if m['passed'] else 'FAIL'} "
+                  f"({m['simulated_s']:.0f} s in {m['wall_s']:.0f} s)")
+    return rows
+
+
+def _checked(row: dict[str, Any], metric: str) -> float | None:
+    """The value of ``metric`` in the first check that bounds it (the script's own window)."""
+    for c in row["checks"]:
+        if metric in c["values"]:
+            return c["values"][metric]
+    return None
+
+
+def quality_table(rows: Sequence[dict[str, Any]]) -> str:
+    def fid(r: dict[str, Any]) -> str:
+        return r["fidelity"] if r["legged"] else "-"
+
+    out = []
+    for r in rows:
+        o = r["overall"]
+        out.append([
+            r["script"], r["scene"], fid(r), r["localisation"],
+            f"{_fmt(o['ee_tracking_rms_mm'])} / {_fmt(o['ee_tracking_max_mm'], '.1f')}",
+            _fmt(_checked(r, "ee_tracking_rms_mm")),
+            _fmt(o["internal_force_max_N"], ".1f"), _fmt(o["internal_force_mean_N"], ".1f"),
+            f"{_fmt(o['formation_pos_rms_cm'])} / {_fmt(o['formation_pos_max_cm'])}",
+            f"{_fmt(o['formation_yaw_rms_deg'])} / {_fmt(o['formation_yaw_max_deg'])}",
+            _fmt(o["circle_error_max_mm"]),
+            "pass" if r["passed"] else "FAIL" + (f" ({r['termination']})"
+                                                 if r["termination"] else ""),
+        ])
+    return table(["script", "scene", "fidelity", "localisation",
+                  "EE tracking RMS / max [mm]", "EE RMS in check window [mm]",
+                  "internal force max [N]", "internal force mean [N]",
+                  "formation pos RMS / max [cm]", "formation yaw RMS / max [deg]",
+                  "circle error max [mm]", "checks"], out)
+
+
+# ------------------------------------------------------------------------------ peer
+
+#: run by the robosuite interpreter: argv = steps, warmup; prints one JSON line
+_PEER_SCRIPT = r"""
+import json, sys, time, warnings
+warnings.filterwarnings("ignore")
+import logging
+logging.disable(logging.WARNING)
+import numpy as np
+import mujoco
+import robosuite as suite
+
+steps, warmup = int(sys.argv[1]), int(sys.argv[2])
+t0 = time.perf_counter()
+env = suite.make("TwoArmLift", robots=["Panda", "Panda"], has_renderer=False,
+                 has_offscreen_renderer=False, use_camera_obs=False, control_freq=20)
+build_s = time.perf_counter() - t0
+env.reset()
+lo, hi = env.action_spec
+rng = np.random.default_rng(0)
+times, resets = [], 0
+for k in range(warmup + steps):
+    a = rng.uniform(lo, hi)
+    t = time.perf_counter()
+    _, _, done, _ = env.step(a)
+    if k >= warmup:
+        times.append(time.perf_counter() - t)
+    if done:
+        env.reset()
+        resets += 1
+mean = sum(times) / len(times)
+model, data = env.sim.model._model, env.sim.data._data
+n = 1000
+t = time.perf_counter()
+for _ in range(n):
+    mujoco.mj_step(model, data)
+mj = (time.perf_counter() - t) / n
+ctrl = env.robots[0].composite_controller
+parts = getattr(ctrl, "part_controllers", {})
+print(json.dumps({
+    "robosuite": suite.__version__, "mujoco": mujoco.__version__,
+    "env": "TwoArmLift", "robots": ["Panda", "Panda"],
+    "controller": type(ctrl).__name__ + ": " + ", ".join(
+        f"{k}={type(v).__name__}" for k, v in parts.items()),
+    "control_hz": float(env.control_freq), "physics_hz": 1.0 / float(model.opt.timestep),
+    "build_s": build_s, "steps": steps, "resets": resets,
+    "env_steps_per_s": 1.0 / mean, "env_rtf": float(env.control_timestep) / mean,
+    "mj_step_us": 1e6 * mj, "bare_rtf": float(model.opt.timestep) / mj,
+}))
+"""
+
+
+def _peer_python(explicit: str | None) -> tuple[str | None, str]:
+    if explicit:
+        return explicit, "--robosuite-python"
+    env = os.environ.get(ROBOSUITE_ENV_VAR)
+    if env:
+        return env, ROBOSUITE_ENV_VAR
+    import importlib.util
+
+    if importlib.util.find_spec("robosuite") is not None:
+        return sys.executable, "this interpreter"
+    return None, ""
+
+
+def peer(quick: bool, python: str | None = None, timeout_s: float = 300.0) -> dict[str, Any]:
+    """robosuite's TwoArmLift measured in a subprocess, or why it was not measured.
+
+    The interpreter is ``python``, else ``$COOPMANIP_ROBOSUITE_PYTHON``, else this one when it
+    can import robosuite. robosuite 1.5 pins ``mink==0.0.5`` (coopmanip needs mink >= 1) and
+    fails on MuJoCo 4, so it lives in its own virtual environment (README "Performance").
+    """
+    py, source = _peer_python(python)
+    row: dict[str, Any] = {"label": "robosuite TwoArmLift (2 fixed Pandas, default "
+                                    "controller, 20 Hz)"}
+    if py is None:
+        row.update(measured=False, reason="not measured (robosuite not importable; give "
+                                          f"--robosuite-python or ${ROBOSUITE_ENV_VAR})")
+        return row
+    steps, warmup = (30, 10) if quick else (400, 20)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MUJOCO_GL=os.environ.get("MUJOCO_GL",
+                                                                               "egl"))
+    try:
+        out = subprocess.run([py, "-c", _PEER_SCRIPT, str(steps), str(warmup)], env=env,
+                             capture_output=True, text=True, timeout=timeout_s, check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        row.update(measured=False, python=py, reason=f"not measured ({type(exc).__name__}: "
+                                                       f"{exc})")
+        return row
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        row.update(measured=False, python=py, reason=f"not measured (robosuite run failed: "
+                                                       f"{tail[:200]})")
+        return row
+    row.update(json.loads(lines[-1]))
+    row.update(measured=True, python=py, python_source=source)
+    return row
+
+
+def peer_table(row: dict[str, Any], ours: dict[str, Any] | None) -> str:
+    rows = []
+    if row.get("measured"):
+        rows.append([row["label"], f"robosuite {row['robosuite']}, MuJoCo {row['mujoco']}",
+                     _fmt(row["env_steps_per_s"], ".1f"), _fmt(row["env_rtf"], ".2f"),
+                     _fmt(row["mj_step_us"], ".0f"), _fmt(row["bare_rtf"], ".1f")])
+    else:
+        rows.append([row["label"], row["reason"], "-", "-", "-", "-"])
+    if ours is not None:
+        rows.append([f"coopmanip {ours['scene']} ({ours['mode']}, 20 Hz)", "this run",
+                     _fmt(ours["env_steps_per_s"], ".1f"), _fmt(ours["env_rtf"], ".2f"),
+                     _fmt(ours["mj_step_us"], ".0f"), _fmt(ours["bare_rtf"], ".1f")])
+    return table(["env", "version", "steps/s", "RTF", "bare mj_step [us]", "bare RTF"], rows)
+
+
+# ------------------------------------------------------------------------------ run
+
+_QUIET = False
+
+
+def _progress(msg: str) -> None:
+    if not _QUIET:
+        print(f"  .. {msg}", file=sys.stderr, flush=True)
+
+
+def render(result: dict[str, Any]) -> str:
+    """Every table of a bench result, as Markdown (what ``run`` prints)."""
+    parts = [f"coopmanip bench{' --quick' if result['quick'] else ''}: "
+             f"{result['machine']['cpus']} CPUs, load average {result['load_start']} at the "
+             f"start, {result['load_end']} at the end; {result['wall_s']:.0f} s"]
+    if "speed" in result:
+        parts += ["### Speed (per preset and fidelity)", speed_tables(result["speed"])]
+    if "scaling" in result:
+        parts += ["### Scaling (wall time per simulated second)", scaling_table(result["scaling"])]
+    if "quality" in result:
+        parts += ["### Quality (shipped scripts, replayed)", quality_table(result["quality"])]
+    if "peer" in result:
+        ours = next((r for r in result.get("speed", []) if r["scene"] == "fixed-pair"), None)
+        parts += ["### Peer", peer_table(result["peer"], ours)]
+    return "\n\n".join(parts) + "\n"
+
+
+def run(quick: bool = False, out: str | Path | None = None, *,
+        sections: Sequence[str] = SECTIONS, robosuite_python: str | None = None,
+        quiet: bool = False) -> dict[str, Any]:
+    """Run the benchmark, print its tables and write its JSON.
+
+    Args:
+        quick: the short smoke-test run (under 2 minutes).
+        out: the JSON file (default ``benchmarks/results/bench.json``, or ``bench_quick.json``
+            with ``quick``, relative to the current directory); a Markdown copy of the
+            tables is written beside it (``.md``).
+        sections: which of :data:`SECTIONS` to run.
+        robosuite_python: an interpreter that can import robosuite (see :func:`peer`).
+        quiet: no progress lines on stderr.
+
+    Returns:
+        The result document (what the JSON holds).
+    """
+    from coopmanip.errors import UnknownNameError
+
+    global _QUIET
+    for s in sections:
+        if s not in SECTIONS:
+            raise UnknownNameError("bench section", s, SECTIONS)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    _QUIET = quiet
+    path = Path(out) if out is not None else Path(
+        "benchmarks/results") / ("bench_quick.json" if quick else "bench.json")
+    t0 = time.perf_counter()
+    result: dict[str, Any] = {"quick": quick, "machine": _machine(), "load_start": _load(),
+                              "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                              "sections": list(sections)}
+    if "speed" in sections:
+        result["speed"] = speed(quick)
+    if "scaling" in sections:
+        result["scaling"] = scaling(quick)
+    if "quality" in sections:
+        result["quality"] = quality(quick)
+    if "peer" in sections:
+        result["peer"] = peer(quick, robosuite_python)
+        _progress(f"peer: {'measured' if result['peer'].get('measured') else 'not measured'}")
+    result["load_end"] = _load()
+    result["wall_s"] = time.perf_counter() - t0
+    text = render(result)
+    print(text)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_finite(result), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    path.with_suffix(".md").write_text(text)
+    print(f"wrote {path} and {path.with_suffix('.md')}")
+    return result
+
+
+def _finite(o: Any) -> Any:
+    """``o`` with every non-finite float replaced by ``None`` (JSON has no NaN)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    return o
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    sections = tuple(s.strip() for s in args.only.split(",")) if args.only else SECTIONS
+    run(args.quick, args.out, sections=sections, robosuite_python=args.robosuite_python,
+        quiet=args.quiet)
+    return 0
+
+
+def add_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``bench`` sub-command on the ``coopmanip`` parser's sub-parsers."""
+    p = subparsers.add_parser(
+        "bench", help="speed, scaling, quality and a peer row: tables + JSON",
+        description="Measure speed (per preset and fidelity), scaling (1-6 robots), quality "
+                    "(the shipped scripts' tracking, formation and internal-force figures) and "
+                    "robosuite's TwoArmLift as a peer; print the tables and write JSON.")
+    p.add_argument("--quick", action="store_true", help="short smoke-test run (< 2 min)")
+    p.add_argument("--out", default=None, help="JSON file (default benchmarks/results/"
+                                               "bench.json, bench_quick.json with --quick)")
+    p.add_argument("--only", default=None, metavar="SECTIONS",
+                   help=f"comma-separated subset of {','.join(SECTIONS)}")
+    p.add_argument("--robosuite-python", default=None, metavar="PATH",
+                   help="a Python that can import robosuite, for the peer row (default: "
+                        f"${ROBOSUITE_ENV_VAR}, else this one if it has robosuite)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_cmd)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m coopmanip.bench`` (the same options as ``coopmanip bench``)."""
+    parser = argparse.ArgumentParser(prog="coopmanip")
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
+    from coopmanip.errors import CoopManipError
+
+    try:
+        return int(args.func(args))
+    except CoopManipError as exc:
+        print(f"coopmanip bench: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
+
+__all__ = ["ROBOSUITE_ENV_VAR", "SECTIONS", "add_cli", "peer", "render", "ring_scene", "run",
+           "speed_row"]

@@ -1,0 +1,200 @@
+"""Baseline operators for the Carry and Reorient tasks: hand-written rules and a random policy.
+
+They follow the same :class:`~coopmanip.policies.agents.Operator` protocol as a trained agent
+(``reset(obs)``, then ``act(obs) -> action dict``) and read only what the agent reads (the
+env's estimated observation), so `coopmanip eval` scores them side by side.
+
+- :class:`ScriptedCarry`: select the group-5 formation mode (both bases carry the object, the
+  leader is driven), then steer the leader so that the *object* moves straight to the goal
+  while it turns to the goal yaw: a proportional rule on the goal offset, mapped through the
+  rigid formation to the leader's twist (:func:`~coopmanip.policies.agents.leader_axes`, the
+  same map the learned ``'object'`` action goes through).
+- :class:`ScriptedReorient`: select the group-4 bimanual mode and drive its roll, pitch and yaw
+  axes so that the object's measured orientation turns to the goal (a proportional rule on the
+  rotation error, mapped through the mode's Euler-angle command).
+- :class:`RandomOperator`: uniform random actions in a policy's action space.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.policies.agents import (
+    TASKS,
+    PolicySpec,
+    bimanual_mode,
+    check_env,
+    decode_action,
+    formation_mode,
+    leader_axes,
+    make_spec,
+    rotation_error,
+)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _yaw(q: np.ndarray) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _mode(env: gym.Env, label: str):
+    for m in env.unwrapped.modes:
+        if m.label == label:
+            return m
+    raise UnknownNameError("mode label", label, [m.label for m in env.unwrapped.modes])
+
+
+def _scaled(axes: np.ndarray) -> np.ndarray:
+    """Scale all axes together so that the largest is at most full stick."""
+    peak = float(np.max(np.abs(axes)))
+    return (axes / peak if peak > 1.0 else axes).astype(np.float32)
+
+
+class ScriptedCarry:
+    """Carry the object with the formation: straight to the goal, turning on the way.
+
+    Args:
+        env: the Carry env it drives.
+        gain: position gain [1/s]: the object's commanded speed is ``gain * distance``.
+        yaw_gain: yaw gain [1/s].
+    """
+
+    def __init__(self, env: gym.Env, gain: float = 1.5, yaw_gain: float = 1.5) -> None:
+        base = env.unwrapped
+        if base.task.name != "carry":
+            raise ConfigError(f"ScriptedCarry drives task 'carry', the env's is "
+                              f"{base.task.name!r}")
+        self.mode = _mode(env, formation_mode(env))
+        self.leader = [r.name for r in base.layout.robots].index(self.mode.bases[0])
+        self.limits = base.rate_limits
+        self.n = int(base.action_space["grip"].n)
+        self.gain, self.yaw_gain = float(gain), float(yaw_gain)
+
+    def reset(self, obs: dict[str, Any]) -> None:
+        """Nothing to reset: the rule reads everything from the observation."""
+
+    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+        obj = np.asarray(obs["object_pos"], dtype=float)[:2]
+        goal = np.asarray(obs["goal"], dtype=float)
+        yaw_o = _yaw(np.asarray(obs["object_quat"], dtype=float))
+        v = self.gain * (goal[:2] - obj)  # the object's velocity, world [m/s]
+        w = self.yaw_gain * _wrap(goal[2] - yaw_o)  # [rad/s]
+        lim = self.limits
+        axes = np.zeros(6, np.float32)
+        axes[[0, 1, 5]] = leader_axes(obs, self.leader, v, w,
+                                      (lim.base_vx, lim.base_vy, lim.base_yaw_rate))
+        return {"mode": self.mode.id, "axes": axes, "grip": np.ones(self.n, np.int8)}
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+class ScriptedReorient:
+    """Turn the held object to the goal orientation with the bimanual mode.
+
+    The mode commands the rates of Euler angles (yaw, roll, pitch) in its grasp frame G (see
+    :mod:`coopmanip.controllers.coupling`); this rule keeps its own copy of the integrated
+    angles, so that it can map the wanted world angular velocity onto them.
+
+    Args:
+        env: the Reorient env it drives.
+        gain: rotation gain [1/s]: the commanded angular speed is ``gain * angle to goal``.
+    """
+
+    def __init__(self, env: gym.Env, gain: float = 1.5) -> None:
+        base = env.unwrapped
+        if base.task.name != "reorient":
+            raise ConfigError(f"ScriptedReorient drives task 'reorient', the env's is "
+                              f"{base.task.name!r}")
+        self.mode = _mode(env, bimanual_mode(env))
+        names = [r.name for r in base.layout.robots]
+        self.arms = (names.index(self.mode.arms[0]), names.index(self.mode.arms[1]))
+        self.rate = float(base.rate_limits.object_angular)
+        self.dt = float(base.control_dt)
+        self.n = int(base.action_space["grip"].n)
+        self.gain = float(gain)
+        self._R_WG: np.ndarray | None = None
+        self._ang = np.zeros(3)
+
+    def reset(self, obs: dict[str, Any]) -> None:
+        self._R_WG = None
+
+    def _enter(self, obs: dict[str, Any]) -> None:
+        # the frame the mode captures on entry, from the same EE estimates
+        ee = np.asarray(obs["ee_pos"], dtype=float)
+        u = ee[self.arms[0]] - ee[self.arms[1]]
+        horiz = math.hypot(u[0], u[1])
+        yg = np.array([u[0] / horiz, u[1] / horiz, 0.0]) if horiz > 1e-9 else np.array(
+            [0.0, 1.0, 0.0])
+        zg = np.array([0.0, 0.0, 1.0])
+        self._R_WG = np.column_stack([np.cross(yg, zg), yg, zg])
+        self._ang = np.array([0.0, math.atan2(u[2], horiz), 0.0])  # yaw, roll, pitch
+
+    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+        if self._R_WG is None or int(obs["mode"]) != self.mode.id:
+            self._enter(obs)
+        assert self._R_WG is not None
+        err = rotation_error(np.asarray(obs["object_quat"], dtype=float),
+                             np.asarray(obs["goal_quat"], dtype=float))
+        omega = self._R_WG.T @ (self.gain * err)  # wanted angular velocity, frame G
+        a, b = self._ang[0], self._ang[1]
+        # R_WS = R_WG Rz(yaw) Rx(roll) Ry(pitch): omega_G = J (yaw', roll', pitch')
+        J = np.column_stack([[0.0, 0.0, 1.0], _rz(a)[:, 0], (_rz(a) @ _rx(b))[:, 1]])
+        rates = np.linalg.solve(J, omega)  # yaw, roll, pitch [rad/s]
+        axes = np.zeros(6)
+        axes[3], axes[4], axes[5] = rates[1], rates[2], rates[0]
+        axes = _scaled(axes / max(self.rate, 1e-9))
+        self._ang = self._ang + self.rate * np.array([axes[5], axes[3], axes[4]]) * self.dt
+        return {"mode": self.mode.id, "axes": axes, "grip": np.ones(self.n, np.int8)}
+
+
+class RandomOperator:
+    """Uniform random actions in the action space of a policy spec (a learner's start).
+
+    Args:
+        env: the env it drives.
+        spec: the policy spec whose action space it samples (default: the task's default,
+            :func:`~coopmanip.policies.agents.make_spec`).
+        seed: the sampler's seed.
+    """
+
+    def __init__(self, env: gym.Env, spec: PolicySpec | None = None, seed: int = 0) -> None:
+        self.spec = spec or make_spec(env, env.unwrapped.task.name)
+        self._mode = check_env(env, self.spec)
+        self.space = self.spec.action_space()
+        self.space.seed(int(seed))
+
+    def reset(self, obs: dict[str, Any]) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+        return decode_action(self.spec, self.space.sample(), self._mode, obs)
+
+
+def scripted_operator(env: gym.Env) -> ScriptedCarry | ScriptedReorient:
+    """The scripted baseline of the env's task."""
+    task = env.unwrapped.task.name
+    if task == "carry":
+        return ScriptedCarry(env)
+    if task == "reorient":
+        return ScriptedReorient(env)
+    raise UnknownNameError("task", task, TASKS)
+
+
+__all__ = ["RandomOperator", "ScriptedCarry", "ScriptedReorient", "scripted_operator"]

@@ -1,0 +1,646 @@
+"""Train and evaluate high-level policies with stable-baselines3 (the ``rl`` extra).
+
+An agent stands in for the human operator: it sees the estimated team state and sends the
+same mode-and-axes command (see :mod:`coopmanip.policies.agents`). Two commands::
+
+    coopmanip train --task carry --algo ppo --steps 300000 --n-envs 2 --base-fidelity ideal \
+        --out runs/carry_ppo
+    coopmanip eval runs/carry_ppo/model.zip --episodes 50 --base-fidelity gait
+
+``coopmanip eval`` also scores the baselines by name: ``scripted`` (the hand-written rule of the
+task, :mod:`coopmanip.policies.baselines`) and ``random``, with ``--task``.
+
+What ``train`` writes in ``--out``: ``model.zip`` (the final policy), ``best_model.zip`` (the
+best periodic evaluation), ``checkpoints/step_<N>.zip``, ``episodes.csv`` (every training
+episode: steps, return, length, success), ``evals.json`` (the periodic evaluations),
+``train.json`` (the run's settings and timing) and ``tb/`` (TensorBoard logs, when TensorBoard
+is installed). Model files hold pickles: never load one from a source you do not trust
+(:func:`~coopmanip.policies.agents.load_model` rebuilds the pickled fields instead of
+unpickling them, and refuses anything that is not a coopmanip model zip).
+
+Nothing heavy is imported with this module: SB3 and torch load inside :func:`train` and when
+a model is evaluated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import importlib.util
+import json
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.models.config import BASE_FIDELITIES
+from coopmanip.policies.agents import (
+    ACTIONS,
+    ALGOS,
+    TASKS,
+    AgentOperator,
+    Operator,
+    PolicySpec,
+    PolicyWrapper,
+    algo_class,
+    check_model_file,
+    make_spec,
+    read_spec,
+    save_model,
+)
+
+ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0"}
+BASELINES = ("scripted", "random")
+VEC_ENVS = ("subproc", "dummy")
+#: training episodes are cut at this many control steps (20 s at 20 Hz): long enough for
+#: the scripted baseline (< 10 s), short enough that a wandering beginner resets often
+TRAIN_EPISODE_STEPS = {"carry": 400, "reorient": 200}
+
+#: hyperparameters by algorithm (override with ``train(hyper=...)``)
+DEFAULT_HYPER: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 512, "batch_size": 128, "n_epochs": 10, "learning_rate": 5e-4,
+            "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
+            "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -0.5}},
+    "sac": {"learning_starts": 2000, "buffer_size": 300_000, "batch_size": 256,
+            "learning_rate": 3e-4, "gamma": 0.99, "tau": 0.005, "train_freq": 1,
+            "gradient_steps": 1, "policy_kwargs": {"net_arch": [128, 128]}},
+}
+
+
+def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | None = None,
+             render_mode: str | None = None) -> gym.Env:
+    """The task's registered env (``coopmanip/Carry-v0`` or ``coopmanip/Reorient-v0``).
+
+    Args:
+        task: ``'carry'`` or ``'reorient'``.
+        base_fidelity: ``'ideal'`` or ``'gait'``.
+        max_episode_steps: truncation [control steps] (default: the id's, 1200 / 400).
+        render_mode: ``None`` or ``'rgb_array'``.
+    """
+    import coopmanip  # noqa: F401  (registers the ids)
+
+    if task not in ENV_IDS:
+        raise UnknownNameError("task", task, TASKS)
+    if base_fidelity not in BASE_FIDELITIES:
+        raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
+    kw: dict[str, Any] = {"base_fidelity": base_fidelity}
+    if max_episode_steps is not None:
+        kw["max_episode_steps"] = int(max_episode_steps)
+    if render_mode is not None:
+        kw["render_mode"] = render_mode
+    return gym.make(ENV_IDS[task], **kw)
+
+
+# ---------------------------------------------------------------------------------- evaluation
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One evaluation episode.
+
+    Attributes:
+        seed: the reset seed (the same seeds give every operator the same goals).
+        success: the task's success test held at the end.
+        steps: control steps taken; time_s: the same in seconds [s].
+        ret: the summed reward.
+        peak_force: the largest internal force between the hands [N].
+        termination: the env's reason (``''``: success or time limit).
+    """
+
+    seed: int
+    success: bool
+    steps: int
+    time_s: float
+    ret: float
+    peak_force: float
+    termination: str
+
+    @property
+    def fell(self) -> bool:
+        return self.termination.startswith("fall")
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Episodes of one operator on one task and base fidelity, and their summary.
+
+    Attributes:
+        operator: a name (``'scripted'``, ``'random'``, a model path).
+        task, base_fidelity: where it ran.
+        episodes: the records.
+    """
+
+    operator: str
+    task: str
+    base_fidelity: str
+    episodes: tuple[EpisodeRecord, ...] = field(default_factory=tuple)
+
+    @property
+    def success_rate(self) -> float:
+        return sum(e.success for e in self.episodes) / max(1, len(self.episodes))
+
+    @property
+    def time_to_goal(self) -> tuple[float, float]:
+        """Mean and standard deviation of the successful episodes' durations [s] (nan: none)."""
+        t = [e.time_s for e in self.episodes if e.success]
+        if not t:
+            return math.nan, math.nan
+        return statistics.fmean(t), (statistics.stdev(t) if len(t) > 1 else 0.0)
+
+    @property
+    def peak_force(self) -> tuple[float, float]:
+        """Mean over episodes of the peak internal force, and the largest peak [N]."""
+        f = [e.peak_force for e in self.episodes]
+        return (statistics.fmean(f), max(f)) if f else (math.nan, math.nan)
+
+    @property
+    def falls(self) -> int:
+        return sum(e.fell for e in self.episodes)
+
+    def terminations(self) -> dict[str, int]:
+        """Episodes by how they ended: success, time limit, or the termination's kind."""
+        out: dict[str, int] = {}
+        for e in self.episodes:
+            key = ("success" if e.success else
+                   e.termination.split(":")[0] if e.termination else "time limit")
+            out[key] = out.get(key, 0) + 1
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        ttg, ttg_sd = self.time_to_goal
+        pf, pf_max = self.peak_force
+        return {"operator": self.operator, "task": self.task,
+                "base_fidelity": self.base_fidelity, "episodes": len(self.episodes),
+                "success_rate": self.success_rate, "time_to_goal_s": ttg,
+                "time_to_goal_sd_s": ttg_sd, "peak_force_mean_N": pf, "peak_force_max_N": pf_max,
+                "falls": self.falls, "outcomes": self.terminations()}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.summary(), "records": [asdict(e) for e in self.episodes]}
+
+
+def format_table(results: list[EvalResult]) -> str:
+    """A Markdown table of evaluation summaries."""
+    head = ("| operator | task | base | episodes | success | time to goal [s] | "
+            "peak internal force mean / max [N] | falls | outcomes |")
+    rows = [head, "|" + "---|" * 9]
+    for r in results:
+        s = r.summary()
+        ttg = ("-" if math.isnan(s["time_to_goal_s"])
+               else f"{s['time_to_goal_s']:.1f} ± {s['time_to_goal_sd_s']:.1f}")
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+        rows.append(f"| {r.operator} | {r.task} | {r.base_fidelity} | {s['episodes']} | "
+                    f"{100 * s['success_rate']:.0f}% | {ttg} | {s['peak_force_mean_N']:.0f} / "
+                    f"{s['peak_force_max_N']:.0f} | {s['falls']} | {outcomes} |")
+    return "\n".join(rows)
+
+
+def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
+                 name: str = "operator", video: str | Path | None = None,
+                 progress: Callable[[EpisodeRecord], None] | None = None) -> EvalResult:
+    """Run ``operator`` on ``env`` for ``episodes`` episodes (reset seeds ``seed + i``).
+
+    Args:
+        env: a coopmanip task env (unwrapped Dict spaces; a TimeLimit is fine).
+        operator: anything with ``reset(obs)`` and ``act(obs) -> action dict``.
+        video: an ``.mp4`` path: the first episode is rendered into it (``env`` must have
+            ``render_mode='rgb_array'``).
+        progress: called with each finished episode's record.
+    """
+    if episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes!r}")
+    base = env.unwrapped
+    dt = float(base.control_dt)
+    records = []
+    frames: list[np.ndarray] = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=int(seed) + i)
+        operator.reset(obs)
+        record_video = video is not None and i == 0
+        if record_video:
+            frames.append(env.render())
+        ret, peak, steps, info = 0.0, 0.0, 0, {}
+        while True:
+            obs, r, term, trunc, info = env.step(operator.act(obs))
+            ret += float(r)
+            steps += 1
+            peak = max(peak, float(info.get("internal_force", 0.0)))
+            if record_video:
+                frames.append(env.render())
+            if term or trunc:
+                break
+        rec = EpisodeRecord(seed=int(seed) + i, success=bool(info.get("is_success", False)),
+                            steps=steps, time_s=steps * dt, ret=ret, peak_force=peak,
+                            termination=str(info.get("termination", "")))
+        records.append(rec)
+        if progress is not None:
+            progress(rec)
+    if video is not None:
+        from coopmanip.envs.video import write_mp4
+
+        write_mp4(frames, video, fps=1.0 / dt)
+    return EvalResult(name, base.task.name, base.cfg.base_fidelity, tuple(records))
+
+
+def make_operator(which: str | Path, env: gym.Env, seed: int = 0,
+                  deterministic: bool = True) -> Operator:
+    """``'scripted'``, ``'random'`` or a model zip path -> an operator for ``env``."""
+    from coopmanip.policies.baselines import RandomOperator, scripted_operator
+
+    if str(which) == "scripted":
+        return scripted_operator(env)
+    if str(which) == "random":
+        return RandomOperator(env, seed=seed)
+    return AgentOperator(which, env, deterministic=deterministic)
+
+
+def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
+             base_fidelity: str | None = None, seed: int = 0, video: str | Path | None = None,
+             max_episode_steps: int | None = None, deterministic: bool = True,
+             progress: bool = False) -> EvalResult:
+    """Evaluate a model zip, or a baseline by name, on its task.
+
+    Args:
+        model: a model zip written by :func:`train`, or ``'scripted'`` / ``'random'``.
+        task: the task (required for a baseline; a model's must match its own).
+        episodes: how many episodes (reset seeds ``seed .. seed + episodes - 1``).
+        base_fidelity: ``'ideal'`` or ``'gait'`` (default: a model's training fidelity, else
+            ``'ideal'``); evaluating on another than the training one is sim-to-sim transfer.
+        video: an ``.mp4`` path for the first episode.
+        max_episode_steps: truncation (default: the task id's, 1200 for carry, 400 reorient).
+        deterministic: the policy's mean action (default) or samples.
+        progress: print one line per episode.
+
+    Raises:
+        ConfigError: not a model zip (see
+            :func:`~coopmanip.policies.agents.check_model_file`), a task mismatch, bad values.
+    """
+    name = str(model)
+    if name in BASELINES:
+        if task is None:
+            raise ConfigError(f"evaluating the {name!r} baseline needs a task; valid tasks: "
+                              f"{', '.join(TASKS)}")
+        fid = base_fidelity or "ideal"
+    else:
+        spec = read_spec(check_model_file(model))
+        if task is not None and task != spec.task:
+            raise ConfigError(f"model {name!r} was trained on task {spec.task!r}, not {task!r}")
+        task = spec.task
+        fid = base_fidelity or spec.base_fidelity
+    if task not in TASKS:
+        raise UnknownNameError("task", task, TASKS)
+    env = make_env(task, fid, max_episode_steps,
+                   render_mode="rgb_array" if video is not None else None)
+    try:
+        op = make_operator(model, env, seed=seed, deterministic=deterministic)
+
+        def show(rec: EpisodeRecord) -> None:
+            print(f"  episode seed {rec.seed}: {'success' if rec.success else 'fail'} in "
+                  f"{rec.time_s:.1f} s, peak force {rec.peak_force:.0f} N"
+                  f"{', ' + rec.termination if rec.termination else ''}", flush=True)
+
+        return run_episodes(env, op, episodes, seed=seed, name=name, video=video,
+                            progress=show if progress else None)
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------------- training
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a training run left behind.
+
+    Attributes:
+        out: the run's folder; model: the final model zip; best_model: the best periodic
+            evaluation's zip (``None`` without evaluations).
+        timesteps: env steps trained; wall_s: wall time [s].
+        evals: the periodic evaluations (``timesteps``, ``success_rate``, ...).
+        stopped_early: the time budget ended the run before ``steps``.
+    """
+
+    out: Path
+    model: Path
+    best_model: Path | None
+    timesteps: int
+    wall_s: float
+    evals: tuple[dict[str, Any], ...]
+    stopped_early: bool
+
+
+def _train_env(task: str, base_fidelity: str, spec_json: str, max_steps: int) -> gym.Env:
+    # module level so that SubprocVecEnv can pickle it to its workers
+    env = make_env(task, base_fidelity, max_steps)
+    return PolicyWrapper(env, PolicySpec.from_json(spec_json))
+
+
+def limit_threads() -> None:
+    """One thread per process for torch and BLAS (2 cores, 2 env workers)."""
+    # one core per process: with 2 cores and 2 env workers a threaded BLAS or torch only
+    # oversubscribes (see DESIGN.md, style 10)
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scipy
+        pass
+
+
+def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
+              eval_episodes: int, checkpoint_every: int, deadline: float | None,
+              eval_seed: int, log: bool) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Periodic(BaseCallback):
+        """Training episodes to CSV; periodic evaluation, checkpoints and the time budget."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.evals: list[dict[str, Any]] = []
+            self.best = -1.0
+            self.best_path: Path | None = None
+            self.stopped_early = False
+            self._next_eval = eval_every
+            self._next_ckpt = checkpoint_every
+            self._csv = (out / "episodes.csv").open("w", newline="")
+            self._writer = csv.writer(self._csv)
+            self._writer.writerow(["timesteps", "return", "length", "success", "termination",
+                                   "wall_s"])
+            self._t0 = time.monotonic()
+
+        def run_eval(self) -> None:
+            op = AgentOperator(self.model, eval_env, spec=spec)
+            res = run_episodes(eval_env, op, eval_episodes, seed=eval_seed)
+            s = res.summary()
+            s.update(timesteps=int(self.num_timesteps),
+                     wall_s=round(time.monotonic() - self._t0, 1))
+            self.evals.append(s)
+            (out / "evals.json").write_text(json.dumps(self.evals, indent=1))
+            self.logger.record("eval/success_rate", s["success_rate"])
+            self.logger.record("eval/peak_force_N", s["peak_force_mean_N"])
+            if s["success_rate"] > self.best:
+                self.best = s["success_rate"]
+                self.best_path = save_model(self.model, spec, out / "best_model.zip")
+            if log:
+                print(f"[eval] {self.num_timesteps} steps: success {100 * s['success_rate']:.0f}%"
+                      f", time to goal {s['time_to_goal_s']:.1f} s, "
+                      f"{s['wall_s'] / 60:.1f} min", flush=True)
+
+        def _on_step(self) -> bool:
+            for info, done in zip(self.locals["infos"], self.locals["dones"]):
+                ep = info.get("episode")
+                if done and ep is not None:
+                    self._writer.writerow([self.num_timesteps, round(float(ep["r"]), 4),
+                                           int(ep["l"]), int(bool(info.get("is_success"))),
+                                           info.get("termination", ""),
+                                           round(time.monotonic() - self._t0, 1)])
+                    self._csv.flush()  # a run cut short still leaves its curve
+            if eval_every and self.num_timesteps >= self._next_eval:
+                self._next_eval += eval_every
+                self.run_eval()
+            if checkpoint_every and self.num_timesteps >= self._next_ckpt:
+                self._next_ckpt += checkpoint_every
+                save_model(self.model, spec, out / "checkpoints" / f"step_{self.num_timesteps}")
+            if deadline is not None and time.monotonic() > deadline:
+                self.stopped_early = True
+                return False
+            return True
+
+        def _on_training_end(self) -> None:
+            self._csv.close()
+
+    return Periodic()
+
+
+def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
+          base_fidelity: str = "ideal", out: str | Path = "runs/rl", seed: int = 0,
+          action: str | None = None, eval_every: int = 25_000, eval_episodes: int = 10,
+          checkpoint_every: int | None = None, max_minutes: float | None = None,
+          episode_steps: int | None = None, vec_env: str = "subproc",
+          hyper: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+    """Train a policy on a task with stable-baselines3.
+
+    Args:
+        task: ``'carry'`` or ``'reorient'``.
+        algo: ``'ppo'`` or ``'sac'``.
+        steps: env steps to train for (all envs together).
+        n_envs: parallel envs.
+        base_fidelity: ``'ideal'`` (fast) or ``'gait'``.
+        out: the run's folder (see the module docstring for what it holds).
+        seed: seeds the envs and the learner.
+        action: the policy's action (:data:`~coopmanip.policies.agents.ACTIONS`; default the
+            task's).
+        eval_every: evaluate the deterministic policy every this many steps (0: never), on
+            ``eval_episodes`` episodes with fixed seeds, in the main process.
+        checkpoint_every: save a checkpoint every this many steps (default: ``eval_every``).
+        max_minutes: stop when this much wall time has passed (the model is still saved).
+        episode_steps: training and periodic-evaluation episodes are cut here (default
+            :data:`TRAIN_EPISODE_STEPS`).
+        vec_env: ``'subproc'`` (one process per env) or ``'dummy'`` (all in this process).
+        hyper: overrides of the algorithm's keyword arguments (:data:`DEFAULT_HYPER`).
+        progress: show a progress bar (tqdm + rich).
+
+    Raises:
+        ConfigError: a bad value (the message names it), or the ``rl`` extra is missing.
+    """
+    if task not in TASKS:
+        raise UnknownNameError("task", task, TASKS)
+    if algo not in ALGOS:
+        raise UnknownNameError("algo", algo, ALGOS)
+    if base_fidelity not in BASE_FIDELITIES:
+        raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
+    if action is not None and action not in ACTIONS:
+        raise UnknownNameError("action", action, ACTIONS)
+    if vec_env not in VEC_ENVS:
+        raise UnknownNameError("vec_env", vec_env, VEC_ENVS)
+    for name, v, lo in (("steps", steps, 1), ("n_envs", n_envs, 1), ("eval_every", eval_every, 0),
+                        ("eval_episodes", eval_episodes, 1)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if max_minutes is not None and not max_minutes > 0:
+        raise ConfigError(f"max_minutes must be > 0, got {max_minutes!r}")
+    cls = algo_class(algo)  # raises ConfigError without the rl extra
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    limit_threads()
+    t0 = time.monotonic()
+    deadline = t0 + 60.0 * max_minutes if max_minutes is not None else None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("best_model.zip", "evals.json"):  # a previous run's, which would mislead
+        (out / stale).unlink(missing_ok=True)
+    ep_steps = int(episode_steps or TRAIN_EPISODE_STEPS[task])
+    kw = json.loads(json.dumps(DEFAULT_HYPER[algo]))  # a deep copy
+    for k, v in (hyper or {}).items():
+        if k == "policy_kwargs":
+            kw["policy_kwargs"].update(v)
+        else:
+            kw[k] = v
+    if algo == "ppo":
+        # a short run still gets whole updates: a rollout of at most steps / n_envs per env
+        kw["n_steps"] = max(16, min(int(kw["n_steps"]), steps // n_envs))
+        kw["batch_size"] = min(int(kw["batch_size"]), kw["n_steps"] * n_envs)
+    net = tuple(int(h) for h in kw["policy_kwargs"].get("net_arch", (64, 64)))
+
+    probe = make_env(task, base_fidelity, ep_steps)
+    spec = make_spec(probe, task, action, algo=algo, base_fidelity=base_fidelity, net_arch=net)
+    probe.close()
+    factory = functools.partial(_train_env, task, base_fidelity, spec.to_json(), ep_steps)
+    vec_cls = SubprocVecEnv if vec_env == "subproc" and n_envs > 1 else DummyVecEnv
+    venv = make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
+    eval_env = make_env(task, base_fidelity, ep_steps)
+    tb = str(out / "tb") if importlib.util.find_spec("tensorboard") is not None else None
+    if progress and (importlib.util.find_spec("tqdm") is None
+                     or importlib.util.find_spec("rich") is None):
+        print("no progress bar: it needs tqdm and rich (pip install 'coopmanip[rl]')")
+        progress = False
+    settings = {"task": task, "algo": algo, "steps": steps, "n_envs": n_envs,
+                "base_fidelity": base_fidelity, "seed": seed, "action": spec.action,
+                "mode": spec.mode, "episode_steps": ep_steps, "eval_every": eval_every,
+                "eval_episodes": eval_episodes, "max_minutes": max_minutes,
+                "vec_env": vec_cls.__name__, "hyper": kw, "tensorboard": tb is not None}
+    (out / "train.json").write_text(json.dumps({"settings": settings}, indent=1))
+    cb = _callback(spec, out, eval_env, eval_every, eval_episodes,
+                   checkpoint_every if checkpoint_every is not None else eval_every, deadline,
+                   eval_seed=10_000, log=progress)
+    try:
+        model = cls("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
+                    **kw)
+        model.learn(total_timesteps=steps, callback=cb, progress_bar=progress,
+                    tb_log_name=f"{task}_{algo}")
+        final = save_model(model, spec, out / "model.zip")
+        if eval_every and (not cb.evals or cb.evals[-1]["timesteps"] != model.num_timesteps):
+            cb.run_eval()
+    finally:
+        venv.close()
+        eval_env.close()
+    wall = time.monotonic() - t0
+    (out / "train.json").write_text(json.dumps({
+        "settings": settings, "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1),
+        "steps_per_s": round(model.num_timesteps / wall, 1), "stopped_early": cb.stopped_early,
+        "best_eval_success": cb.best if cb.evals else None}, indent=1))
+    return TrainResult(out, final, cb.best_path, int(model.num_timesteps), wall,
+                       tuple(cb.evals), cb.stopped_early)
+
+
+# ---------------------------------------------------------------------------------- the CLI
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    res = train(args.task, args.algo, steps=args.steps, n_envs=args.n_envs,
+                base_fidelity=args.base_fidelity, out=args.out, seed=args.seed,
+                action=args.action, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                max_minutes=args.max_minutes, episode_steps=args.episode_steps,
+                progress=not args.no_progress)
+    print(f"trained {res.timesteps} steps in {res.wall_s / 60:.1f} min"
+          f"{' (time budget reached)' if res.stopped_early else ''}; saved {res.model}")
+    if res.evals:
+        last = res.evals[-1]
+        print(f"last evaluation: success {100 * last['success_rate']:.0f}% over "
+              f"{last['episodes']} episodes")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    res = evaluate(args.model, task=args.task, episodes=args.episodes,
+                   base_fidelity=args.base_fidelity, seed=args.seed, video=args.video,
+                   max_episode_steps=args.episode_steps, deterministic=not args.stochastic,
+                   progress=args.verbose)
+    print(format_table([res]))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res.to_dict(), indent=1))
+        print(f"wrote {args.json}")
+    if args.video:
+        print(f"wrote {args.video}")
+    return 0
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def add_cli(subparsers: Any) -> None:
+    """Register the ``train`` and ``eval`` sub-commands on an argparse subparsers object.
+
+    Each sets ``func`` (``args -> exit code``); errors are :class:`CoopManipError` for the
+    caller to report.
+    """
+    p = subparsers.add_parser("train", help="train a policy with stable-baselines3 (extra rl)")
+    p.add_argument("--task", choices=TASKS, required=True)
+    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--steps", type=_positive, default=100_000, help="env steps (default 1e5)")
+    p.add_argument("--n-envs", type=_positive, default=2, help="parallel envs (default 2)")
+    p.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default="ideal")
+    p.add_argument("--out", required=True, help="folder for the model, checkpoints and logs")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--action", choices=ACTIONS, default=None,
+                   help="what the policy sends (default: formation for carry, bimanual for "
+                        "reorient; discrete also chooses the mode)")
+    p.add_argument("--eval-every", type=int, default=25_000,
+                   help="evaluate every N steps (0: never; default 25000)")
+    p.add_argument("--eval-episodes", type=_positive, default=10)
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop after this much wall time (the model is still saved)")
+    p.add_argument("--episode-steps", type=_positive, default=None,
+                   help="cut training episodes at N control steps (default: 400 carry, "
+                        "200 reorient)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    e = subparsers.add_parser("eval", help="evaluate a model zip, or the scripted / random "
+                                           "baseline: success, time to goal, force, falls")
+    e.add_argument("model", metavar="MODEL",
+                   help="a model .zip written by `coopmanip train` (never one from a source "
+                        "you do not trust: model files hold pickles), or scripted, or random")
+    e.add_argument("--episodes", type=_positive, default=50)
+    e.add_argument("--task", choices=TASKS, default=None,
+                   help="the task (required for scripted and random)")
+    e.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default=None,
+                   help="default: the model's training fidelity (ideal for the baselines)")
+    e.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")
+    e.add_argument("--video", default=None, metavar="FILE", help="mp4 of the first episode")
+    e.add_argument("--json", default=None, metavar="FILE", help="write every episode as JSON")
+    e.add_argument("--episode-steps", type=_positive, default=None,
+                   help="time limit [control steps] (default: the env id's)")
+    e.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
+    e.add_argument("--verbose", action="store_true", help="one line per episode")
+    e.set_defaults(func=_cmd_eval)
+
+
+__all__ = [
+    "BASELINES",
+    "DEFAULT_HYPER",
+    "ENV_IDS",
+    "EpisodeRecord",
+    "EvalResult",
+    "TRAIN_EPISODE_STEPS",
+    "TrainResult",
+    "add_cli",
+    "evaluate",
+    "format_table",
+    "limit_threads",
+    "make_env",
+    "make_operator",
+    "run_episodes",
+    "train",
+]

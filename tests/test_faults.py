@@ -1,0 +1,258 @@
+"""Fault injection: what the env does when a base is lost, a follower falls, a grasp slips or an
+arm is pinned at its joint limits.
+
+Each fault either *ends* the episode (``terminated`` with the reason in ``info['termination']``)
+or is *recovered* from (the episode runs on; ``info`` says what happened). What each test
+asserts is the documented behaviour (docs/limits.md, "Faults"):
+
+| fault | outcome | where it is said |
+|---|---|---|
+| a base unseen < ``max_loss_s`` | recovers: bridged, then tracked | ``tracking_status`` |
+| a base unseen > ``max_loss_s`` | ends at ``start + max_loss_s`` | 'tracking lost: ...' |
+| a base unseen at reset | ``reset`` raises a ``CoopManipError`` | the exception |
+| a 100 N, 0.1 s push on a walking follower | recovers | ``formation_error`` |
+| a 400 N, 0.3 s push (gait) | ends | 'fall: r2 fell' |
+| the same push (ideal bases) | cannot fall; ends on the grasp | 'force limit: ...' |
+| a grasp over its force limit | ends (default) | 'force limit: ...' |
+| the same, ``Limits(stop_on_slip=False)`` | recovers on one hand | ``grasp_events`` |
+| an arm driven past its joint limits | recovers: held at the limits | ``tracking_residual`` |
+
+(quoted reasons are ``info['termination']``; names are other ``info`` keys)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopmanip.controllers.grasp import GraspConfig
+from coopmanip.envs.teleop_env import CoopManipEnv, Limits
+from coopmanip.errors import CoopManipError
+from coopmanip.localisation import Dropout, TrackerConfig
+
+# a volume that holds a 3 s walk (the paper's 4.5 m x 3 m is the default)
+VOLUME = ((-3.5, 3.5), (-3.0, 3.0), (0.0, 2.5))
+
+
+def _mode(env: CoopManipEnv, label: str | None = None, group: int | None = None) -> int:
+    return next(m.id for m in env.modes
+                if (label is None or m.label == label) and (group is None or m.group == group))
+
+
+def _act(env: CoopManipEnv, mode: int, axes=(0.0,) * 6, grip=None) -> dict:
+    n = len(env.layout.robots)
+    return {"mode": mode, "axes": np.asarray(axes, np.float32),
+            "grip": np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)}
+
+
+def _finite(obs: dict) -> bool:
+    return all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in obs.values())
+
+
+def _walk(env: CoopManipEnv, seconds: float, vx_stick: float = 0.5, push=None):
+    """Group 5 (both bases with the object) walking forward; ``push(t)`` may set forces.
+
+    Returns the infos, the last observation and the step at which the episode ended (or None).
+    """
+    g5 = _mode(env, group=5)
+    infos, obs, ended = [], None, None
+    for k in range(int(round(seconds / env.control_dt))):
+        if push is not None:
+            push(env.data.time)
+        obs, _, terminated, _, info = env.step(_act(env, g5, (vx_stick, 0, 0, 0, 0, 0)))
+        assert _finite(obs)
+        infos.append(info)
+        if terminated:
+            ended = k
+            break
+    return infos, obs, ended
+
+
+# ================================================================= tracking loss on one base
+
+def test_a_short_loss_at_gait_is_bridged_then_tracked_again_and_the_walk_goes_on():
+    tracker = TrackerConfig(volume=VOLUME, max_loss_s=1.0,
+                            dropouts=(Dropout("r2/trunk", 1.0, 0.4),))
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait", localisation=tracker)
+    env.reset(seed=0)
+    infos, obs, ended = _walk(env, 3.0)
+    assert ended is None, infos[-1]["termination"]
+    status = [i["tracking_status"] for i in infos]
+    t = env.control_dt * (1 + np.arange(len(status)))  # time after each step
+    bridged = t[np.array(status) == "bridged"]
+    # unseen from 1.0 s for 0.4 s, delivered 5 ms late: bridged over about that window only
+    assert bridged.size and 1.0 <= bridged.min() < 1.1 and 1.35 < bridged.max() <= 1.5, bridged
+    assert all(s == "tracked" for s, tt in zip(status, t) if tt > 1.5)
+    assert obs["grasped"].all()
+    assert infos[-1]["formation_error"]["r2"][0] < 0.03  # back in formation [m]
+    env.close()
+
+
+def test_a_loss_longer_than_max_loss_ends_the_episode_when_the_limit_runs_out():
+    tracker = TrackerConfig(volume=VOLUME, max_loss_s=0.5,
+                            dropouts=(Dropout("r2/trunk", 1.0, 4.0),))
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait", localisation=tracker)
+    env.reset(seed=0)
+    infos, obs, ended = _walk(env, 3.0)
+    assert ended is not None
+    last = infos[-1]
+    assert last["termination"].startswith("tracking lost"), last["termination"]
+    assert last["tracking_status"] == "lost"
+    # unseen from 1.0 s, lost after max_loss_s: ends in the control step that crosses 1.5 s
+    assert 1.5 - 1e-9 <= env.data.time <= 1.5 + env.control_dt + 1e-9
+    assert obs["grasped"].all()  # it ended before anything else went wrong
+    # a step taken anyway is refused: the bases get no twist while a pose is lost
+    _, _, terminated, _, info = env.step(_act(env, _mode(env, group=5), (0.5, 0, 0, 0, 0, 0)))
+    assert terminated and "tracking lost" in info["mode_refused"]
+    env.close()
+
+
+def test_a_base_unseen_at_reset_raises_a_typed_error():
+    # no frame of r2 has ever been delivered, so its pose is NaN: reset cannot build a state
+    tracker = TrackerConfig(dropouts=(Dropout("r2/trunk", 0.0, 2.0),))
+    env = CoopManipEnv(scene="paper-real", base_fidelity="ideal", localisation=tracker)
+    with pytest.raises(CoopManipError, match="r2"):
+        env.reset(seed=0)
+    env.close()
+
+
+# ================================================================= a follower that falls
+
+def _pusher(env: CoopManipEnv, force_n: float, start_s: float, duration_s: float):
+    trunk = env.model.body(env.layout.robot("r2").base_body).id
+
+    def push(t: float) -> None:
+        on = start_s - 1e-9 <= t < start_s + duration_s - 1e-9
+        env.data.xfrc_applied[trunk, :3] = (0.0, force_n, 0.0) if on else (0.0, 0.0, 0.0)
+
+    return push
+
+
+def test_a_follower_pushed_over_ends_the_episode_with_fall_and_its_name():
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
+                       localisation=TrackerConfig(volume=VOLUME))
+    env.reset(seed=0)
+    infos, obs, ended = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
+    assert ended is not None
+    assert infos[-1]["termination"] == "fall: r2 fell"
+    # ground truth agrees: r2's trunk is tilted past 45 deg or down at half height
+    trunk = env.model.body("r2/trunk").id
+    tilted = env.data.xmat[trunk, 8] < np.cos(np.radians(45.0))
+    low = env.data.xpos[trunk, 2] < 0.5 * env.layout.robot("r2").height
+    assert tilted or low
+    assert 1.0 < env.data.time <= 1.6  # within 0.6 s of the push's start
+    env.close()
+
+
+def test_a_follower_pushed_moderately_recovers_its_place_in_the_formation():
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
+                       localisation=TrackerConfig(volume=VOLUME))
+    env.reset(seed=0)
+    infos, obs, ended = _walk(env, 4.0, push=_pusher(env, 100.0, 1.0, 0.1))
+    assert ended is None, infos[-1]["termination"]
+    err = np.array([i["formation_error"]["r2"][0] for i in infos])
+    assert err.max() > 0.02  # the push did move it
+    assert err[-1] < 0.015  # and it came back [m]
+    assert obs["grasped"].all()
+    env.close()
+
+
+def test_an_ideal_base_cannot_fall_the_same_push_tears_the_grasp_instead():
+    env = CoopManipEnv(scene="paper-real", base_fidelity="ideal",
+                       localisation=TrackerConfig(volume=VOLUME))
+    env.reset(seed=0)
+    infos, obs, ended = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
+    assert ended is not None
+    assert not any(i["termination"].startswith("fall") for i in infos)
+    assert infos[-1]["termination"].startswith("force limit"), infos[-1]["termination"]
+    env.close()
+
+
+# ================================================================= a grasp that slips
+
+def _pull_apart(env: CoopManipEnv, steps: int):
+    """r1's arm alone (group 1) pulls back, away from the bar r2 still holds."""
+    m = _mode(env, label="1 arm r1")
+    out = []
+    for _ in range(steps):
+        obs, _, terminated, _, info = env.step(_act(env, m, (-1.0, 0, 0, 0, 0, 0)))
+        assert _finite(obs)
+        out.append((obs, terminated, info))
+        if terminated:
+            break
+    return out
+
+
+def test_a_grasp_over_its_force_limit_slips_and_ends_the_episode_with_the_reason():
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal",
+                       grasp=GraspConfig(force_limit=20.0))
+    env.reset(seed=0)
+    run = _pull_apart(env, 40)
+    obs, terminated, info = run[-1]
+    assert terminated
+    assert info["termination"].startswith("force limit: grasp force")
+    assert "exceeded the limit 20 N" in info["termination"]
+    slipped = [e for e in info["grasp_events"] if e.kind == "slipped"]
+    assert [e.robot for e in slipped] == ["r1"]
+    assert obs["grasped"].tolist() == [0, 1]
+    assert info["internal_force"] > 20.0
+    # the slip needs the limit exceeded for slip_after_s (0.1 s): not in the first step
+    assert len(run) >= 2
+    env.close()
+
+
+def test_with_stop_on_slip_off_the_team_runs_on_one_hand_and_says_so():
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal",
+                       grasp=GraspConfig(force_limit=20.0), limits=Limits(stop_on_slip=False))
+    env.reset(seed=0)
+    run = _pull_apart(env, 40)  # 2 s
+    assert not any(t for _, t, _ in run)
+    events = [e for _, _, info in run for e in info["grasp_events"]]
+    assert [(e.robot, e.kind) for e in events] == [("r1", "slipped")]
+    assert "exceeded the limit 20 N" in events[0].reason
+    obs = run[-1][0]
+    assert obs["grasped"].tolist() == [0, 1]
+    # r2 alone holds the 1 kg bar up (well above the drop height)
+    assert obs["object_pos"][2] > 0.7
+    # a mode that needs both hands is now refused, with the reason, and nothing raises
+    bimanual = _mode(env, group=4)
+    obs, _, terminated, _, info = env.step(_act(env, bimanual, (0, 0, 0.5, 0, 0, 0)))
+    assert not terminated and "r1" in info["mode_refused"]
+    env.close()
+
+
+# ================================================================= an arm pinned at its limits
+
+def test_an_arm_driven_past_its_joint_limits_is_held_there_and_recovers_on_mode_entry():
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", start="free")
+    env.reset(seed=0)
+    m = env.model
+    rl = env.layout.robot("r1")
+    joints = [m.joint(j) for j in rl.arm_joints]
+    lo = np.array([j.range[0] for j in joints])
+    hi = np.array([j.range[1] for j in joints])
+    arm1, arm2 = _mode(env, label="1 arm r1"), _mode(env, label="1 arm r2")
+    open_grip = np.zeros(2, np.int8)
+    residual = []
+    for _ in range(100):  # 5 s at 0.1 m/s: the target ends 0.5 m behind r1's reach
+        obs, _, terminated, _, info = env.step(_act(env, arm1, (-1.0, 0, 0, 0, 0, 0), open_grip))
+        assert not terminated, info["termination"]
+        assert _finite(obs)
+        residual.append(info["tracking_residual"]["r1"])
+    q = np.array([env.data.qpos[j.qposadr[0]] for j in joints])
+    at_limit = {j.name.rsplit("/", 1)[-1]: ("lo" if abs(v - a) < 0.02 else "hi")
+                for j, v, a, b in zip(joints, q, lo, hi) if min(abs(v - a), abs(v - b)) < 0.02}
+    assert at_limit.get("shoulder") == "lo", at_limit  # folded back as far as it goes
+    assert np.all(q >= lo - 0.01) and np.all(q <= hi + 0.01)  # held at, not through, them
+    # the residual reports what the arm cannot do, and grows while the target runs away
+    assert residual[-1] > 0.1 and residual[-1] > residual[50] > residual[10]
+    # leaving and re-entering the mode recaptures the target where the EE is: recovered
+    env.step(_act(env, arm2, grip=open_grip))
+    for _ in range(5):
+        obs, _, terminated, _, info = env.step(_act(env, arm1, grip=open_grip))
+    assert not terminated and info["tracking_residual"]["r1"] < 1e-3
+    # and the arm moves off its limits again when commanded forward
+    for _ in range(10):
+        obs, _, _, _, info = env.step(_act(env, arm1, (1.0, 0, 0, 0, 0, 0), open_grip))
+    assert info["tracking_residual"]["r1"] < 5e-3
+    env.close()
