@@ -369,7 +369,10 @@ def _add_world(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     opt = spec.option
     opt.timestep = cfg.timestep
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    opt.impratio = 10.0
+    # elliptic friction cones; impratio 1 (not the 10 often used for feet): the gait's stance
+    # QP keeps its forces inside the cone, every locomotion check passes with it, and it makes
+    # the constraint solve of a walking team about twice as cheap
+    opt.impratio = 1.0
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
