@@ -369,10 +369,9 @@ def _add_world(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     opt = spec.option
     opt.timestep = cfg.timestep
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    # elliptic friction cones; impratio 1 (not the 10 often used for feet): the gait's stance
-    # QP keeps its forces inside the cone, every locomotion check passes with it, and it makes
-    # the constraint solve of a walking team about twice as cheap
-    opt.impratio = 1.0
+    # elliptic friction cones with a high impratio keep the feet from sliding: with impratio 1
+    # a walking team holding the object (fig13_following) slips its grasps within 25 s
+    opt.impratio = 10.0
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
