@@ -218,7 +218,10 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         track_e.wrap(env.localiser, "estimate")
         step_s, ik_step, loco_step, track_step = [], [], [], []
         terminations: list[str] = []
+        loco_first = 0  # the first timed call (the gait may run at a fraction of 500 Hz)
         for k in range(warmup + steps):
+            if k == warmup:
+                loco_first = len(loco.calls)
             a = {"mode": mode, "axes": axes_of(env.data.time), "grip": grip}
             marks = (ik.total, loco.total, track_u.total + track_e.total)
             t0 = time.perf_counter()
@@ -238,7 +241,7 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         mj = _bare_mj_step(env.model, env.data, bare_steps)
         rtf = env.control_dt / mean_step
         bare_rtf = env.model.opt.timestep / mj
-        loco_calls = loco.calls[warmup * env.n_sub * n_legged:]
+        loco_calls = loco.calls[loco_first:]
         return {
             "scene": scene if isinstance(scene, str) else scene.name,
             "fidelity": fidelity, "robots": n, "legged_bases": n_legged,
@@ -253,6 +256,7 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "physics_share": env.n_sub * mj / mean_step,
             "ik_ms_p50": 1e3 * (_pct(ik_step, 50) or math.nan),
             "ik_ms_p99": 1e3 * (_pct(ik_step, 99) or math.nan),
+            "locomotion_calls_per_step": len(loco_calls) / steps,
             "locomotion_us_per_call_p50": None if not loco_calls else 1e6 * _pct(loco_calls, 50),
             "locomotion_us_per_call_p99": None if not loco_calls else 1e6 * _pct(loco_calls, 99),
             "locomotion_ms_per_step_p50": None if not n_legged else 1e3 * _pct(loco_step, 50),
@@ -569,6 +573,113 @@ def peer_table(row: dict[str, Any], ours: dict[str, Any] | None) -> str:
     return table(["env", "version", "steps/s", "RTF", "bare mj_step [us]", "bare RTF"], rows)
 
 
+# ------------------------------------------------------------------------------ docs
+
+def soak_table(soak: dict[str, Any]) -> str:
+    """The soak's runs (``benchmarks/results/soak.json``) as a Markdown table."""
+    rows = []
+    for r in soak.get("runs", []):
+        if not r:
+            continue
+        t = r["terminations"]
+        rows.append([r["preset"], r["fidelity"], f"{r['simulated_s'] / 3600:.2f}",
+                     f"{r['wall_s'] / 3600:.2f}", r["episodes"], r["truncated"], t["fall"],
+                     t["drop"], t["tracking lost"], t["force limit"],
+                     r.get("by_cause", {}).get("force limit, group 1", 0), r["exceptions"],
+                     r["nan_observations"], "yes" if r["done"] else "no (stopped)"])
+    return table(["preset", "fidelity", "simulated [h]", "wall [h]", "episodes",
+                  "ran to 10 min", "falls", "drops", "tracking lost", "force limit",
+                  "of which group 1", "exceptions", "NaN obs", "finished"], rows)
+
+
+def performance_markdown(result: dict[str, Any], soak: dict[str, Any] | None = None) -> str:
+    """README's "Performance" section: how to run, what each figure means, and the tables of
+    ``result`` (a full run's JSON) and of ``soak`` (``soak.json``, optional)."""
+    d, m = result, result["machine"]
+    parts = [f"""## Performance
+
+One command measures how fast and how good the simulator is, and how its cost grows with the
+team:
+
+```bash
+OPENBLAS_NUM_THREADS=1 coopmanip bench          # full run: under 20 minutes
+OPENBLAS_NUM_THREADS=1 coopmanip bench --quick  # smoke test: under 2 minutes (CI runs it)
+```
+
+It prints the tables below and writes `benchmarks/results/bench.json` (`bench_quick.json` with
+`--quick`) and a Markdown copy beside it (`.md`); `--only speed,scaling,quality,peer` runs a
+subset, `--out FILE` writes elsewhere, and `--docs docs/performance.md` rewrites this section
+from the run. The figures below are the run of {d['started'][:10]} ({d['wall_s']:.0f} s) on the
+project's machine ({m['cpus']} CPUs, {m['processor']}, Python {m['python']}, MuJoCo
+{m['mujoco']}), which other jobs shared (load average {d['load_start'][0]} at the start,
+{d['load_end'][0]} at the end): wall times are noisy, and the p99s include the time slices
+the scheduler gave to other processes. Rerun the command on your machine."""]
+    if "speed" in d:
+        ended = [r for r in d["speed"] if r["terminations"]]
+        ended_line = "" if not ended else (
+            " Episodes that ended during a speed run were reset and the timing went on: "
+            + "; ".join(f"{r['scene']} {r['fidelity']}: {len(r['terminations'])} "
+                        f"(`{r['terminations'][0].split(':')[0]}`)" for r in ended) + ".")
+        parts += [f"""**Speed.** Per preset and legged-base fidelity (`any`: no legged base, so
+`gait` and `ideal` are one scene), the env under its most demanding everyday command: the whole
+team moving with the object at half stick, 2 s forward then 2 s back (group 5 with two or more
+mobile bases, group 3 with one, group 4 with none), OptiTrack localisation, 20 Hz control,
+500 Hz physics. *env steps/s*: control steps per wall second; *RTF*: simulated seconds per
+wall second; *bare mj_step*: MuJoCo's step alone on the same model from the same state; *bare /
+env*: how much faster the physics alone runs than the whole env; *physics share*: the part of an
+env step spent in `mj_step`. The second table splits the controllers' cost: the arm IK (mink +
+daqp, all arms) per control step, the legged controller per 500 Hz call and per control step
+(all legged bases), and the tracker (sampling, delivery, estimates) per control
+step.{ended_line}""", speed_tables(d["speed"])]
+    if "scaling" in d:
+        parts += ["""**Scaling.** One to six A1-class robots with the `coop6` arm around one object
+(`coopmanip.bench.ring_scene`: two face each other across the bar, three or more stand around a
+disc): wall time per simulated second. *env*: the whole env, group 5 with every base walking as
+a formation at half stick (2 to 6 robots: the env needs two manipulators, Equation 1);
+*physics + low level*: `mj_step`, the base drivers (the gait) and the arm servos, holding still,
+without IK, tracker or env (1 to 6). Grasps in this section cannot slip
+(`GraspConfig(force_limit=1e4, torque_limit=1e4)`): it measures cost (with the default limits a
+four- to six-robot grasped start can slip within 0.5 s).""", scaling_table(d["scaling"])]
+    if "quality" in d:
+        failed = [q for q in d["quality"] if not q["passed"]]
+        verdict = ("Every check of every script passed." if not failed else "Missed: " + "; ".join(
+            f"`{q['script']}` ({q['termination'] or 'its checks'})" for q in failed) + ".")
+        parts += [f"""**Quality.** The shipped experiment scripts replayed headless, as `coopmanip
+replay NAME` does (ground-truth poses for the metrics; the controllers see the localiser). EE
+tracking is each arm's distance to the target its IK was given, and the internal force the
+squeeze or stretch between the hands (issue 4); the formation error is the follower's pose in
+the leader's frame against the one it had at mode entry (issue 5); the circle error is how far
+the EEs leave the circles of Figures 7-8. *in check window*: over the script's own checked
+interval (after its 3 s settle). {verdict}""", quality_table(d["quality"])]
+    if "peer" in d:
+        ours = next((r for r in d.get("speed", []) if r["scene"] == "fixed-pair"), None)
+        parts += ["""**Peer.** robosuite's `TwoArmLift` (two fixed Pandas, its default
+controller: operational-space control, 20 Hz, 500 Hz physics, random actions), measured in the
+same run, next to our `fixed-pair` row (two fixed arms, bimanual mode, 20 Hz).""",
+                  peer_table(d["peer"], ours), f"""robosuite needs its own virtual environment
+(1.5.2 pins `mink==0.0.5` where coopmanip needs mink >= 1, and on MuJoCo 4 its `TwoArmLift`
+fails at reset):
+
+```bash
+python -m venv ~/.venvs/robosuite
+~/.venvs/robosuite/bin/pip install robosuite==1.5.2 "mujoco>=3.3,<3.4"
+OPENBLAS_NUM_THREADS=1 coopmanip bench --robosuite-python ~/.venvs/robosuite/bin/python
+# or: export {ROBOSUITE_ENV_VAR}=~/.venvs/robosuite/bin/python
+```
+
+Without it (and without robosuite in coopmanip's own environment) the row reads "not measured
+(robosuite not importable)", never a number."""]
+    if soak and soak.get("runs"):
+        parts += ["""**Soak.** `OPENBLAS_NUM_THREADS=1 nohup python benchmarks/soak.py &` (hours):
+an hour of simulated time of random valid commands per preset (a new mode every 0.5-3 s, nine in
+ten of them cooperative; random axes; now and then one gripper opens), episodes of up to
+10 minutes, a 40 m x 40 m tracking volume. It writes `benchmarks/results/soak.json` after every
+episode; every episode that ended is explained there (its last commands, the arm IK's residual,
+the peak internal force). *of which group 1*: force-limit ends right after a group-1 mode drove
+one robot alone while both hands held the object, as they should.""", soak_table(soak)]
+    return "\n\n".join(parts) + "\n"
+
+
 # ------------------------------------------------------------------------------ run
 
 _QUIET = False
@@ -621,8 +732,7 @@ def run(quick: bool = False, out: str | Path | None = None, *,
             raise UnknownNameError("bench section", s, SECTIONS)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     _QUIET = quiet
-    path = Path(out) if out is not None else Path(
-        "benchmarks/results") / ("bench_quick.json" if quick else "bench.json")
+    path = Path(out) if out is not None else _default_out(quick)
     t0 = time.perf_counter()
     result: dict[str, Any] = {"quick": quick, "machine": _machine(), "load_start": _load(),
                               "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -660,10 +770,38 @@ def _finite(o: Any) -> Any:
     return o
 
 
+def _default_out(quick: bool) -> Path:
+    return Path("benchmarks/results") / ("bench_quick.json" if quick else "bench.json")
+
+
+def write_docs(md: str | Path, result: dict[str, Any],
+               soak_json: str | Path = "benchmarks/results/soak.json") -> Path:
+    """Write :func:`performance_markdown` of ``result`` (and the soak, if its JSON exists)."""
+    soak_path = Path(soak_json)
+    soak = json.loads(soak_path.read_text()) if soak_path.is_file() else None
+    out = Path(md)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(performance_markdown(result, soak))
+    return out
+
+
 def _cmd(args: argparse.Namespace) -> int:
+    from coopmanip.errors import ConfigError
+
+    if args.docs_only:
+        if not args.docs:
+            raise ConfigError("--docs-only needs --docs MD (the file to write)")
+        src = Path(args.out) if args.out else _default_out(args.quick)
+        if not src.is_file():
+            raise ConfigError(f"--docs-only renders an earlier run's JSON, and {str(src)!r} "
+                              "does not exist; run coopmanip bench first")
+        print(f"wrote {write_docs(args.docs, json.loads(src.read_text()))}")
+        return 0
     sections = tuple(s.strip() for s in args.only.split(",")) if args.only else SECTIONS
-    run(args.quick, args.out, sections=sections, robosuite_python=args.robosuite_python,
-        quiet=args.quiet)
+    result = run(args.quick, args.out, sections=sections,
+                 robosuite_python=args.robosuite_python, quiet=args.quiet)
+    if args.docs:
+        print(f"wrote {write_docs(args.docs, _finite(result))}")
     return 0
 
 
@@ -683,6 +821,12 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
                    help="a Python that can import robosuite, for the peer row (default: "
                         f"${ROBOSUITE_ENV_VAR}, else this one if it has robosuite)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--docs", default=None, metavar="MD",
+                   help="also write README's 'Performance' section (text and tables) to MD, "
+                        "with the soak's table from benchmarks/results/soak.json if present")
+    p.add_argument("--docs-only", action="store_true",
+                   help="with --docs: do not run, render the JSON at --out (default the full "
+                        "run's) instead")
     p.set_defaults(func=_cmd)
     return p
 
@@ -705,5 +849,5 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
 
 
-__all__ = ["ROBOSUITE_ENV_VAR", "SECTIONS", "add_cli", "peer", "render", "ring_scene", "run",
-           "speed_row"]
+__all__ = ["ROBOSUITE_ENV_VAR", "SECTIONS", "add_cli", "peer", "performance_markdown", "render",
+           "ring_scene", "run", "speed_row", "write_docs"]

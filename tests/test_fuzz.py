@@ -4,10 +4,10 @@ The contract under test (README "Errors"): every bad input raises a subclass of
 :class:`~coopmanip.errors.CoopManipError` (a malformed action: ``InvalidAction``, and it changes
 nothing), every good input runs, and no observation ever holds a NaN.
 
-Known gaps. Inputs that break the contract today are pinned by the ``xfail(strict=True)``
-regression cases at the end of each section, and the fuzz strategies leave out exactly those
-classes of input (each place says which). When a fix lands its case turns XPASS, which fails
-(strict): then delete the marker and put the class back into the strategy next to it.
+Regressions. The inputs that broke the contract when this file was first run (wrong-typed
+actions, configs and env options, physically impossible sizes and rates, a script file that is
+not UTF-8) are kept as explicit cases at the end of each section; the strategies generate their
+classes of input too.
 
 Runs derandomised (the same examples every run, so CI is reproducible). For a deeper search
 set ``COOPMANIP_FUZZ_SCALE=10`` (ten times the examples, random seeds).
@@ -100,19 +100,21 @@ def _arrays(elements: st.SearchStrategy, shapes: st.SearchStrategy) -> st.Search
 _shapes = st.one_of(st.just((6,)), st.just((2,)), st.just(()), st.tuples(st.integers(0, 8)),
                     st.tuples(st.integers(1, 3), st.integers(1, 6)))
 
-# mode: numbers of any kind and small arrays. Left out (known gap): +-inf (OverflowError).
+_objects = st.one_of(st.builds(object), st.complex_numbers(), st.binary(max_size=3))
+# mode: numbers of any kind (NaN, +-inf, bools), small arrays, text, objects
 _mode_garbage = st.one_of(
-    st.integers(-50, 50), st.floats(allow_nan=True, allow_infinity=False),
-    st.booleans(), st.none(), st.text(max_size=3),
+    st.integers(-50, 50), st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(), st.none(), st.text(max_size=3), _objects,
     st.integers(0, 20).map(np.int64), st.floats(-2, 20).map(np.float64),
     st.lists(st.integers(0, 3), min_size=1, max_size=2).map(np.array))
-# axes: any shape of numbers, NaN, inf, huge, out of range, None entries.
-# Left out (known gap): strings, dicts, complex numbers, arbitrary objects (TypeError/ValueError).
+# axes: any shape of numbers, NaN, inf, huge, out of range, None, text or object entries
 _axes_garbage = st.one_of(
     _arrays(st.one_of(_nums, st.none()), _shapes),
+    _arrays(st.one_of(_nums, st.text(max_size=2), _objects, st.booleans()), _shapes),
     _arrays(st.floats(-1.5, 1.5, width=32), st.just((6,))).map(
         lambda x: np.asarray(x, dtype=np.float32)),
-    st.none())
+    st.none(), st.text(max_size=6), _objects,
+    st.dictionaries(st.sampled_from(["x", "y", "yaw"]), st.floats(-1, 1), max_size=2))
 # grip: anything at all
 _grip_garbage = st.one_of(
     _arrays(st.one_of(st.integers(-2, 3), st.floats(allow_nan=True), st.booleans(), st.none(),
@@ -152,7 +154,8 @@ def _expected_valid(a: object, n_modes: int, n_arms: int) -> bool:
     if not isinstance(a, dict) or set(a) != {"mode", "axes", "grip"}:
         return False
     m = a["mode"]
-    if isinstance(m, (str, bytes)) or m is None or np.ndim(m) != 0:
+    # an integral real number; a bool is not a mode id
+    if isinstance(m, (str, bytes, bool, complex)) or m is None or np.ndim(m) != 0:
         return False
     try:
         mv = float(m)
@@ -160,14 +163,21 @@ def _expected_valid(a: object, n_modes: int, n_arms: int) -> bool:
         return False
     if not (math.isfinite(mv) and mv == int(mv) and 0 <= mv < n_modes):
         return False
-    try:
-        axes = np.asarray(a["axes"], dtype=float)
-    except (TypeError, ValueError):
+
+    def numbers(x: object) -> np.ndarray | None:  # real numbers (bools count), else None
+        try:
+            arr = np.asarray(x)
+        except (TypeError, ValueError):  # ragged nesting
+            return None
+        return arr.astype(float) if arr.dtype.kind in "biuf" else None
+
+    axes = numbers(a["axes"])
+    if axes is None or axes.shape != (6,) or not np.all(np.isfinite(axes)) \
+            or np.any(np.abs(axes) > 1 + 1e-6):
         return False
-    if axes.shape != (6,) or not np.all(np.isfinite(axes)) or np.any(np.abs(axes) > 1 + 1e-6):
-        return False
-    grip = np.asarray(a["grip"])
-    return grip.shape == (n_arms,) and bool(np.all((grip == 0) | (grip == 1)))
+    grip = numbers(a["grip"])
+    return grip is not None and grip.shape == (n_arms,) and bool(
+        np.all((grip == 0) | (grip == 1)))
 
 
 @_settings(150)
@@ -257,11 +267,7 @@ def test_random_valid_command_sequences_never_raise_and_never_give_nan(scene, fi
     run()
 
 
-# ----------------------------------------------------- known gaps (the lead fixes these)
-
-_ACTION_GAP = ("CoopManipEnv._check_action converts with int()/np.asarray(dtype=float) and "
-               "catches only TypeError/ValueError around mode: other types escape untyped")
-
+# ----------------------------------------------------- regressions (first found by this file)
 
 @pytest.mark.parametrize("field,value", [
     pytest.param("mode", float("inf"), id="mode-inf-OverflowError"),
@@ -269,7 +275,7 @@ _ACTION_GAP = ("CoopManipEnv._check_action converts with int()/np.asarray(dtype=
     pytest.param("axes", {"x": 1.0}, id="axes-dict-TypeError"),
     pytest.param("axes", [1j] * 6, id="axes-complex-TypeError"),
 ])
-def test_known_gap_action_of_a_wrong_type_raises_invalid_action(fixed_pair, field, value):
+def test_an_action_field_of_a_wrong_type_raises_invalid_action(fixed_pair, field, value):
     a = {"mode": 0, "axes": np.zeros(6, np.float32), "grip": np.ones(_N, np.int8)}
     a[field] = value
     with pytest.raises(InvalidAction, match=field):
@@ -308,7 +314,7 @@ def _tuple_of(el: st.SearchStrategy, n: int) -> st.SearchStrategy:
 
 _vol_axis = st.one_of(st.tuples(_real, _real), st.tuples(st.floats(-3, 0), st.floats(0, 3)))
 _CONFIGS = {
-    # classes that type-check every field: any value at all
+    # any value at all in any field
     "TrackerConfig": (TrackerConfig, {
         "volume": st.one_of(st.tuples(_vol_axis, _vol_axis, _vol_axis), _anything),
         "dropouts": st.one_of(st.lists(st.builds(Dropout, st.sampled_from(["r1/trunk", "x"]),
@@ -322,25 +328,17 @@ _CONFIGS = {
                             "collision": st.one_of(st.booleans(), _anything)}),
     "FormationGains": (FormationGains, {"holonomic": st.one_of(st.booleans(), _anything)}),
     "RateLimits": (RateLimits, {}),
-    # classes with known gaps: numbers only (see the xfail cases below)
-    "GraspConfig": (GraspConfig, {n: _real for n in ("max_distance", "max_angle_deg",
-                                                     "force_limit", "torque_limit",
-                                                     "slip_after_s")}),
+    "GraspConfig": (GraspConfig, {}),
     "ObjectConfig": (ObjectConfig, {"shape": st.one_of(st.sampled_from(["bar", "disc", "cube"]),
-                                                       _anything),
-                                    **{n: _real for n in ("length", "width", "height", "mass",
-                                                          "stand_height", "friction",
-                                                          "grasp_inset")}}),
+                                                       _anything)}),
     "RobotConfig": (RobotConfig, {
-        "name": st.one_of(st.sampled_from(["r1", "", "a/b", "r 2"]), st.text(max_size=3)),
+        "name": st.one_of(st.sampled_from(["r1", "", "a/b", "r 2"]), _anything),
         "base": st.one_of(st.sampled_from(["a1", "aliengo", "husky", "dingo_o", "pedestal"]),
-                          st.text(max_size=4), st.none(), st.integers()),
-        "arm": st.one_of(st.sampled_from(["coop6", "vx300s", "gen3"]), st.text(max_size=4),
-                         st.none(), st.integers()),
-        "pos": _tuple_of(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                                   st.integers()), 2),
-        "yaw": st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers()),
-        "custom": st.none()}),
+                          _anything),
+        "arm": st.one_of(st.sampled_from(["coop6", "vx300s", "gen3"]), _anything),
+        "pos": st.one_of(_tuple_of(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                             st.integers(), st.floats(-3, 3)), 2), _anything),
+        "yaw": _anything}),
 }
 
 
@@ -368,16 +366,17 @@ _robot = st.builds(RobotConfig, name=st.sampled_from(["r1", "r2", "r3"]),
 
 @_settings(150)
 @given(kw=st.fixed_dictionaries(
-    {"robots": st.one_of(st.lists(_robot, max_size=8).map(tuple), st.lists(_robot, max_size=3))},
-    optional={"object": st.builds(ObjectConfig, shape=st.sampled_from(["bar", "disc"])),
+    {"robots": st.one_of(st.lists(_robot, max_size=8).map(tuple), st.lists(_robot, max_size=3),
+                         st.lists(st.one_of(_robot, _anything), max_size=3).map(tuple),
+                         _anything)},
+    optional={"object": st.one_of(st.builds(ObjectConfig, shape=st.sampled_from(["bar", "disc"])),
+                                  _anything),
               "start": st.one_of(st.sampled_from(["grasped", "free", "held"]), _anything),
               "base_fidelity": st.one_of(st.sampled_from(["gait", "ideal", "fast"]), _anything),
               "timestep": st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                                    st.floats(0, 0.02)),
-              "name": st.text(max_size=5)}))
+                                    st.floats(0, 0.02), _anything),
+              "name": st.one_of(st.text(max_size=5), _anything)}))
 def test_fuzzed_scene_configs_construct_or_raise_a_typed_error(kw):
-    # Left out (known gap): robots that are not RobotConfig, an object that is not an
-    # ObjectConfig, a non-numeric timestep (AttributeError/TypeError; xfail cases below).
     _construct(SceneConfig, kw)
 
 
@@ -395,8 +394,8 @@ _valid_controller_configs = st.fixed_dictionaries({}, optional={
     "formation": st.builds(FormationGains, kp_lin=st.floats(0, 10), ki_lin=st.floats(0, 5),
                            kd_lin=st.floats(0, 1), kp_yaw=st.floats(0, 10),
                            ki_yaw=st.floats(0, 5), max_correction_lin=st.floats(0.01, 1)),
-    # rates are bounded here: RateLimits accepts any finite rate (known gap, xfail below)
-    "rate_limits": st.builds(RateLimits, *[st.floats(0, 2)] * 6),
+    # rates up to the env's MAX_RATE (5 m/s or rad/s); above it: ConfigError (regression below)
+    "rate_limits": st.builds(RateLimits, *[st.floats(0, 5)] * 6),
     "localisation": st.one_of(st.sampled_from(["optitrack", "ground-truth"]), st.builds(
         TrackerConfig, rate_hz=st.floats(30, 500), latency_s=st.floats(0, 0.05),
         pos_noise_m=st.floats(0, 0.01), rot_noise_deg=st.floats(0, 2),
@@ -428,16 +427,22 @@ def test_any_valid_controller_config_runs_without_nan(kw, fidelity, axes):
         env.close()
 
 
-@_settings(10)
-@given(obj=st.builds(ObjectConfig, shape=st.just("bar"), length=st.floats(0.5, 1.2),
-                     # the grippers open to 80 mm: ObjectConfig allows widths up to 70 mm
-                     width=st.floats(0.02, 0.07), height=st.floats(0.02, 0.08),
-                     mass=st.floats(0.05, 5.0), stand_height=st.floats(0.2, 0.6),
-                     friction=st.floats(0.1, 2.0), grasp_inset=st.floats(0.0, 0.1)),
+def _object_or_none(**kw) -> ObjectConfig | None:
+    try:
+        return ObjectConfig(**kw)
+    except CoopManipError:  # e.g. grasp_inset >= length / 2
+        return None
+
+
+@_settings(12)
+@given(obj=st.builds(_object_or_none, shape=st.just("bar"), length=st.floats(0.1, 3.0),
+                     width=st.floats(0.01, 0.07), height=st.floats(0.01, 0.3),
+                     mass=st.floats(1e-3, 20.0), stand_height=st.floats(0.01, 2.0),
+                     friction=st.floats(1e-3, 5.0), grasp_inset=st.floats(0.0, 0.2)),
        start=st.sampled_from(["grasped", "free"]))
-def test_any_reasonable_object_builds_a_scene_or_says_why_and_runs_without_nan(obj, start):
-    # Sizes in a physical range; ObjectConfig rejects sizes outside what the arms can hold
-    # (a 1e-9 m or 100 m bar: ConfigError, tested below).
+def test_any_valid_object_builds_a_scene_or_says_why_and_runs_without_nan(obj, start):
+    # every size ObjectConfig accepts (its documented bounds), not only the sensible ones
+    assume(obj is not None)
     cfg = dataclasses.replace(scene_preset("fixed-pair"), object=obj, start=start)
     try:
         env = CoopManipEnv(scene=cfg, base_fidelity="ideal")
@@ -461,7 +466,7 @@ def test_any_reasonable_object_builds_a_scene_or_says_why_and_runs_without_nan(o
         env.close()
 
 
-# ----------------------------------------------------- known gaps (the lead fixes these)
+# ----------------------------------------------------- regressions (first found by this file)
 
 _r1 = RobotConfig("r1", "pedestal", "vx300s", pos=(-0.82, 0.0))
 _r2 = RobotConfig("r2", "pedestal", "vx300s", pos=(0.82, 0.0), yaw=math.pi)
@@ -483,7 +488,7 @@ _r2 = RobotConfig("r2", "pedestal", "vx300s", pos=(0.82, 0.0), yaw=math.pi)
     pytest.param(lambda: GraspConfig(force_limit=True), id="GraspConfig-force_limit-bool"),
     pytest.param(lambda: ObjectConfig(mass=True), id="ObjectConfig-mass-bool"),
 ])
-def test_known_gap_config_of_a_wrong_type_raises_config_error(build):
+def test_a_config_field_of_a_wrong_type_raises_config_error(build):
     with pytest.raises(CoopManipError):
         build()
 
@@ -507,7 +512,7 @@ def _build_env(**kw):
     pytest.param({"object": {"width": 1e-9}}, id="object-width-1e-9"),
     pytest.param({"object": {"height": 100.0}}, id="object-height-100"),
 ])
-def test_known_gap_env_options_of_a_wrong_type_or_size_raise_config_error(kw):
+def test_env_options_of_a_wrong_type_or_size_raise_config_error(kw):
     # the contract: a ConfigError at construction, naming the option (not an AttributeError
     # mid-step, a MuJoCo ValueError, or a silent MuJoCo reset of the simulation)
     from coopmanip.errors import ConfigError
@@ -596,9 +601,10 @@ def test_fuzzed_script_text_parses_or_raises_script_error(text):
 
 @_settings(50)
 @given(data=st.one_of(st.text(max_size=60).map(lambda s: s.encode("utf-8")),
+                      st.text(max_size=60).map(lambda s: s.encode("utf-16")),
+                      st.binary(max_size=60),
                       st.sampled_from([b"", b"name: x\n", b"\xef\xbb\xbfname: x\n"])))
 def test_fuzzed_script_files_load_or_raise_script_error(tmp_path_factory, data):
-    # Left out (known gap): bytes that are not UTF-8 (UnicodeDecodeError, xfail below).
     path = tmp_path_factory.mktemp("scripts") / "fuzzed.yaml"
     path.write_bytes(data)
     try:
@@ -613,7 +619,7 @@ def test_missing_files_and_folders_raise_script_error(tmp_path):
             load_script(p)
 
 
-def test_known_gap_a_script_file_that_is_not_utf8_raises_script_error(tmp_path):
+def test_a_script_file_that_is_not_utf8_raises_script_error(tmp_path):
     path = tmp_path / "latin1.yaml"
     path.write_bytes(b"name: caf\xe9\nscene: fixed-pair\nsteps: [{duration: 1}]\n")
     with pytest.raises(ScriptError):

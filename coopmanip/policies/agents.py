@@ -189,7 +189,8 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
         action: one of :data:`ACTIONS` (default: the task's, :data:`DEFAULT_ACTION`).
         mode: the mode label for ``'axes'`` (default: the formation mode for carry, the
             bimanual mode for reorient).
-        fields: other :class:`PolicySpec` fields (algo, base_fidelity, scene, net_arch).
+        fields: other :class:`PolicySpec` fields (algo, net_arch; scene and base_fidelity
+            default to the env's).
     """
     if task not in TASKS:
         raise UnknownNameError("task", task, TASKS)
@@ -208,6 +209,8 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
     if label and label not in [m.label for m in base.modes]:
         raise UnknownNameError("mode label", label, [m.label for m in base.modes])
     extra: dict[str, Any] = {}
+    fields.setdefault("scene", base.cfg.name)
+    fields.setdefault("base_fidelity", base.cfg.base_fidelity)
     if action == "object":
         mode_ = next(m for m in base.modes if m.label == label)
         lim = base.rate_limits
