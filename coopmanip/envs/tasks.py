@@ -89,7 +89,7 @@ class CarryParams:
     pos_tolerance: float = 0.15
     yaw_tolerance: float = 0.2
     progress_weight: float = 10.0
-    yaw_weight: float = 5.0  # 1 rad of yaw is worth 0.5 m of progress (see docs/rl.md)
+    yaw_weight: float = 5.0  # 1 rad of yaw is worth 0.5 m of progress (benchmarks/rl.md)
     force_weight: float = 0.01
     force_free: float = 20.0
     time_penalty: float = 0.01
