@@ -178,8 +178,14 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
     result = TeleopResult()
     logger = TrajectoryLogger(env)
 
+    # operators that look at the state (a trained agent behind DeviceAdapter) get every
+    # observation; devices and scripts do not need one
+    observe = getattr(operator, "observe", None)
+
     def start_episode() -> Recorder:
-        _, info = env.reset(seed=session.seed, options={"mode": operator.mode.id})
+        obs, info = env.reset(seed=session.seed, options={"mode": operator.mode.id})
+        if observe is not None:
+            observe(obs)
         operator.sync(env.grasp.grasped(env.data).astype(np.int8))
         logger.reset(info)
         result.episodes += 1
@@ -216,9 +222,11 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                 continue
             if handle is not None:
                 with handle.lock():
-                    _, _, term, trunc, info = env.step(cmd.action)
+                    obs, _, term, trunc, info = env.step(cmd.action)
             else:
-                _, _, term, trunc, info = env.step(cmd.action)
+                obs, _, term, trunc, info = env.step(cmd.action)
+            if observe is not None:
+                observe(obs)
             rec.add(cmd.action)
             logger.step(cmd.action, info)
             result.steps += 1
