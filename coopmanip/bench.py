@@ -586,7 +586,7 @@ def soak_table(soak: dict[str, Any]) -> str:
                      f"{r['wall_s'] / 3600:.2f}", r["episodes"], r["truncated"], t["fall"],
                      t["drop"], t["tracking lost"], t["force limit"],
                      r.get("by_cause", {}).get("force limit, group 1", 0), r["exceptions"],
-                     r["nan_observations"], "yes" if r["done"] else "no (stopped)"])
+                     r["nan_observations"], "yes" if r["done"] else "not yet"])
     return table(["preset", "fidelity", "simulated [h]", "wall [h]", "episodes",
                   "ran to 10 min", "falls", "drops", "tracking lost", "force limit",
                   "of which group 1", "exceptions", "NaN obs", "finished"], rows)
