@@ -193,18 +193,10 @@ def build_ik_model(cfg: SceneConfig | str) -> tuple[mujoco.MjModel, SceneLayout]
     layout = scene_layout(cfg)
     spec = build_spec(cfg)
     arm_joints = {j for rl in layout.robots for j in rl.arm_joints}
-    for key in list(spec.keys):
-        spec.delete(key)
-    for eq in list(spec.equalities):
-        spec.delete(eq)
-    for act in list(spec.actuators):
-        spec.delete(act)
-    for sensor in list(spec.sensors):
-        spec.delete(sensor)
-    for tendon in list(spec.tendons):
-        spec.delete(tendon)
-    for ex in list(spec.excludes):
-        spec.delete(ex)
+    for elements in (spec.keys, spec.equalities, spec.actuators, spec.sensors, spec.tendons,
+                     spec.excludes):
+        for element in list(elements):
+            spec.delete(element)
     for joint in list(spec.joints):
         if joint.name not in arm_joints:
             spec.delete(joint)

@@ -445,7 +445,21 @@ class _ModeGripState:
                 "grip": self.grip.copy()}
 
 
-class GamepadOperator:
+class _DeviceOperator:
+    """What the gamepad and keyboard operators share: the mode and grip they hold."""
+
+    state: _ModeGripState
+
+    @property
+    def mode(self) -> Mode:
+        return self.state.mode
+
+    @property
+    def grip(self) -> np.ndarray:
+        return self.state.grip
+
+
+class GamepadOperator(_DeviceOperator):
     """Sticks and triggers give the six axes of the current mode; buttons cycle mode groups and
     targets, toggle the grip and reset (edges: one press, one event).
 
@@ -464,14 +478,6 @@ class GamepadOperator:
         self.mapping = mapping or load_gamepad_mapping()
         self._down: set[str] = set()
         self.axes = np.zeros(6)
-
-    @property
-    def mode(self) -> Mode:
-        return self.state.mode
-
-    @property
-    def grip(self) -> np.ndarray:
-        return self.state.grip
 
     def sync(self, grasped: Sequence[int]) -> None:
         self.state.sync(grasped)
@@ -506,7 +512,7 @@ class GamepadOperator:
         self.backend.close()
 
 
-class KeyboardOperator:
+class KeyboardOperator(_DeviceOperator):
     """Keys of the MuJoCo viewer drive the six axes (latched, see :class:`KeyboardMapping`) and
     the mode, grip and reset buttons.
 
@@ -525,14 +531,6 @@ class KeyboardOperator:
             self._axis_of[up] = (AXES.index(a), +1.0)
             self._axis_of[down] = (AXES.index(a), -1.0)
         self._button_of = {code: act for act, code in self.mapping.buttons.items()}
-
-    @property
-    def mode(self) -> Mode:
-        return self.state.mode
-
-    @property
-    def grip(self) -> np.ndarray:
-        return self.state.grip
 
     def sync(self, grasped: Sequence[int]) -> None:
         self.state.sync(grasped)
