@@ -12,7 +12,7 @@ Targets (issue 5, item 1), for a legged robot carrying its arm (A1 + coop6, Alie
 - walking at 0.2 m/s: a sustained 10 N lateral (20 N for the Aliengo) plus 15 N downward force
   at the end effector, and a 50 N, 0.1 s push on the trunk: no fall;
 - a zero twist stands still (drift);
-- controller cost per 500 Hz call well under 0.3 ms.
+- controller cost per update well under 0.3 ms.
 
 How it is measured:
 - Scene: ``build_scene`` with one robot and its paper arm (``start='free'``); the object is moved
@@ -362,12 +362,14 @@ def pair_case(seconds: float) -> dict:
 
 
 def rate_case(base: str, seconds: float) -> dict:
-    """The same walk (0.2 m/s, 10/20 N lateral EE force, a push) with ``control_dt`` 2, 4 and
-    8 ms (500, 250, 125 Hz): ``compute`` is called at every physics step and holds the last
-    torques between updates."""
+    """The same walk (0.2 m/s, 10/20 N lateral EE force, a push) with the controller updated
+    at every physics step, every second and every fourth (200, 100 and 50 Hz at the default
+    5 ms step): ``compute`` is called at every physics step and holds the last torques
+    between updates. The env runs it at ``LeggedDriver.CONTROL_HZ``."""
     out = {}
+    dt = SceneConfig((RobotConfig("r1", base, ARMS[base]),)).timestep
     for every in (1, 2, 4):
-        w = make_world(base, replace(gait_config(base), control_dt=0.002 * every))
+        w = make_world(base, replace(gait_config(base), control_dt=dt * every))
         m, d, c = w.model, w.data, w.ctrl
         fell = None
         tc = 0.0
@@ -387,7 +389,8 @@ def rate_case(base: str, seconds: float) -> dict:
             if c.is_fallen(d):
                 fell = float(d.time)
                 break
-        out[f"{500 // every} Hz"] = {"fell_at": fell, "ctrl_us_per_physics_step": tc / n * 1e6}
+        out[f"{round(1.0 / (dt * every))} Hz"] = {"fell_at": fell,
+                                                  "ctrl_us_per_physics_step": tc / n * 1e6}
     return out
 
 

@@ -218,7 +218,7 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         track_e.wrap(env.localiser, "estimate")
         step_s, ik_step, loco_step, track_step = [], [], [], []
         terminations: list[str] = []
-        loco_first = 0  # the first timed call (the gait may run at a fraction of 500 Hz)
+        loco_first = 0  # the first timed call (the gait runs at a fraction of the physics rate)
         for k in range(warmup + steps):
             if k == warmup:
                 loco_first = len(loco.calls)
@@ -624,11 +624,11 @@ the scheduler gave to other processes. Rerun the command on your machine."""]
 `gait` and `ideal` are one scene), the env under its most demanding everyday command: the whole
 team moving with the object at half stick, 2 s forward then 2 s back (group 5 with two or more
 mobile bases, group 3 with one, group 4 with none), OptiTrack localisation, 20 Hz control,
-500 Hz physics. *env steps/s*: control steps per wall second; *RTF*: simulated seconds per
-wall second; *bare mj_step*: MuJoCo's step alone on the same model from the same state; *bare /
-env*: how much faster the physics alone runs than the whole env; *physics share*: the part of an
-env step spent in `mj_step`. The second table splits the controllers' cost: the arm IK (mink +
-daqp, all arms) per control step, the legged controller per 500 Hz call and per control step
+200 Hz physics (5 ms), the gait updated at 100 Hz. *env steps/s*: control steps per wall
+second; *RTF*: simulated seconds per wall second; *bare mj_step*: MuJoCo's step alone on the
+same model from the same state; *bare / env*: how much faster the physics alone runs than
+the whole env; *physics share*: the part of an env step spent in `mj_step`. The second table splits the controllers' cost: the arm IK (mink +
+daqp, all arms) per control step, the legged controller per update and per control step
 (all legged bases), and the tracker (sampling, delivery, estimates) per control
 step.{ended_line}""", speed_tables(d["speed"])]
     if "scaling" in d:

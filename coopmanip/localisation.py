@@ -18,10 +18,13 @@ prediction, ``age_s <= max_loss_s``), ``'lost'`` (no measurement for longer than
 that want an exception.
 
 Cost: :meth:`OptiTrack.update` is called every physics step and returns after two float
-comparisons unless a sample or a delivery is due (that is, it only works at ``rate_hz``). It
-never writes to the caller's ``MjData``: poses at ``data.time`` are computed from ``data.qpos``
-in a private ``MjData`` (after ``mj_step``, ``data.xpos`` still holds the pose of the previous
-step, which would add one physics step of unreported latency).
+comparisons unless a sample is due (that is, it only works at ``rate_hz``); deliveries are made
+by the next read. It never writes to the caller's ``MjData``: poses at ``data.time`` are
+computed from ``data.qpos`` in a private ``MjData`` (after ``mj_step``, ``data.xpos`` still
+holds the pose of the previous step, which would add one physics step of unreported latency).
+Bodies moved by a free joint alone need no kinematics: their poses are read from ``qpos``, as
+``mj_kinematics`` computes them, and only for the frames that are read. :meth:`OptiTrack.estimate`
+is cached until the time moves or the state changes.
 
 Quaternions are ``(w, x, y, z)``, MuJoCo's order; positions and times are world-frame [m], [s].
 """
@@ -214,7 +217,7 @@ class Localiser(Protocol):
     bodies: tuple[str, ...]
 
     def update(self, data: mujoco.MjData) -> None:
-        """Advance to ``data.time``; call once per physics step (cheap)."""
+        """Advance to ``data.time``; call after every physics step, or every few (cheap)."""
 
     def estimate(self, name: str) -> PoseEstimate:
         """The current estimate of body ``name``."""
@@ -330,31 +333,134 @@ def _check_twist(twist: object) -> np.ndarray | None:
     return t
 
 
+def _chain_model(model: mujoco.MjModel, ids: np.ndarray
+                 ) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, np.ndarray] | None:
+    """A model of only the kinematic chains from the world to bodies ``ids``: the same body
+    frames, joints and mocap bodies, so that its ``mj_kinematics`` gives those bodies' poses
+    bit for bit (checked here), for a fraction of the whole scene's cost. Returns it with the
+    qpos and mocap indices (into the full model's) to fill its qpos / mocap from, and the
+    bodies' ids in it; None if it cannot be built or does not match."""
+    keep: set[int] = set()
+    for b in ids.tolist():
+        while b != 0:
+            keep.add(b)
+            b = int(model.body_parentid[b])
+    try:
+        spec = mujoco.MjSpec()
+        spec.compiler.degree = False
+        made = {0: spec.worldbody}
+        for b in sorted(keep):  # a parent's id is smaller than its children's
+            body = made[int(model.body_parentid[b])].add_body(
+                name=f"b{b}", pos=model.body_pos[b], quat=model.body_quat[b])
+            body.mocap = bool(model.body_mocapid[b] >= 0)
+            body.mass, body.inertia, body.explicitinertial = 1.0, [1.0, 1.0, 1.0], True
+            for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+                joint = body.add_joint(name=f"j{j}", type=mujoco.mjtJoint(model.jnt_type[j]),
+                                       axis=model.jnt_axis[j], pos=model.jnt_pos[j])
+                joint.ref = float(model.qpos0[model.jnt_qposadr[j]])
+            made[b] = body
+        chain = spec.compile()
+    except Exception:  # an unusual model: keep the whole scene's kinematics
+        return None
+    size = {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}
+    qsrc = np.zeros(chain.nq, dtype=np.intp)
+    for j in range(chain.njnt):
+        k = int(chain.joint(j).name[1:])  # "j<id in model>"
+        n = size.get(mujoco.mjtJoint(model.jnt_type[k]), 1)
+        a, a0 = int(chain.jnt_qposadr[j]), int(model.jnt_qposadr[k])
+        qsrc[a:a + n] = np.arange(a0, a0 + n)
+    msrc = np.zeros(chain.nmocap, dtype=np.intp)
+    for b in range(1, chain.nbody):
+        if chain.body_mocapid[b] >= 0:
+            msrc[chain.body_mocapid[b]] = model.body_mocapid[int(chain.body(b).name[1:])]
+    cids = np.array([chain.body(f"b{b}").id if b else 0 for b in ids.tolist()], dtype=int)
+    # same poses, bit for bit, on random states (quaternions not normalised included)
+    full, part = mujoco.MjData(model), mujoco.MjData(chain)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        full.qpos[:] = rng.normal(size=model.nq)
+        full.mocap_pos[:] = rng.normal(size=full.mocap_pos.shape)
+        full.mocap_quat[:] = rng.normal(size=full.mocap_quat.shape)
+        part.qpos[:] = full.qpos[qsrc]
+        part.mocap_pos[:] = full.mocap_pos[msrc]
+        part.mocap_quat[:] = full.mocap_quat[msrc]
+        mujoco.mj_kinematics(model, full)
+        mujoco.mj_kinematics(chain, part)
+        if (full.xpos[ids].tobytes() != part.xpos[cids].tobytes()
+                or full.xquat[ids].tobytes() != part.xquat[cids].tobytes()):
+            return None
+    return chain, qsrc, msrc, cids
+
+
 class _PrivateKinematics:
-    """Poses at ``data.time`` from ``data.qpos``, without touching the caller's MjData."""
+    """Poses at ``data.time`` from ``data.qpos``, without touching the caller's MjData: by
+    the kinematics of the tracked bodies' chains alone (:func:`_chain_model`), and for free
+    bodies (``free_pos_adr`` not None) also straight from a copy of ``qpos``."""
 
     def __init__(self, model: mujoco.MjModel, ids: np.ndarray) -> None:
-        self._model = model
-        self._data = mujoco.MjData(model)
-        self._ids = ids
+        self._full = model
+        chain = _chain_model(model, ids)
+        if chain is None:
+            chain = (model, np.arange(model.nq), np.arange(model.nmocap), ids)
+        self._model, self._qsrc, self._msrc, self._ids = chain
+        self._data = mujoco.MjData(self._model)
         # array views into MjData memory stay valid while the MjData lives; caching them saves
         # the binding's property lookups, which cost more than the kinematics of a small scene
         self._qpos = self._data.qpos
         self._xpos = self._data.xpos
         self._xquat = self._data.xquat
+        self._mocap_pos = self._data.mocap_pos
+        self._mocap_quat = self._data.mocap_quat
+        self._mocap = self._model.nmocap > 0
         self._src: tuple[mujoco.MjData, np.ndarray] | None = None
+        # qpos addresses of the bodies' positions (n, 3) and quaternions (n, 4), if every body is
+        # moved by a free joint alone: mj_kinematics copies such a body's pose from qpos after
+        # normalising the quaternions in qpos, so the kinematics is not needed
+        free = mujoco.mjtJoint.mjJNT_FREE
+        adr = []
+        for b in ids.tolist():
+            j = int(model.body_jntadr[b])
+            if model.body_jntnum[b] != 1 or model.jnt_type[j] != free:
+                break
+            adr.append(int(model.jnt_qposadr[j]))
+        else:
+            q0 = np.array(adr, dtype=np.intp)[:, None]
+            self.free_pos_adr: np.ndarray | None = q0 + np.arange(3)
+            self.free_quat_adr: np.ndarray | None = q0 + np.arange(3, 7)
+            self.free_qpos0 = tuple(adr)  # where each body's (x, y, z) starts in qpos
+            return
+        self.free_pos_adr = self.free_quat_adr = None
+        self.free_qpos0 = ()
 
-    def poses(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (n, 3) [m] and orientations (n, 4) wxyz of the bodies, fresh copies."""
+    def _qpos_of(self, data: mujoco.MjData) -> np.ndarray:
         src = self._src
         if src is None or src[0] is not data:
             src = self._src = (data, data.qpos)
-        self._qpos[:] = src[1]
-        if self._model.nmocap:
-            self._data.mocap_pos[:] = data.mocap_pos
-            self._data.mocap_quat[:] = data.mocap_quat
+        return src[1]
+
+    def poses(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3) [m] and orientations (n, 4) wxyz of the bodies, fresh copies."""
+        self._qpos_of(data).take(self._qsrc, out=self._qpos)
+        if self._mocap:
+            data.mocap_pos.take(self._msrc, axis=0, out=self._mocap_pos)
+            data.mocap_quat.take(self._msrc, axis=0, out=self._mocap_quat)
         mujoco.mj_kinematics(self._model, self._data)
         return self._xpos.take(self._ids, axis=0), self._xquat.take(self._ids, axis=0)
+
+    def snapshot(self, data: mujoco.MjData) -> list[float]:
+        """``data.qpos`` as a list (for :meth:`free_poses`): with free bodies, body i's world
+        position ``(x, y, z)`` [m] starts at ``free_qpos0[i]``."""
+        return self._qpos_of(data).tolist()
+
+    def free_poses(self, qpos: list[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Free bodies only: as :meth:`poses`, from a :meth:`snapshot`, bit for bit as
+        ``mj_kinematics`` computes them: it normalises the quaternions in qpos
+        (``mj_normalizeQuat``), copies free bodies' poses from there and normalises the copied
+        quaternion again, which leaves a normalised quaternion unchanged."""
+        assert self.free_pos_adr is not None and self.free_quat_adr is not None
+        q = np.array(qpos, dtype=np.float64)
+        mujoco.mj_normalizeQuat(self._full, q)
+        return q.take(self.free_pos_adr), q.take(self.free_quat_adr)
 
 
 class GroundTruth:
@@ -426,37 +532,73 @@ class _Bridge:
 class _Sample:
     """One tracker frame: every body's measured pose at time ``t``.
 
-    The noise is added on first read (:meth:`measured`): most frames are never read by a
-    controller, and the noise is fixed at sampling time by its index in the drawn stream, so
-    the result does not depend on when (or whether) it is read.
+    The work of a frame that nobody reads is put off until it is read (:meth:`measured`): most
+    frames are never read by a controller. The noise is added on first read, fixed at sampling
+    time by its index in the drawn stream, so the result does not depend on when (or whether)
+    it is read. For free bodies the poses wait too: the frame keeps ``qpos``.
     """
 
-    __slots__ = ("due", "t", "vis", "dropped", "_pos", "_quat", "_noise")
+    __slots__ = ("due", "t", "vis", "dropped", "_qpos", "_kin", "_pos", "_quat", "_noise",
+                 "_views")
 
-    def __init__(self, due: float, t: float, pos: np.ndarray, quat: np.ndarray,
-                 vis: tuple[bool, ...], dropped: tuple[bool, ...],
+    def __init__(self, due: float, t: float, vis: tuple[bool, ...], dropped: tuple[bool, ...],
+                 qpos: list[float] | None, kin: _PrivateKinematics,
+                 pos: np.ndarray | None, quat: np.ndarray | None,
                  noise: tuple[np.ndarray, np.ndarray, int] | None) -> None:
         self.due = due  # delivery time [s]
         self.t = t  # measurement time [s]
         self.vis = vis  # body seen
         self.dropped = dropped  # body hidden by a scripted dropout
-        self._pos = pos  # (n, 3) [m], true until measured() adds the noise
+        self._qpos = qpos  # free bodies: qpos at t, until measured() reads the poses from it
+        self._kin = kin
+        self._pos = pos  # (n, 3) [m], true until measured() adds the noise (a copy of our own)
         self._quat = quat  # (n, 4) wxyz, likewise
         self._noise = noise  # (position noise batch, rotation noise batch, index) or None
+        self._views: list[tuple[np.ndarray, np.ndarray, float]] | None = None
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured positions (n, 3) [m] and orientations (n, 4) wxyz."""
+        if self._qpos is not None:
+            self._pos, self._quat = self._kin.free_poses(self._qpos)
+            self._qpos = None
+        assert self._pos is not None and self._quat is not None
         if self._noise is not None:
             npos, nrot, k = self._noise
-            self._pos = self._pos + npos[k]
+            self._pos += npos[k]
             self._quat = (nrot[k] @ self._quat[:, :, None])[:, :, 0]
             self._noise = None
         return self._pos, self._quat
+
+    def views(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Per body: measured position (3,) [m], orientation (4,) and yaw [rad], read-only."""
+        views = self._views
+        if views is None:
+            pos, quat = self.measured()
+            # frozen from now on: the views are shared by every estimate made from this frame
+            pos.setflags(write=False)
+            quat.setflags(write=False)
+            yaws = [math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+                    for w, x, y, z in quat.tolist()]
+            views = self._views = list(zip(pos, quat, yaws))
+        return views
+
+
+# PoseEstimate(...) without the frozen dataclass's __init__ (one object.__setattr__ per field
+# costs as much as the rest of an estimate): _new(PoseEstimate), then _setattr(est, "__dict__",
+# {every field})
+_new = object.__new__
+_setattr = object.__setattr__
 
 
 # noise is drawn for this many frames at a time: one numpy call per frame costs more than the
 # rest of a frame's work
 _NOISE_BATCH = 128
+
+# M(dq) with q (x) dq = M(dq) q, for dq = (w, x, y, z): M[r, c] = _RMUL_SIGN[r, c] *
+# dq[_RMUL_IDX[r, c]] (exact: a product with +-1 only copies or negates)
+_RMUL_IDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_RMUL_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0],
+                       [1.0, 1.0, -1.0, 1.0]])
 
 
 class OptiTrack:
@@ -469,7 +611,8 @@ class OptiTrack:
         seed: noise seed; ``None`` uses ``config.seed``.
 
     Call :meth:`reset` at the episode start (a first :meth:`update` does it if you did not),
-    :meth:`update` after every physics step, :meth:`estimate` whenever a controller needs a pose.
+    :meth:`update` after every physics step (or every few), :meth:`estimate` whenever a
+    controller needs a pose.
     """
 
     kind = "optitrack"
@@ -488,21 +631,31 @@ class OptiTrack:
                                   f"{choices(self.bodies)}")
         self._n = len(self.bodies)
         self._kin = _PrivateKinematics(model, ids)
+        self._free = self._kin.free_pos_adr is not None
         self._period = 1.0 / cfg.rate_hz
+        self._latency = cfg.latency_s
         self._rot_sigma = math.radians(cfg.rot_noise_deg)
+        self._noisy = cfg.pos_noise_m > 0.0 or self._rot_sigma > 0.0
         self._volume = tuple((float(lo), float(hi)) for lo, hi in cfg.volume)
+        self._bounds = tuple(v for lo_hi in self._volume for v in lo_hi)  # x_lo, x_hi, y_lo, ...
+        self._pos_starts = tuple(range(0, 3 * self._n, 3))
         self._dropouts = tuple((self._index[d.body], d.start_s, d.end_s) for d in cfg.dropouts)
+        self._none = (False,) * self._n
+        self._all = (True,) * self._n
         hist = int(math.ceil(cfg.velocity_window_s * cfg.rate_hz)) + 2
         self._hist: deque[_Sample] = deque(maxlen=hist)
-        self._queue: deque[_Sample] = deque()
+        self._queue: deque[_Sample] = deque()  # sampled, not delivered yet
+        self._queue_max = hist + int(math.ceil(cfg.latency_s * cfg.rate_hz)) + 2
         self._seed = int(cfg.seed if seed is None else seed)
         self._rng = np.random.default_rng(self._seed)
         self._noise_k = _NOISE_BATCH
         self._odometry: list[np.ndarray | None] = [None] * self._n
         self._bridge: list[_Bridge | None] = [None] * self._n
         self._last: list[_Sample | None] = [None] * self._n
-        self._seen: tuple[bool, ...] = (False,) * self._n
+        self._seen: tuple[bool, ...] = self._none
         self._latest: _Sample | None = None
+        # body name -> (self._now, estimate); emptied whenever anything but the time changes
+        self._cache: dict[str, tuple[float, PoseEstimate]] = {}
         self._ready = False
         self._now = -math.inf
         self._next_sample = math.inf
@@ -522,8 +675,9 @@ class OptiTrack:
         t = float(data.time)
         self._queue.clear()
         self._hist.clear()
+        self._cache.clear()
         self._last = [None] * n
-        self._seen = (False,) * n
+        self._seen = self._none
         self._bridge = [None] * n
         self._odometry = [None] * n
         self._now = t
@@ -532,11 +686,18 @@ class OptiTrack:
         self._deliver(self._queue.popleft())
         # next sample on the nominal grid k / rate_hz strictly after t
         self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period
-        self._set_next_event()
+        self._next_event = self._next_sample - _EPS_T
 
     def update(self, data: mujoco.MjData) -> None:
-        """Advance to ``data.time``: take a sample if one is due, deliver those whose latency
-        has passed. Returns at once otherwise."""
+        """Advance to ``data.time``: take a sample if one is due; those whose latency has
+        passed are delivered (in order, by the next read: :meth:`estimate`, :meth:`require`,
+        :meth:`set_odometry`). Returns at once otherwise.
+
+        Meant to be called after every physics step; it may be called less often (e.g. after
+        a chunk of steps). A sample is then taken of the state at the call, time-stamped
+        ``data.time``, if a sample time on the ``rate_hz`` grid has passed since the previous
+        call (one per call: further grid points in the gap are skipped, as the states at them
+        are gone)."""
         t = data.time
         if self._now <= t < self._next_event:
             self._now = t
@@ -544,24 +705,31 @@ class OptiTrack:
         self._advance(data, t)
 
     def estimate(self, name: str) -> PoseEstimate:
-        i = self._idx(name)
-        last, latest = self._last[i], self._latest
-        reason = ""
-        if latest is not None and not latest.vis[i]:
-            reason = "scripted dropout" if latest.dropped[i] else "outside capture volume"
-        if last is None:
-            return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
-                                  "lost", f"never measured ({reason})" if reason else
-                                  "never measured")
-        t_last = last.t
-        age = self._now - t_last
-        if self._seen[i]:
-            pos, quat = last.measured()
-            return _make_estimate(pos[i], quat[i], t_last, age, "tracked")
-        lost = age > self.config.max_loss_s + _EPS_T
-        br = self._advance_bridge(i, min(self._now, t_last + self.config.max_loss_s))
-        return _make_estimate(br.pos, br.quat, t_last, age, "lost" if lost else "bridged",
-                              reason)
+        """The current estimate of body ``name``: the same object until the time moves or a
+        delivery, :meth:`reset` or :meth:`set_odometry` changes it (controllers read each pose
+        several times per control step)."""
+        now = self._now
+        q = self._queue
+        if q and q[0].due <= now + _EPS_T:
+            self._deliver_due()
+        hit = self._cache.get(name)
+        if hit is not None and hit[0] == now:
+            return hit[1]
+        i = self._index.get(name)
+        if i is None:
+            raise UnknownNameError("tracked body", name, self.bodies)
+        last = self._last[i]
+        if last is not None and self._seen[i]:
+            pos, quat, yaw = (last._views or last.views())[i]
+            t_last = last.t
+            est = _new(PoseEstimate)
+            _setattr(est, "__dict__", {"pos": pos, "quat": quat, "yaw": yaw, "time_s": t_last,
+                                       "age_s": now - t_last, "status": "tracked",
+                                       "reason": ""})
+        else:
+            est = self._unseen_estimate(i)
+        self._cache[name] = (now, est)
+        return est
 
     def require(self, name: str) -> PoseEstimate:
         est = self.estimate(name)
@@ -578,11 +746,13 @@ class OptiTrack:
         are integrated exactly if set when they change."""
         i = self._idx(name)
         tw = _check_twist(twist)
+        self._deliver_due()
         last = self._last[i]
         if self._bridge[i] is not None and not self._seen[i] and last is not None:
             # integrate the old twist up to now before switching
             self._advance_bridge(i, min(self._now, last.t + self.config.max_loss_s))
         self._odometry[i] = tw
+        self._cache.clear()
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -592,11 +762,22 @@ class OptiTrack:
         except KeyError:
             raise UnknownNameError("tracked body", name, self.bodies) from None
 
-    def _set_next_event(self) -> None:
-        nxt = self._next_sample
-        if self._queue:
-            nxt = min(nxt, self._queue[0].due)
-        self._next_event = nxt - _EPS_T
+    def _unseen_estimate(self, i: int) -> PoseEstimate:
+        """The estimate of body i while the newest delivered frame did not see it."""
+        last, latest = self._last[i], self._latest
+        reason = ""
+        if latest is not None and not latest.vis[i]:
+            reason = "scripted dropout" if latest.dropped[i] else "outside capture volume"
+        if last is None:
+            return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
+                                  "lost", f"never measured ({reason})" if reason else
+                                  "never measured")
+        t_last = last.t
+        age = self._now - t_last
+        lost = age > self.config.max_loss_s + _EPS_T
+        br = self._advance_bridge(i, min(self._now, t_last + self.config.max_loss_s))
+        return _make_estimate(br.pos, br.quat, t_last, age, "lost" if lost else "bridged",
+                              reason)
 
     def _advance(self, data: mujoco.MjData, t: float) -> None:
         if not self._ready:
@@ -610,10 +791,33 @@ class OptiTrack:
             self._sample(data, t)
             # one sample per call: a physics step longer than the period skips grid points
             self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period
+            self._next_event = self._next_sample - _EPS_T
+            if len(self._queue) > self._queue_max:
+                self._deliver_due()  # nobody reads: keep the queue short
+
+    def _deliver_due(self) -> None:
+        """Deliver the samples whose delivery time has passed, in order. Deliveries wait for
+        the next read (they do not depend on when they are made): a reader sees the same as
+        if each had been made in the update() at which it fell due."""
         q = self._queue
-        while q and q[0].due <= t + _EPS_T:
-            self._deliver(q.popleft())
-        self._set_next_event()
+        lim = self._now + _EPS_T
+        if not q or q[0].due > lim:
+            return
+        all_seen, hist = self._all, self._hist
+        newest = None  # the newest of a run of frames that saw every body, as every body did
+        while q and q[0].due <= lim:
+            item = q.popleft()
+            if item.vis is all_seen and self._seen is all_seen:
+                # what _deliver does, once per run for _last / _latest
+                hist.append(item)
+                newest = item
+                continue
+            if newest is not None:
+                self._last, self._latest, newest = [newest] * self._n, newest, None
+            self._deliver(item)
+        if newest is not None:
+            self._last, self._latest = [newest] * self._n, newest
+        self._cache.clear()
 
     def _draw_noise(self) -> None:
         cfg, n, b = self.config, self._n, _NOISE_BATCH
@@ -621,44 +825,60 @@ class OptiTrack:
         axis = self._rng.normal(size=(b, n, 3))
         axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
         angle = self._rng.normal(0.0, self._rot_sigma, (b, n, 1))
-        dw, dx, dy, dz = np.moveaxis(_qexp(axis * angle), -1, 0)
-        # q (x) dq = M(dq) q, so a frame's rotation noise is one batched matmul
-        self._nrot = np.stack([np.stack([dw, -dx, -dy, -dz], -1),
-                               np.stack([dx, dw, dz, -dy], -1),
-                               np.stack([dy, -dz, dw, dx], -1),
-                               np.stack([dz, dy, -dx, dw], -1)], -2)
+        # q (x) dq = M(dq) q, so a frame's rotation noise is one batched matmul (of C-ordered
+        # matrices, as numpy's matmul computes them through BLAS)
+        self._nrot = np.multiply(_qexp(axis * angle)[..., _RMUL_IDX], _RMUL_SIGN,
+                                 out=np.empty((b, n, 4, 4)))
         self._noise_k = 0
 
     def _sample(self, data: mujoco.MjData, t: float) -> None:
-        pos, quat = self._kin.poses(data)
-        (xl, xh), (yl, yh), (zl, zh) = self._volume
-        inside = [xl <= x <= xh and yl <= y <= yh and zl <= z <= zh for x, y, z in pos.tolist()]
-        dropped = [False] * self._n
-        for i, start, end in self._dropouts:
-            if start <= t + _EPS_T < end:
-                dropped[i] = True
+        kin = self._kin
+        if self._free:
+            # free bodies: positions straight from qpos, orientations when (if) the frame is read
+            qpos = p = kin.snapshot(data)
+            pos = quat = None
+            starts = kin.free_qpos0
+        else:
+            pos, quat = kin.poses(data)
+            p = pos.ravel().tolist()
+            qpos = None
+            starts = self._pos_starts
+        xl, xh, yl, yh, zl, zh = self._bounds
+        seen = []
+        for k in starts:
+            seen.append(xl <= p[k] <= xh and yl <= p[k + 1] <= yh and zl <= p[k + 2] <= zh)
+        vis = self._all if all(seen) else tuple(seen)
+        dropped = self._none
+        if self._dropouts:
+            drop = [False] * self._n
+            for i, start, end in self._dropouts:
+                if start <= t + _EPS_T < end:
+                    drop[i] = True
+            if any(drop):
+                dropped = tuple(drop)
+                vis = tuple([a and not b for a, b in zip(vis, dropped, strict=True)])
         noise = None
-        if self.config.pos_noise_m > 0.0 or self._rot_sigma > 0.0:
+        if self._noisy:
             if self._noise_k >= _NOISE_BATCH:
                 self._draw_noise()
             # drawn for every body every frame, so that the stream does not depend on which
             # bodies are visible or which frames are read
             noise = (self._npos, self._nrot, self._noise_k)
             self._noise_k += 1
-        vis = tuple(a and not b for a, b in zip(inside, dropped, strict=True))
-        self._queue.append(_Sample(t + self.config.latency_s, t, pos, quat, vis,
-                                   tuple(dropped), noise))
+        self._queue.append(_Sample(t + self._latency, t, vis, dropped, qpos, kin, pos, quat,
+                                   noise))
 
     def _deliver(self, item: _Sample) -> None:
         vis = item.vis
-        if vis != self._seen:
+        seen = self._seen
+        if vis is not seen and vis != seen:
             for i in range(self._n):
-                if self._seen[i] and not vis[i]:
+                if seen[i] and not vis[i]:
                     self._start_bridge(i)
-                elif vis[i] and not self._seen[i]:
+                elif vis[i] and not seen[i]:
                     self._bridge[i] = None
             self._seen = vis
-        if all(vis):
+        if vis is self._all:
             self._last = [item] * self._n
         else:
             for i in range(self._n):

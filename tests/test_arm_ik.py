@@ -459,3 +459,66 @@ def test_collision_limit_is_built_and_arm_pairs_are_in_it():
     assert ("r1/arm/lower_forearm", "r1/top") in names  # its own pedestal
     assert not [lim for lim in ArmIK("fixed-pair", IKConfig(collision=False)).limits
                 if isinstance(lim, mink.CollisionAvoidanceLimit)]
+
+
+def test_ik_qp_is_minks_qp_with_only_the_collision_rows_in_range(held):
+    """The IK builds mink's QP itself (constant parts once, the collision rows of the pairs in
+    detection range only) and calls daqp directly: the same rows as mink's own
+    ``CollisionAvoidanceLimit`` (in the QP's units), the same QP as ``mink.build_ik`` and the
+    same step as ``mink.solve_ik`` on the same tasks, limits and constraints.
+
+    State: r1's wrist driven into the held bar's end (arm-object rows active), r2 held still
+    with its hand told it does not hold the bar (its hand limit active too).
+    """
+    held.restore(held.start)
+    ik = ArmIK("fixed-pair")
+    ik.set_bases(held.base_poses(), held.object_pose())
+    ik.sync(held.model, held.data)
+    ik.set_holding({"r2": False})
+    target = ik.ee_pose("r1")
+    target[0, 3] += 0.25
+    for _ in range(20):
+        ik.solve({"r1": target, "r2": None}, CONTROL_DT)
+    cfg, dt = ik.configuration, CONTROL_DT
+    coll = [lim for lim in ik.limits if isinstance(lim, mink.CollisionAvoidanceLimit)]
+    hand = ik._hand_limits["r2"]
+    active = 0
+    for lim in coll + [hand]:
+        ref = mink.CollisionAvoidanceLimit.compute_qp_inequalities(lim, cfg, dt)
+        rows = np.isfinite(ref.h)
+        active += int(rows.sum())
+        lim.recover = False
+        try:
+            ours = lim.compute_qp_inequalities(cfg, dt)
+        finally:
+            lim.recover = True
+        if not rows.any():
+            assert ours.inactive
+            continue
+        np.testing.assert_array_equal(ours.G, ref.G[rows])
+        np.testing.assert_array_equal(ours.h, ref.h[rows] * dt)
+        # with recover on, the pairs inside d_min are asked to leave it: a negative bound
+        inside = ref.h[rows] == 0.0
+        pushed = lim.compute_qp_inequalities(cfg, dt).h
+        assert np.all(pushed[inside] < 0.0)
+        np.testing.assert_array_equal(pushed[~inside], ours.h[~inside])
+    assert active >= 3  # the wrist and r2's fingers against the bar
+    # a target the arm can move toward (up, along the bar's end) from there
+    up = target.copy()
+    up[2, 3] += 0.05
+    ik.frame_tasks["r1"].set_target(mink.SE3.from_matrix(up))
+    freeze = mink.DofFreezingTask(ik.model, [int(i) for i in ik._vadr["r2"]])
+    limits = ik.limits + [hand]
+    tasks = [ik.posture, ik.frame_tasks["r1"]]
+    problem = mink.build_ik(cfg, tasks, dt, damping=ik.config.damping, limits=limits,
+                            constraints=[freeze])
+    H, c = ik._qp_objective(["r1"])
+    G, h = ik._qp_inequalities(limits, dt)
+    for name, a, b in (("H", H, problem.P), ("c", c, problem.q), ("G", G, problem.G),
+                       ("h", h, problem.h)):
+        np.testing.assert_allclose(a, b, rtol=1e-15, atol=0.0, err_msg=name)
+    ref = mink.solve_ik(cfg, tasks, dt, "daqp", damping=ik.config.damping, limits=limits,
+                        constraints=[freeze])
+    ours = ik._solve_qp(["r1"], dt, limits, [freeze])
+    assert np.abs(ref).max() > 1e-3  # it moves
+    np.testing.assert_allclose(ours, ref, rtol=0.0, atol=1e-12)

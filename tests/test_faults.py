@@ -171,13 +171,18 @@ def test_an_ideal_base_cannot_fall_the_same_push_tears_the_grasp_instead():
 # ================================================================= a grasp that slips
 
 def _pull_apart(env: CoopManipEnv, steps: int):
-    """r1's arm alone (group 1) pulls back, away from the bar r2 still holds."""
+    """r1's arm alone (group 1) pulls back, away from the bar r2 still holds. The operator
+    lets go of the grip button of a hand that slipped (else it would grasp again)."""
     m = _mode(env, label="1 arm r1")
     out = []
+    grip = np.ones(len(env.layout.robots), np.int8)
     for _ in range(steps):
-        obs, _, terminated, _, info = env.step(_act(env, m, (-1.0, 0, 0, 0, 0, 0)))
+        obs, _, terminated, _, info = env.step(_act(env, m, (-1.0, 0, 0, 0, 0, 0), grip))
         assert _finite(obs)
         out.append((obs, terminated, info))
+        for e in info["grasp_events"]:
+            if e.kind == "slipped":
+                grip[env.layout.robots.index(env.layout.robot(e.robot))] = 0
         if terminated:
             break
     return out
@@ -192,9 +197,11 @@ def test_a_grasp_over_its_force_limit_slips_and_ends_the_episode_with_the_reason
     assert terminated
     assert info["termination"].startswith("force limit: grasp force")
     assert "exceeded the limit 20 N" in info["termination"]
+    # a symmetric pull: which hand goes first is the physics' choice, but only one goes (the
+    # other's load falls when it lets go) and the other still holds
     slipped = [e for e in info["grasp_events"] if e.kind == "slipped"]
-    assert [e.robot for e in slipped] == ["r1"]
-    assert obs["grasped"].tolist() == [0, 1]
+    assert len(slipped) == 1 and slipped[0].robot in ("r1", "r2")
+    assert obs["grasped"].tolist() == ([0, 1] if slipped[0].robot == "r1" else [1, 0])
     assert info["internal_force"] > 20.0
     # the slip needs the limit exceeded for slip_after_s (0.1 s): not in the first step
     assert len(run) >= 2
@@ -208,16 +215,17 @@ def test_with_stop_on_slip_off_the_team_runs_on_one_hand_and_says_so():
     run = _pull_apart(env, 40)  # 2 s
     assert not any(t for _, t, _ in run)
     events = [e for _, _, info in run for e in info["grasp_events"]]
-    assert [(e.robot, e.kind) for e in events] == [("r1", "slipped")]
+    assert len(events) == 1 and events[0].kind == "slipped"
+    gone = events[0].robot
     assert "exceeded the limit 20 N" in events[0].reason
     obs = run[-1][0]
-    assert obs["grasped"].tolist() == [0, 1]
-    # r2 alone holds the 1 kg bar up (well above the drop height)
+    assert obs["grasped"].tolist() == ([0, 1] if gone == "r1" else [1, 0])
+    # the other hand alone holds the 1 kg bar up (well above the drop height)
     assert obs["object_pos"][2] > 0.7
     # a mode that needs both hands is now refused, with the reason, and nothing raises
     bimanual = _mode(env, group=4)
     obs, _, terminated, _, info = env.step(_act(env, bimanual, (0, 0, 0.5, 0, 0, 0)))
-    assert not terminated and "r1" in info["mode_refused"]
+    assert not terminated and gone in info["mode_refused"]
     env.close()
 
 

@@ -411,3 +411,128 @@ def test_odometry_is_checked():
     with pytest.raises(UnknownNameError):
         tr.set_odometry("z", None)
     tr.set_odometry("a", None)
+
+
+# ---------------------------------------------------------------------------------------------
+# the tracker's shortcuts must not change what it reports
+
+XML_CHAINS = """
+<mujoco>
+  <option timestep="0.002" gravity="0 0 0"/>
+  <worldbody>
+    <body name="a" pos="0 0 0.5"><freejoint name="ja"/>
+      <geom size="0.1" mass="1" contype="0" conaffinity="0"/>
+      <body name="a_ee" pos="0.3 0 0.1" euler="10 20 30"><joint type="hinge" axis="0 1 0"/>
+        <geom size="0.05" mass="0.2" contype="0" conaffinity="0"/></body></body>
+    <body name="base" pos="-0.5 0.2 0.1" euler="0 0 40">
+      <joint type="slide" axis="1 0 0" ref="0.3"/><joint type="slide" axis="0 1 0"/>
+      <joint type="hinge" axis="0.1 0.2 1" pos="0.05 0 0"/>
+      <geom size="0.1" mass="1" contype="0" conaffinity="0"/>
+      <body name="head" pos="0 0 0.3"><joint type="ball"/>
+        <geom size="0.05" mass="0.2" contype="0" conaffinity="0"/></body></body>
+    <body name="marker" mocap="true" pos="0 1 1"><geom size="0.05" contype="0" conaffinity="0"/>
+    </body>
+    <body name="other" pos="1 1 1"><freejoint/>
+      <geom size="0.1" mass="1" contype="0" conaffinity="0"/></body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("bodies", [("a", "other"), ("a_ee", "a"), ("head", "marker", "base")])
+def test_tracked_pose_is_the_kinematics_pose_bit_for_bit(bodies):
+    # the tracker reads free bodies' poses from qpos (("a", "other")) and runs the kinematics
+    # of the tracked chains alone otherwise: the poses must be mj_kinematics' of the whole
+    # scene, bit for bit, not normalised quaternions included
+    model = mujoco.MjModel.from_xml_string(XML_CHAINS)
+    data, full = mujoco.MjData(model), mujoco.MjData(model)
+    cfg = TrackerConfig(pos_noise_m=0.0, rot_noise_deg=0.0, latency_s=0.0,
+                        volume=((-50.0, 50.0), (-50.0, 50.0), (-50.0, 50.0)))
+    tr, gt = OptiTrack(model, bodies, cfg), GroundTruth(model, bodies)
+    tr.reset(data)
+    rng = np.random.default_rng(3)
+    for k in range(1, 120):
+        data.time = k / 120.0  # a frame at every call, delivered at once
+        data.qpos[:] = rng.normal(size=model.nq) * 10.0 ** rng.uniform(-3.0, 1.0)
+        data.mocap_pos[:] = rng.normal(size=3)
+        data.mocap_quat[:] = rng.normal(size=4)
+        tr.update(data)
+        gt.update(data)
+        full.qpos[:], full.mocap_pos[:], full.mocap_quat[:] = (data.qpos, data.mocap_pos,
+                                                               data.mocap_quat)
+        mujoco.mj_kinematics(model, full)
+        for name in bodies:
+            i = model.body(name).id
+            for e in (tr.estimate(name), gt.estimate(name)):
+                assert e.status == "tracked" and e.time_s == data.time
+                assert e.pos.tobytes() == full.xpos[i].tobytes()
+                assert e.quat.tobytes() == full.xquat[i].tobytes()
+
+
+@pytest.mark.parametrize("chunks", [(1,), (2,), (3,), (1, 3)])
+def test_updates_after_chunks_of_physics_steps_sample_at_the_call(chunks):
+    # update() after chunks of physics steps (sizes cycling through `chunks`): a frame is the
+    # state at the first call at or after a rate_hz grid point (one per call: grid points
+    # passed in between are skipped, not caught up), delivered at the first call latency_s on
+    dt = 0.005
+    model, data = _scene(dt=dt)
+    cfg = TrackerConfig(pos_noise_m=0.0, rot_noise_deg=0.0)  # 120 Hz, 5 ms
+    tr = OptiTrack(model, ["a"], cfg)
+    tr.reset(data)
+    _set_vel(model, data, "ja", (0.4, 0.2, 0.0), (0.0, 0.0, 1.0))
+    truth = {0.0: _true_pose(model, data, "ja")}
+    frames, grid = [0.0], 1
+    call_steps = set(np.cumsum(np.resize(chunks, 600)).tolist())
+    for step in range(1, 601):  # 3 s
+        mujoco.mj_step(model, data)
+        if step not in call_steps:
+            continue
+        t = data.time
+        truth[t] = _true_pose(model, data, "ja")
+        if t >= grid / cfg.rate_hz - 1e-9:
+            frames.append(t)
+            while grid / cfg.rate_hz <= t + 1e-9:
+                grid += 1
+        tr.update(data)
+        est = tr.estimate("a")
+        newest = max(f for f in frames if f + cfg.latency_s <= t + 1e-9 or f == 0.0)
+        assert est.status == "tracked" and est.time_s == newest
+        assert est.age_s == pytest.approx(t - newest, abs=1e-12)
+        p, q = truth[newest]
+        mujoco.mju_normalize4(q)  # as the kinematics does
+        assert np.array_equal(est.pos, p) and np.array_equal(est.quat, q)
+    # one frame per call at most: 120 Hz when calls are 5 ms apart, one per call at 10, 15 ms
+    if len(chunks) == 1:
+        assert len(frames) - 1 == {1: 360, 2: 300, 3: 200}[chunks[0]]
+
+
+def test_reading_rarely_reports_what_reading_every_step_does():
+    # deliveries wait for the next read and estimates are cached: neither may change results
+    model, data = _scene()
+    cfg = TrackerConfig(dropouts=(Dropout("a", 0.5, 0.3), Dropout("b", 0.9, 1.3)))
+    often, rarely = OptiTrack(model, ["a", "b"], cfg, seed=5), OptiTrack(model, ["a", "b"],
+                                                                          cfg, seed=5)
+    often.reset(data)
+    rarely.reset(data)
+    _set_vel(model, data, "ja", (0.2, -0.1, 0.0), (0.0, 0.0, 0.4))
+    _set_vel(model, data, "jb", (-0.1, 0.0, 0.0))
+    statuses = set()
+    for step in range(1, 1501):
+        mujoco.mj_step(model, data)
+        often.update(data)
+        rarely.update(data)
+        for name in ("a", "b"):
+            e = often.estimate(name)
+            assert often.estimate(name) is e  # cached until the time moves
+            assert not e.pos.flags.writeable and not e.quat.flags.writeable
+            if step % 97 == 0:  # also longer apart than the tracker keeps undelivered frames
+                r = rarely.estimate(name)
+                statuses.add(e.status)
+                assert (r.status, r.reason, r.time_s, r.age_s) == (e.status, e.reason,
+                                                                   e.time_s, e.age_s)
+                if e.status == "tracked":
+                    assert np.array_equal(r.pos, e.pos) and np.array_equal(r.quat, e.quat)
+                else:  # predicted to now in fewer steps: rounding apart
+                    np.testing.assert_allclose(r.pos, e.pos, rtol=0, atol=1e-12)
+                    np.testing.assert_allclose(r.quat, e.quat, rtol=0, atol=1e-12)
+    assert statuses == {"tracked", "bridged", "lost"}

@@ -3,6 +3,7 @@ benchmark's cases; ``benchmarks/locomotion.py`` runs the full ones)."""
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import replace
 
@@ -354,7 +355,8 @@ def test_two_robots_holding_the_bar_stay_up() -> None:
 
 
 def test_control_dt_holds_torques_between_updates() -> None:
-    w = World("a1", replace(gait_config("a1"), control_dt=0.004))
+    step = SceneConfig((RobotConfig("r1", "a1", "coop6"),)).timestep
+    w = World("a1", replace(gait_config("a1"), control_dt=2 * step))
     m, d, c = w.model, w.data, w.ctrl
     c.set_command(0.2, 0.0, 0.0)
     taus = []
@@ -369,3 +371,54 @@ def test_control_dt_holds_torques_between_updates() -> None:
     assert fell is None
     lin, yaw = cycle_rms(log, (0.2, 0.0, 0.0), c.config.period, t0=1.0)
     assert lin <= 0.03 and yaw <= 0.05
+
+
+def test_qp_shortcut_gives_daqps_forces() -> None:
+    """The controller takes the QP's unconstrained minimiser where it meets every constraint
+    and calls daqp only where it does not. On every QP of a walk under a 20 N sideways pull at
+    the end effector (two and four stance feet; friction binds in some four-foot phases) the
+    forces must be daqp's; the shortcut must carry most calls and daqp the rest. Two feet
+    asked for more sideways force than friction allows, and three feet on a line (the
+    shortcut's 6x6 system is singular there), go to daqp."""
+    w = World("a1")
+    c = w.ctrl
+    daqp_qp = c._qp_daqp
+    used: list[int] = []
+    c._qp_daqp = lambda *a: used.append(len(a[0])) or daqp_qp(*a)
+    solve = c._solve_qp
+    seen: collections.Counter = collections.Counter()
+
+    def checked(idx, rel, wrench):
+        ref = daqp_qp(idx, rel, wrench)  # reads f_prev, which solve then replaces
+        status = c.last_qp_status
+        k = len(used)
+        f = solve(idx, rel, wrench)
+        assert c.last_qp_status == status
+        np.testing.assert_allclose(f, ref, rtol=0.0, atol=1e-7)
+        seen[(len(idx), len(used) > k)] += 1
+        return f
+
+    c._solve_qp = checked
+    _, fell = w.run(3.0, (0.2, 0.0, 0.0),
+                    lambda s, t: s.ee_force(np.array([0.0, 20.0, -15.0])) if t >= 0.5 else None)
+    assert fell is None
+    assert seen[(2, False)] > 300 and seen[(4, False)] > 50 and seen[(4, True)] > 5
+    feet = [(0.2, -0.13, -0.28), (-0.2, 0.13, -0.28)]
+    checked([0, 3], feet, (0.0, 120.0, 150.0, 0.0, 0.0, 0.0))
+    line = [(0.2, -0.1, -0.3), (0.0, 0.0, -0.3), (-0.2, 0.1, -0.3)]
+    checked([0, 1, 2], line, (0.0, 0.0, 150.0, 0.5, 0.3, 0.1))
+    assert seen[(2, True)] == 1 and seen[(3, True)] == 1
+
+
+def test_a_replaced_config_takes_effect() -> None:
+    """compute derives constants from ``config`` once; a new config object is picked up."""
+    w = World("a1")
+    m, d, c = w.model, w.data, w.ctrl
+    c.set_command(0.2, 0.0, 0.0)
+    c.config = replace(c.config, control_dt=4 * m.opt.timestep)
+    taus = []
+    for _ in range(12):
+        taus.append(c.compute(d))
+        mujoco.mj_step(m, d)
+    changed = [bool(np.any(taus[k] != taus[k - 1])) for k in range(1, 12)]
+    assert changed == [False, False, False, True] * 2 + [False, False, False]

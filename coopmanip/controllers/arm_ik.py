@@ -15,13 +15,19 @@ the limits and the residual (position [m], rotation [rad]) is reported per arm.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
+import daqp
 import mink
 import mujoco
 import numpy as np
 import qpsolvers
+from mink.limits.collision_avoidance_limit import (
+    compute_contact_normal_jacobian as _contact_normal_jacobian,
+)
 
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError, choices
 from coopmanip.models.config import SceneConfig
@@ -131,57 +137,120 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
       bound stays ``gain * (d - d_min)``, negative, which pushes the pair back out. Pairs that
       cannot all be pushed out at once (a hand with the object between its fingers) make the QP
       infeasible: :meth:`ArmIK.solve` then solves again with ``recover`` off (mink's bound).
+
+    And two that change no row of the constraint, only its cost:
+
+    - the constraint has the rows of the pairs within ``collision_detection_distance`` only;
+      mink returns one row per pair, ``0 <= inf`` for all the others (1052 rows on paper-real,
+      which the QP solver then carried through its factorisation);
+    - mink's broadphase (its bounding-sphere test on every geom pair, which only skips pairs
+      its distance query would drop) gathers the geom centres as 1-D entries of ``geom_xpos``:
+      the same test on the same numbers, in a fraction of the time of its 2-D gathers.
     """
 
     recover = True
 
+    def __init__(self, model: mujoco.MjModel, geom_pairs: list[tuple[list[int], list[int]]],
+                 **kwargs: Any) -> None:
+        super().__init__(model, geom_pairs, **kwargs)
+        pairs = np.array(self.geom_id_pairs, dtype=np.intp).reshape(-1, 2)
+        g1, g2 = pairs[:, 0], pairs[:, 1]
+        rbound = model.geom_rbound
+        bounded = (rbound[g1] > 0.0) & (rbound[g2] > 0.0)
+        self._all = np.arange(len(pairs), dtype=np.intp)
+        # pairs with a geom that has no bounding sphere (a plane, ...) are always asked
+        self._always = np.flatnonzero(~bounded)
+        ss = np.flatnonzero(bounded)
+        self._ss_index = ss
+        # their geoms' coordinates as entries of the flat geom_xpos (1-D gathers are cheap)
+        xyz = np.arange(3, dtype=np.intp)
+        self._ss_xyz1 = (3 * g1[ss, None] + xyz).ravel()
+        self._ss_xyz2 = (3 * g2[ss, None] + xyz).ravel()
+        self._ss_rsum = rbound[g1[ss]] + rbound[g2[ss]]
+
+    def _survivors(self, data: mujoco.MjData) -> np.ndarray:
+        """Indices into ``geom_id_pairs`` of the pairs that may be within detection distance,
+        ascending: mink's broadphase (the same test, to the bit, on the same pairs)."""
+        if not (self.broadphase and self.max_num_contacts >= self.broadphase_min_pairs
+                and self._ss_index.size):
+            return self._all  # as mink: few pairs are all asked
+        xpos = data.geom_xpos.ravel()
+        diff = xpos.take(self._ss_xyz1)
+        diff -= xpos.take(self._ss_xyz2)
+        diff = diff.reshape(-1, 3)
+        bound = self._ss_rsum + self.collision_detection_distance
+        idx = self._ss_index[(np.einsum("ij,ij->i", diff, diff) <= bound * bound).nonzero()[0]]
+        if self._always.size:
+            idx = np.concatenate((self._always, idx))
+            idx.sort()
+        return idx
+
     def compute_qp_inequalities(self, configuration: mink.Configuration,
                                 dt: float) -> mink.Constraint:
-        c = super().compute_qp_inequalities(configuration, dt)
-        if c.h is None:
-            return c
-        h = c.h * dt
-        if not self.recover:
-            return mink.Constraint(G=c.G, h=h)
-        # mink's bound is exactly 0 (no relaxation here) for the pairs inside d_min: those are
-        # few, so their distance is asked again
-        fromto = np.zeros(6)
-        for idx in np.flatnonzero(h == 0.0):
-            g1, g2 = self.geom_id_pairs[idx]
-            dist = mujoco.mj_geomDistance(self.model, configuration.data, g1, g2,
-                                          self.collision_detection_distance, fromto)
-            h[idx] = self.gain * (dist - self.minimum_distance_from_collisions)
-        return mink.Constraint(G=c.G, h=h)
-
-
-def _pose_to_se3(T: np.ndarray) -> mink.SE3:
-    return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(T[:3, :3]), T[:3, 3])
+        model, data = self.model, configuration.data
+        distmax = self.collision_detection_distance
+        min_dist = self.minimum_distance_from_collisions
+        gain, relaxation, recover = self.gain, self.bound_relaxation, self.recover
+        fromto, normal, jac1, jac2 = self._fromto, self._normal, self._jac1, self._jac2
+        pairs = self.geom_id_pairs
+        rows: list[np.ndarray] = []
+        bounds: list[float] = []
+        for idx in self._survivors(data).tolist():
+            g1, g2 = pairs[idx]
+            dist = mujoco.mj_geomDistance(model, data, g1, g2, distmax, fromto)
+            if abs(dist - distmax) < 1e-12:
+                continue  # farther than the detection distance: no row (as in mink)
+            row = _contact_normal_jacobian(model, data, g1, g2, fromto, normal, jac1, jac2)
+            # mink's bound (per unit time), brought to the QP's units
+            h = ((gain * (dist - min_dist) / dt) + relaxation if dist > min_dist
+                 else relaxation) * dt
+            if recover and h == 0.0:
+                # mink's bound is exactly 0 (no relaxation here) for the pairs inside d_min
+                h = gain * (dist - min_dist)
+            rows.append(-row if dist >= 0 else row)
+            bounds.append(h)
+        if not rows:
+            return mink.Constraint()
+        return mink.Constraint(G=np.array(rows), h=np.array(bounds))
 
 
 def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
     """``T`` as a float 4x4 array, or :class:`InvalidState` naming ``name`` and the fault."""
+    return _pose_values(name, T)[0]
+
+
+def _pose_values(name: str, T: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """:func:`_check_pose`, and the pose's 16 entries (row-major) as floats.
+
+    Every target and base pose of every control step passes here: on 4x4 blocks plain floats
+    are several times faster than numpy calls.
+    """
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4):
         raise InvalidState(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
-    # every target and base pose of every control step passes here: on 3x3 blocks plain
-    # floats are several times faster than numpy calls
-    rows = T.tolist()
-    if not all(math.isfinite(v) for row in rows for v in row):
+    v = T.ravel().tolist()
+    # a sum of finite entries is finite but for an overflow: then ask each entry
+    if not math.isfinite(sum(v)) and not all(map(math.isfinite, v)):
         raise InvalidState(f"{name} contains NaN or inf")
-    if rows[3] != [0.0, 0.0, 0.0, 1.0]:
-        raise InvalidState(f"{name} bottom row must be [0, 0, 0, 1], got {rows[3]}")
-    c0, c1, c2 = zip(*(row[:3] for row in rows[:3]))  # the rotation's columns
-    for i, a in enumerate((c0, c1, c2)):
-        for j, b in enumerate((c0, c1, c2)):
-            if abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] - (i == j)) > 1e-6:
-                raise InvalidState(f"{name} rotation block is not orthonormal (R^T R != I)")
+    if v[12] != 0.0 or v[13] != 0.0 or v[14] != 0.0 or v[15] != 1.0:
+        raise InvalidState(f"{name} bottom row must be [0, 0, 0, 1], got {v[12:]}")
+    r00, r01, r02, _, r10, r11, r12, _, r20, r21, r22 = v[:11]
+    # R^T R = I: the rotation's columns are orthonormal
+    tol = 1e-6
+    if (abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0) > tol
+            or abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0) > tol
+            or abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0) > tol
+            or abs(r00 * r01 + r10 * r11 + r20 * r21) > tol
+            or abs(r00 * r02 + r10 * r12 + r20 * r22) > tol
+            or abs(r01 * r02 + r11 * r12 + r21 * r22) > tol):
+        raise InvalidState(f"{name} rotation block is not orthonormal (R^T R != I)")
     # an orthonormal matrix with determinant -1 is a reflection, not a rotation
-    det = (c0[0] * (c1[1] * c2[2] - c1[2] * c2[1]) - c0[1] * (c1[0] * c2[2] - c1[2] * c2[0])
-           + c0[2] * (c1[0] * c2[1] - c1[1] * c2[0]))
+    det = (r00 * (r11 * r22 - r21 * r12) - r10 * (r01 * r22 - r21 * r02)
+           + r20 * (r01 * r12 - r11 * r02))
     if det < 0:
         raise InvalidState(f"{name} rotation block is a reflection (determinant -1), not a "
                            "rotation")
-    return T
+    return T, v
 
 
 def build_ik_model(cfg: SceneConfig | str) -> tuple[mujoco.MjModel, SceneLayout]:
@@ -230,8 +299,7 @@ class ArmIK:
         m = self.model
         self.configuration = mink.Configuration(m)
         self._fk_data = mujoco.MjData(m)
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
+        self._jac = np.zeros((6, m.nv))
         limited = m.jnt_limited.astype(bool)
         self._q_lo = np.full(m.nq, -np.inf)
         self._q_hi = np.full(m.nq, np.inf)
@@ -248,10 +316,14 @@ class ArmIK:
             rl.name: np.array([m.joint(j).dofadr[0] for j in rl.arm_joints])
             for rl in self.layout.robots
         }
+        # the same addresses as slices where they run on (views, not gathers)
+        self._qsel = {n: _as_slice(a) for n, a in self._qadr.items()}
+        self._vsel = {n: _as_slice(a) for n, a in self._vadr.items()}
         self._mocap = {rl.name: int(m.body_mocapid[m.body(rl.base_body).id])
                        for rl in self.layout.robots}
         self._object_mocap = int(m.body_mocapid[m.body(OBJECT_BODY).id])
         self._sites = {rl.name: m.site(rl.ee_site).id for rl in self.layout.robots}
+        self._site_ids = np.array([self._sites[n] for n in self._names])
         self.frame_tasks = {
             rl.name: mink.FrameTask(rl.ee_site, "site",
                                     position_cost=self.config.position_cost,
@@ -265,11 +337,11 @@ class ArmIK:
             q_home[self._qadr[rl.name]] = rl.arm_home
         self._q_home = q_home
         self.posture.set_target(q_home)
-        self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(m),
-            mink.VelocityLimit(m, {j: self.config.max_joint_speed
-                                   for rl in self.layout.robots for j in rl.arm_joints}),
-        ]
+        self._config_limit = mink.ConfigurationLimit(m)
+        self._velocity_limit = mink.VelocityLimit(
+            m, {j: self.config.max_joint_speed for rl in self.layout.robots
+                for j in rl.arm_joints})
+        self.limits: list[mink.Limit] = [self._config_limit, self._velocity_limit]
         pairs = self._collision_pairs()
         if self.config.collision and pairs:
             self.limits.append(_CollisionLimit(
@@ -290,9 +362,50 @@ class ArmIK:
         self._holding = dict.fromkeys(self._names, self.layout.stand_body is None)
         # per set of arms without a target: the equality that pins their joints in the QP
         self._freeze: dict[tuple[str, ...], mink.DofFreezingTask] = {}
+        self._setup_qp()
         self.reset()
 
     # ------------------------------------------------------------------ setup
+
+    def _setup_qp(self) -> None:
+        """What the QP of every call shares: data views, and the constant parts of the limits.
+
+        With hinge and slide joints only (every arm), ``q`` and its tangent space are one
+        vector, mink's ``mj_differentiatePos`` is a subtraction and the posture task's Jacobian
+        and both joint limits' ``G`` are constant: :meth:`_qp_objective` and
+        :meth:`_qp_inequalities` then compute mink's residuals and bounds here, to the bit,
+        without its per-call copies and stacking. Any other joint takes mink's own code.
+        """
+        m = self.model
+        d = self.configuration.data
+        self._qpos = d.qpos  # views: MjData never reallocates them
+        self._site_xpos = d.site_xpos
+        self._site_xmat = d.site_xmat
+        self._fk_mocap_pos = self._fk_data.mocap_pos
+        self._fk_mocap_quat = self._fk_data.mocap_quat
+        self._fk_qpos = self._fk_data.qpos
+        self._fk_site_xpos = self._fk_data.site_xpos
+        self._fk_site_xmat = self._fk_data.site_xmat
+        scalar = (m.nq == m.nv and bool(np.all(
+            (m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+            | (m.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE)))
+            and bool(np.all(m.jnt_qposadr == m.jnt_dofadr)))
+        self._scalar_joints = scalar
+        self._eye_nv = np.eye(m.nv)
+        self._posture_key: bytes | None = None
+        self._posture_wj = self._eye_nv
+        # the joint limits' G, when it is [I; -I] (position) over [I; -I] (velocity)
+        cl, vl = self._config_limit, self._velocity_limit
+        every = np.arange(m.nv)
+        self._joint_G = None
+        if (scalar and cl.projection_matrix is not None and vl.projection_matrix is not None
+                and np.array_equal(cl.indices, every) and np.array_equal(vl.indices, every)):
+            eye = self._eye_nv
+            self._joint_G = np.vstack([eye, -eye, eye, -eye])
+        self._velocity_h: tuple[float, np.ndarray] | None = None
+        self._refine_eye = self.config.refine_damping * np.eye(6)
+        self._blower: dict[int, np.ndarray] = {}
+        self._sense: dict[tuple[int, int], np.ndarray] = {}
 
     def _subtree_geoms(self, root: int) -> list[int]:
         m = self.model
@@ -401,20 +514,19 @@ class ArmIK:
     def set_bases(self, base_poses: dict[str, np.ndarray], object_pose: np.ndarray | None) -> None:
         """Place the mocap bases (and the object) at their estimated world poses (4x4)."""
         d = self.configuration.data
-        quat = np.zeros(4)
+        mocap_pos, mocap_quat = d.mocap_pos, d.mocap_quat
         for name, T in base_poses.items():
-            if name not in self._mocap:
+            mid = self._mocap.get(name)
+            if mid is None:
                 raise UnknownNameError("robot", name, self._names)
             T = _check_pose(f"base_poses[{name!r}]", T)
-            mid = self._mocap[name]
-            d.mocap_pos[mid] = T[:3, 3]
-            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
-            d.mocap_quat[mid] = quat
+            mocap_pos[mid] = T[:3, 3]
+            mujoco.mju_mat2Quat(mocap_quat[mid], T[:3, :3].ravel())
         if object_pose is not None:
             T = _check_pose("object_pose", object_pose)
-            d.mocap_pos[self._object_mocap] = T[:3, 3]
-            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
-            d.mocap_quat[self._object_mocap] = quat
+            mid = self._object_mocap
+            mocap_pos[mid] = T[:3, 3]
+            mujoco.mju_mat2Quat(mocap_quat[mid], T[:3, :3].ravel())
         self.configuration.update()
 
     def forward(self, base_poses: dict[str, np.ndarray], arm_q: dict[str, np.ndarray]
@@ -423,82 +535,207 @@ class ArmIK:
 
         Uses a scratch copy of the kinematic data, so the IK's own configuration is untouched.
         """
-        m = self.model
-        d = self._fk_data
-        quat = np.zeros(4)
+        mocap_pos, mocap_quat = self._fk_mocap_pos, self._fk_mocap_quat
         for name, T in base_poses.items():
-            self._check_robot(name)
-            mid = self._mocap[name]
-            d.mocap_pos[mid] = T[:3, 3]
-            mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
-            d.mocap_quat[mid] = quat
+            mid = self._mocap.get(name)
+            if mid is None:
+                raise UnknownNameError("robot", name, self._names)
+            mocap_pos[mid] = T[:3, 3]
+            mujoco.mju_mat2Quat(mocap_quat[mid], T[:3, :3].ravel())
+        qpos = self._fk_qpos
         for name, q in arm_q.items():
-            self._check_robot(name)
-            d.qpos[self._qadr[name]] = q
-        mujoco.mj_kinematics(m, d)
-        out = {}
-        for name, sid in self._sites.items():
-            T = np.eye(4)
-            T[:3, :3] = d.site_xmat[sid].reshape(3, 3)
-            T[:3, 3] = d.site_xpos[sid]
-            out[name] = T
-        return out
+            sel = self._qsel.get(name)
+            if sel is None:
+                raise UnknownNameError("robot", name, self._names)
+            qpos[sel] = q
+        mujoco.mj_kinematics(self.model, self._fk_data)
+        sids = self._site_ids
+        out = np.zeros((len(sids), 4, 4))
+        out[:, :3, :3] = self._fk_site_xmat[sids].reshape(-1, 3, 3)
+        out[:, :3, 3] = self._fk_site_xpos[sids]
+        out[:, 3, 3] = 1.0
+        return dict(zip(self._names, out))
 
     # ------------------------------------------------------------------ solve
 
-    def _solve_qp(self, tasks: list[mink.Task], dt: float, limits: list[mink.Limit],
+    def _qp_objective(self, frame_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """mink's QP objective ``(H, c)`` for the posture task and the named frame tasks
+        (``mink.solve_ik``'s assembly, with the posture's residual computed in place)."""
+        cfg = self.configuration
+        post = self.posture
+        if self._scalar_joints and post.target_q is not None:
+            cost = post.cost
+            we = cost * (-post.gain * (self._qpos - post.target_q))
+            key = cost.tobytes()
+            if key != self._posture_key:  # its weighted Jacobian: cost * I, while cost holds
+                self._posture_key, self._posture_wj = key, cost[:, None] * self._eye_nv
+            wjs = [self._posture_wj]
+            wes = [we]
+            mu_total = post.lm_damping * float(we @ we) if post.lm_damping else 0.0
+        else:
+            wj, we, mu_total = post.compute_qp_residual(cfg)
+            wjs, wes = [wj], [we]
+        for name in frame_names:
+            wj, we, mu = self.frame_tasks[name].compute_qp_residual(cfg)
+            wjs.append(wj)
+            wes.append(we)
+            mu_total += mu
+        W = np.concatenate(wjs)
+        H = W.T @ W
+        c = -(np.concatenate(wes) @ W)
+        diag = H.reshape(-1)[:: self.model.nv + 1]  # a view
+        diag += self.config.damping + mu_total
+        return H, c
+
+    def _qp_inequalities(self, limits: list[mink.Limit], dt: float
+                         ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The limits' rows ``G dq <= h`` over ``dt``, stacked in order (as mink does)."""
+        cfg = self.configuration
+        Gs: list[np.ndarray] = []
+        hs: list[np.ndarray] = []
+        rest = limits
+        if (self._joint_G is not None and len(limits) >= 2
+                and limits[0] is self._config_limit and limits[1] is self._velocity_limit):
+            # mink's rows of both, to the bit: [gain (q_max - q), gain (q - q_min), dt v_max,
+            # dt v_max] against the constant [I; -I; I; -I]
+            cl, q = self._config_limit, self._qpos
+            vel = self._velocity_h
+            if vel is None or vel[0] != dt:
+                vh = dt * self._velocity_limit.limit
+                vel = self._velocity_h = (dt, np.concatenate((vh, vh)))
+            h = np.concatenate((cl.upper - q, q - cl.lower, vel[1]))
+            h[: 2 * q.size] *= cl.gain
+            Gs.append(self._joint_G)
+            hs.append(h)
+            rest = limits[2:]
+        for lim in rest:
+            c = lim.compute_qp_inequalities(cfg, dt)
+            if c.G is not None and c.h is not None:  # not inactive
+                Gs.append(c.G)
+                hs.append(c.h)
+        if not Gs:
+            return None, None
+        if len(Gs) == 1:
+            return Gs[0], hs[0]
+        return np.concatenate(Gs), np.concatenate(hs)
+
+    def _solve_qp(self, frame_names: list[str], dt: float, limits: list[mink.Limit],
                   constraints: list[mink.Task]) -> np.ndarray:
-        """One mink QP; if pushing every pair out of ``d_min`` is infeasible, one more without."""
-        kw = dict(damping=self.config.damping, limits=limits, constraints=constraints)
-        try:
-            return mink.solve_ik(self.configuration, tasks, dt, self.config.solver, **kw)
-        except mink.NoSolutionFound:
+        """One mink QP (the velocity ``dq / dt``); if pushing every pair out of ``d_min`` is
+        infeasible, one more without.
+
+        Raises ``mink.NoSolutionFound`` as ``mink.solve_ik`` does. The QP is mink's
+        (``build_ik``): its tasks' residuals, its limits' and constraints' rows, in its order;
+        only mink's configuration-limit check, which logs and never acts (``safety_break`` off),
+        is left out. With daqp it goes to ``daqp.solve`` as qpsolvers would hand it over.
+        """
+        H, c = self._qp_objective(frame_names)
+        A = b = None
+        if constraints:
+            cfg = self.configuration
+            As = [task.compute_jacobian(cfg) for task in constraints]
+            bs = [-task.gain * task.compute_error(cfg) for task in constraints]
+            A, b = (As[0], bs[0]) if len(As) == 1 else (np.concatenate(As), np.concatenate(bs))
+        G, h = self._qp_inequalities(limits, dt)
+        x = self._qp(H, c, G, h, A, b)
+        if x is None:
             coll = [lim for lim in limits if isinstance(lim, _CollisionLimit)]
             if not coll:
-                raise
+                raise mink.NoSolutionFound(self.config.solver)
             for lim in coll:
                 lim.recover = False
             try:
-                return mink.solve_ik(self.configuration, tasks, dt, self.config.solver, **kw)
+                G, h = self._qp_inequalities(limits, dt)
             finally:
                 for lim in coll:
                     lim.recover = True
+            x = self._qp(H, c, G, h, A, b)
+            if x is None:
+                raise mink.NoSolutionFound(self.config.solver)
+        return x / dt
 
-    def _refine(self, targets: dict[str, np.ndarray]) -> None:
+    def _qp(self, H: np.ndarray, c: np.ndarray, G: np.ndarray | None, h: np.ndarray | None,
+            A: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+        """The QP's solution, or None when the solver finds none."""
+        if self.config.solver != "daqp":
+            # G and A may be arrays this IK (or mink's task) keeps: the solver gets copies
+            problem = qpsolvers.Problem(H, c, None if G is None else G.copy(), h,
+                                        None if A is None else A.copy(), b)
+            result = qpsolvers.solve_problem(problem, solver=self.config.solver)
+            return result.x if result.found else None
+        # qpsolvers' daqp interface (4.x), without its Problem and Solution objects
+        mineq = 0 if G is None else G.shape[0]
+        meq = 0 if A is None else A.shape[0]
+        mtot = mineq + meq
+        Atot: np.ndarray
+        bupper: np.ndarray
+        if G is not None and h is not None and A is not None and b is not None:
+            Atot = np.concatenate((G, A))
+            bupper = np.concatenate((h, b))
+        elif G is not None and h is not None:
+            Atot, bupper = G, h
+        elif A is not None and b is not None:
+            Atot, bupper = A, b
+        else:
+            Atot, bupper = np.zeros((0, c.size)), np.zeros(0)
+        blower = self._blower.get(mtot)
+        if blower is None:
+            blower = self._blower[mtot] = np.full(mtot, -1e30)
+        sense = self._sense.get((mineq, meq))
+        if sense is None:
+            sense = self._sense[(mineq, meq)] = np.zeros(mtot, dtype=ctypes.c_int)
+            sense[mineq:] = 5
+        x, _, exitflag, _ = daqp.solve(H, c, Atot, bupper, blower, sense, primal_start=None)
+        return x if exitflag > 0 else None
+
+    def _refine(self, targets: dict[str, list[float]]) -> None:
         """One damped Gauss-Newton step per arm on what the QP step left (its linearisation
         error, a fraction of a millimetre), within joint limits.
 
-        The QP already respected the velocity and collision limits; this correction is bounded
-        to ``refine_max_step`` per joint and only taken when the residual is below
-        ``refine_below`` (a reachable target), so it cannot undo them in any meaningful way.
+        ``targets``: per robot, its target's 16 entries, row-major. The QP already respected
+        the velocity and collision limits; this correction is bounded to ``refine_max_step``
+        per joint and only taken when the residual is below ``refine_below`` (a reachable
+        target), so it cannot undo them in any meaningful way.
         """
         cfg = self.configuration
         d = cfg.data
         m = self.model
-        q = cfg.q.copy()
-        moved = False
-        for name, T in targets.items():
+        xpos, xmat = self._site_xpos, self._site_xmat
+        below = self.config.refine_below
+        damping_eye = self._refine_eye  # refine_damping * I
+        step = self.config.refine_max_step
+        jac = self._jac
+        q = None
+        for name, v in targets.items():
             sid = self._sites[name]
-            e_p = T[:3, 3] - d.site_xpos[sid]
-            if float(np.linalg.norm(e_p)) > self.config.refine_below:
+            px, py, pz = xpos[sid].tolist()
+            ex, ey, ez = v[3] - px, v[7] - py, v[11] - pz
+            if math.sqrt(ex * ex + ey * ey + ez * ez) > below:
                 continue
-            r_cur = d.site_xmat[sid].reshape(3, 3)
-            r_err = T[:3, :3] @ r_cur.T  # world-frame rotation error
-            e_r = 0.5 * np.array([r_err[2, 1] - r_err[1, 2], r_err[0, 2] - r_err[2, 0],
-                                  r_err[1, 0] - r_err[0, 1]])
-            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, sid)
-            vadr = self._vadr[name]
-            jac = np.vstack([self._jacp[:, vadr], self._jacr[:, vadr]])
-            err = np.concatenate([e_p, e_r])
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + self.config.refine_damping * np.eye(6),
-                                         err)
-            step = self.config.refine_max_step
-            qa = self._qadr[name]
-            q[qa] += np.clip(dq, -step, step)
-            moved = True
-        if moved:
-            lo, hi = self._q_lo, self._q_hi
-            np.clip(q, lo, hi, out=q)
+            # world-frame rotation error R_T R_E^T, its skew part
+            c0, c1, c2, c3, c4, c5, c6, c7, c8 = xmat[sid].tolist()
+            t0, t1, t2, _, t4, t5, t6, _, t8, t9, t10 = v[:11]
+            err = np.array((
+                ex, ey, ez,
+                0.5 * ((t8 * c3 + t9 * c4 + t10 * c5) - (t4 * c6 + t5 * c7 + t6 * c8)),
+                0.5 * ((t0 * c6 + t1 * c7 + t2 * c8) - (t8 * c0 + t9 * c1 + t10 * c2)),
+                0.5 * ((t4 * c0 + t5 * c1 + t6 * c2) - (t0 * c3 + t1 * c4 + t2 * c5)),
+            ))
+            mujoco.mj_jacSite(m, d, jac[:3], jac[3:], sid)
+            J = jac[:, self._vsel[name]]
+            JJ = J @ J.T
+            JJ += damping_eye
+            sol = np.empty(6)
+            if mujoco.mju_cholFactor(JJ, mujoco.mjMINVAL) == 6:
+                mujoco.mju_cholSolve(sol, JJ, err)
+            else:  # not positive definite (no damping, singular arm): as np.linalg does
+                sol = np.linalg.solve(J @ J.T + damping_eye, err)
+            dq = J.T @ sol
+            if q is None:
+                q = self._qpos.copy()
+            q[self._qsel[name]] += np.minimum(np.maximum(dq, -step), step)
+        if q is not None:
+            np.minimum(np.maximum(q, self._q_lo, out=q), self._q_hi, out=q)
             cfg.update(q)
 
     def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float) -> IKResult:
@@ -513,61 +750,78 @@ class ArmIK:
             if name not in self._qadr:
                 raise UnknownNameError("robot", name, self._names)
         cfg = self.configuration
-        tasks: list[mink.Task] = [self.posture]
-        targets: dict[str, np.ndarray] = {}
+        targets: dict[str, list[float]] = {}  # per robot: its target, 16 floats row-major
         for name in self._names:
             T = ee_targets.get(name)
             if T is None:
                 continue
-            T = targets[name] = _check_pose(f"ee_targets[{name!r}]", T)
-            self.frame_tasks[name].set_target(_pose_to_se3(T))
-            tasks.append(self.frame_tasks[name])
-        q_before = cfg.q.copy()
+            v = targets[name] = _pose_values(f"ee_targets[{name!r}]", T)[1]
+            # FrameTask.set_target(SE3.from_rotation_and_translation(SO3.from_matrix(R), p)),
+            # without the copies: the same numbers in a new SE3 of the task's own
+            wxyz_xyz = np.array((0.0, 0.0, 0.0, 0.0, v[3], v[7], v[11]))
+            mujoco.mju_mat2Quat(wxyz_xyz[:4], np.array(
+                (v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10])))
+            self.frame_tasks[name].transform_target_to_world = mink.SE3(wxyz_xyz=wxyz_xyz)
+        q_before = self._qpos.copy()
         # Arms with no target hold still, pinned inside the QP: zeroing their joints after the
         # solve would break the other limits (the QP may have kept a collision constraint by
         # moving the held arm away).
         held = tuple(n for n in self._names if n not in targets)
-        hold = [self._vadr[n] for n in held]
         constraints: list[mink.Task] = []
         if held:
             if held not in self._freeze:
                 self._freeze[held] = mink.DofFreezingTask(
-                    self.model, [int(i) for i in np.concatenate(hold)])
+                    self.model, [int(i) for n in held for i in self._vadr[n]])
             constraints.append(self._freeze[held])
-        limits = self.limits + [lim for n, lim in self._hand_limits.items()
-                                if not self._holding[n]]
+        limits = self.limits
+        if self._hand_limits:
+            limits = limits + [lim for n, lim in self._hand_limits.items()
+                               if not self._holding[n]]
         failed: list[str] = []
         if targets:
+            names = list(targets)
             sub_dt = dt / self.config.iterations
             for _ in range(self.config.iterations):
                 try:
-                    vel = self._solve_qp(tasks, sub_dt, limits, constraints)
+                    vel = self._solve_qp(names, sub_dt, limits, constraints)
                 except (mink.NoSolutionFound, ValueError):
-                    failed = list(targets)
+                    failed = names
                     break
                 if not np.isfinite(vel).all():
-                    failed = list(targets)
+                    failed = names
                     break
-                for adr in hold:
-                    vel[adr] = 0.0  # exactly, whatever the QP's tolerance
+                for n in held:
+                    vel[self._vsel[n]] = 0.0  # exactly, whatever the QP's tolerance
                 cfg.integrate_inplace(vel, sub_dt)
             if self.config.refine and not failed:
                 self._refine(targets)
-        q_after = cfg.q
+        q_after = self._qpos.copy()
         qdot_all = (q_after - q_before) / dt
-        d = cfg.data
+        xpos, xmat = self._site_xpos, self._site_xmat
         out_q, out_qd, pos_err, rot_err = {}, {}, {}, {}
         for name in self._names:
-            qa = self._qadr[name]
-            out_q[name] = q_after[qa]
-            out_qd[name] = qdot_all[qa]
-            T = targets.get(name)
-            if T is None:
+            sel = self._qsel[name]
+            out_q[name] = q_after[sel]
+            out_qd[name] = qdot_all[sel]
+            t = targets.get(name)
+            if t is None:
                 pos_err[name], rot_err[name] = 0.0, 0.0
                 continue
+            v = t
             sid = self._sites[name]
-            pos_err[name] = float(np.linalg.norm(d.site_xpos[sid] - T[:3, 3]))
+            px, py, pz = xpos[sid].tolist()
+            ex, ey, ez = px - v[3], py - v[7], pz - v[11]
+            pos_err[name] = math.sqrt(ex * ex + ey * ey + ez * ez)
             # trace(R_E^T R_T) = sum of the elementwise product of the two rotations
-            tr = float(np.vdot(d.site_xmat[sid], T[:3, :3].ravel()))
+            c0, c1, c2, c3, c4, c5, c6, c7, c8 = xmat[sid].tolist()
+            tr = (c0 * v[0] + c1 * v[1] + c2 * v[2] + c3 * v[4] + c4 * v[5] + c5 * v[6]
+                  + c6 * v[8] + c7 * v[9] + c8 * v[10])
             rot_err[name] = math.acos(max(-1.0, min(1.0, (tr - 1.0) / 2.0)))
         return IKResult(out_q, out_qd, pos_err, rot_err, tuple(failed))
+
+
+def _as_slice(adr: np.ndarray) -> slice | np.ndarray:
+    """``adr`` as a slice when it is a run of consecutive addresses, else ``adr`` itself."""
+    if adr.size and np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
+        return slice(int(adr[0]), int(adr[0]) + adr.size)
+    return adr

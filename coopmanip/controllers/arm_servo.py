@@ -104,6 +104,11 @@ class ArmServo:
         self._leak = np.zeros(n)
         self._t = 0.0
         self._period = 1.0
+        self._sp = np.zeros(n)
+        self._tmp = np.zeros(n)
+        self._delta = np.zeros(n)
+        self._ffq = np.zeros(n)
+        self._nilim = -self._ilim
 
     def set_holding(self, holding: dict[str, bool]) -> None:
         """Which arms hold the object (their integral action is softened, see ServoConfig)."""
@@ -115,12 +120,15 @@ class ArmServo:
             self._ki[sl] = c.holding_ki if held else c.ki
             self._ilim[sl] = c.holding_i_limit if held else c.i_limit
             self._leak[sl] = c.holding_leak if held else 0.0
+        np.negative(self._ilim, out=self._nilim)
 
     def reset(self, data: mujoco.MjData) -> None:
         """Hold every arm where it is, integral cleared."""
         self._start[:] = data.qpos[self._qadr]
         self._goal[:] = self._start
         self._qdot[:] = 0.0
+        self._delta[:] = 0.0
+        self._ffq[:] = 0.0
         self._integral[:] = 0.0
         self._t = 0.0
         self._period = 1.0
@@ -142,7 +150,9 @@ class ArmServo:
             goal[sl] = target
         self._start = current
         self._goal = goal
-        self._qdot = (goal - current) / period
+        self._delta = goal - current
+        self._qdot = self._delta / period
+        self._ffq = self._ff * self._qdot
         self._t = 0.0
         self._period = period
 
@@ -152,15 +162,27 @@ class ArmServo:
 
     def apply(self, data: mujoco.MjData, dt: float) -> None:
         """Advance by one physics step of ``dt`` [s] and write the arm actuators' ctrl."""
+        # a handful of whole-vector numpy operations with preallocated buffers: this runs at
+        # every physics step
         self._t += dt
         cfg = self.config
-        sp = self._current()
-        integ = self._integral
-        integ += dt * (self._ki * (sp - data.qpos[self._qadr]) - self._leak * integ)
-        np.clip(integ, -self._ilim, self._ilim, out=integ)
-        u = sp + integ
+        sp = self._sp
+        np.multiply(self._delta, min(self._t / self._period, 1.0), out=sp)
+        sp += self._start
+        integ, tmp = self._integral, self._tmp
+        np.subtract(sp, data.qpos[self._qadr], out=tmp)
+        tmp *= self._ki
+        tmp -= self._leak * integ
+        tmp *= dt
+        integ += tmp
+        np.minimum(integ, self._ilim, out=integ)
+        np.maximum(integ, self._nilim, out=integ)
+        u = tmp
+        np.add(sp, integ, out=u)
         if cfg.feedforward and self._t <= self._period:
-            u += self._ff * self._qdot
+            u += self._ffq
         if cfg.gravity_feedforward:
             u += data.qfrc_bias[self._dof] * self._inv_kp
-        data.ctrl[self._act] = np.minimum(np.maximum(u, self._lo), self._hi)
+        np.minimum(u, self._hi, out=u)
+        np.maximum(u, self._lo, out=u)
+        data.ctrl[self._act] = u

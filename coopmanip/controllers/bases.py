@@ -146,28 +146,36 @@ class SkidSteerDriver(BaseDriver):
 
 class LeggedDriver(BaseDriver):
     """The model-based gait of :mod:`coopmanip.controllers.locomotion`, updated at
-    ``CONTROL_HZ`` (it holds its torques between updates; 250 Hz walks and rejects the
-    issue's disturbances as well as 500 Hz, see ``benchmarks/locomotion.py``, at half the
+    ``CONTROL_HZ`` (it holds its torques between updates; 100 Hz walks and rejects the issue's
+    disturbances as well as 200 Hz, see ``benchmarks/locomotion.py``'s rate case, at half the
     cost)."""
 
     fidelity = "gait"
-    CONTROL_HZ = 250.0
+    CONTROL_HZ = 100.0
 
     def __init__(self, model: mujoco.MjModel, robot: RobotLayout, base: str) -> None:
         super().__init__(model, robot)
         self.spec = base_spec(base)
         config = dataclasses.replace(gait_config(base), control_dt=1.0 / self.CONTROL_HZ)
         self.controller = LeggedController(model, robot.prefix, self.spec, config)
+        self._last = -math.inf
 
     def reset(self, data: mujoco.MjData) -> None:
         super().reset(data)
         self.controller.reset(data)
+        self._last = -math.inf
 
     def set_twist(self, twist: np.ndarray) -> None:
         super().set_twist(twist)
         self.controller.set_command(*self.twist)
 
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
+        # between updates the torques written last stay in data.ctrl (the controller's own
+        # zero-order hold, without the call)
+        t = data.time
+        if self._last <= t < self._last + self.controller.config.control_dt - 1e-9:
+            return
+        self._last = t
         self.controller.compute(data, state)
 
     def is_fallen(self, data: mujoco.MjData) -> bool:

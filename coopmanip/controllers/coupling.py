@@ -339,6 +339,27 @@ class TeamState:
         object.__setattr__(self, "object_pose", obj)
         object.__setattr__(self, "grasping", grasping)
 
+    @classmethod
+    def _unchecked(cls, base_poses: dict[str, np.ndarray], ee_poses: dict[str, np.ndarray],
+                   object_pose: np.ndarray | None, grasping: frozenset[str]) -> TeamState:
+        """A state built without the checks, from poses the caller made itself from its own
+        estimates (4x4 float rigid transforms, the same names in both maps): the env does this
+        twice per control step, where the checks cost more than the rest of the estimate.
+        Read-only views are stored, as the checked constructor stores read-only copies."""
+        def ro(a: np.ndarray) -> np.ndarray:
+            v = a.view()
+            v.flags.writeable = False
+            return v
+
+        self = object.__new__(cls)
+        object.__setattr__(self, "base_poses",
+                           MappingProxyType({n: ro(T) for n, T in base_poses.items()}))
+        object.__setattr__(self, "ee_poses",
+                           MappingProxyType({n: ro(ee_poses[n]) for n in base_poses}))
+        object.__setattr__(self, "object_pose", None if object_pose is None else ro(object_pose))
+        object.__setattr__(self, "grasping", grasping)
+        return self
+
     @property
     def robots(self) -> tuple[str, ...]:
         """Robot names, in ``base_poses`` order."""

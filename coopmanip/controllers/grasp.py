@@ -12,6 +12,7 @@ fingers would slide off.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -82,12 +83,6 @@ class Wrench:
     torque: np.ndarray
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # np.cross costs ~30 us a call; this runs for every contact every physics step
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 def _rot_angle(r: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0)))
 
@@ -139,6 +134,32 @@ class GraspManager:
         self._pad_conaffinity = m.geom_conaffinity.copy()
         self._hold_ctrl = {r.name: self._hold_setpoint(r) for r in self.layout.robots}
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
+        # wrenches() and grasped() run every few physics steps: per-robot lookups as plain
+        # Python ints, and the pad-object geom pairs -> +(i + 1) when robot i's pad is geom1,
+        # -(i + 1) when it is geom2 (the contact scan is a set test and dict look-ups)
+        self._eq_of = [(r, self._ee[r], [int(e) for e in self._eq[r]]) for r in self._names]
+        # who holds is a function of data.eq_active alone: memoised on its bytes
+        self._holding: dict[bytes, tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]] = {}
+        obj_geoms = np.flatnonzero(self._object_mask).tolist()
+        self._object_geoms = frozenset(obj_geoms)
+        self._pad_pair: dict[tuple[int, int], int] = {}
+        for i, name in enumerate(self._names):
+            for pad in self._pad_ids[name].tolist():
+                for g in obj_geoms:
+                    self._pad_pair[(pad, g)] = i + 1
+                    self._pad_pair[(g, pad)] = -(i + 1)
+        # per robot: can its pads touch the object (contype/conaffinity not all 0, or an
+        # explicit contact pair)? Kept by _pads; while False the contact scan is skipped
+        paired = set(m.pair_geom1.tolist()) | set(m.pair_geom2.tolist())
+        self._pads_paired = [bool(paired.intersection(self._pad_ids[r].tolist()))
+                             for r in self._names]
+        self._pads_live = [self._pads_can_touch(i) for i in range(len(self._names))]
+        self._qfrc = np.zeros(m.nv)
+        # views of the fixed-size arrays of the last MjData seen (eq_active, xpos, xmat,
+        # site_xpos): MjData allocates them once, so they stay valid while it lives
+        self._views_of: weakref.ref | None = None
+        self._views: tuple[np.ndarray, ...] = ()
+        self._c6 = np.zeros(6)
         # the build-time weld data, restored on reset (attach rewrites it)
         self._eq_data0 = m.eq_data.copy()
         self._over = dict.fromkeys(self._names, 0.0)
@@ -151,15 +172,42 @@ class GraspManager:
 
     def held_site(self, data: mujoco.MjData, robot: str) -> int | None:
         """Index of the grasp site ``robot`` holds, or ``None``."""
-        self._check(robot)
-        for k, eq in enumerate(self._eq[robot]):
-            if data.eq_active[eq]:
+        eqs = self._eq.get(robot)
+        if eqs is None:
+            raise UnknownNameError("robot", robot, self._names)
+        active = data.eq_active
+        for k, eq in enumerate(eqs):
+            if active[eq]:
                 return k
         return None
 
     def grasped(self, data: mujoco.MjData) -> np.ndarray:
         """Per robot, whether its hand holds the object, (n,) bool."""
-        return np.array([self.held_site(data, r) is not None for r in self._names])
+        active = data.eq_active
+        key = active.tobytes()
+        hit = self._holding.get(key)
+        if hit is None:
+            hit = self._holding_of(active, key)
+        return hit[0].copy()
+
+    def _holding_of(self, eq_active: np.ndarray, key: bytes
+                    ) -> tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]:
+        """Per robot whether it holds, (n,) bool, and (robot index, name, EE site, weld) of
+        each robot that holds, for ``data.eq_active`` (memoised on its bytes, ``key``)."""
+        active = eq_active.tolist()
+        held = []
+        for i, (r, ee, eqs) in enumerate(self._eq_of):
+            for eq in eqs:
+                if active[eq]:
+                    held.append((i, r, ee, eq))
+                    break
+        mask = np.zeros(len(self._names), bool)
+        mask[[h[0] for h in held]] = True
+        mask.flags.writeable = False
+        if len(self._holding) >= 256:  # only other equalities toggling could get it here
+            self._holding.clear()
+        out = self._holding[key] = (mask, tuple(held))
+        return out
 
     def _hold_setpoint(self, r) -> float | None:
         """The gripper set-point at which the pads rest on the object's faces (the object's
@@ -223,6 +271,14 @@ class GraspManager:
         else:
             self.model.geom_contype[ids] = self._pad_contype[ids]
             self.model.geom_conaffinity[ids] = self._pad_conaffinity[ids]
+        i = self._names.index(robot)
+        self._pads_live[i] = self._pads_can_touch(i)
+
+    def _pads_can_touch(self, i: int) -> bool:
+        """Whether robot ``i``'s pads can make contacts in the model as it is now."""
+        ids = self._pad_ids[self._names[i]]
+        return (self._pads_paired[i] or bool(self.model.geom_contype[ids].any())
+                or bool(self.model.geom_conaffinity[ids].any()))
 
     def hold_setpoint(self, robot: str) -> float | None:
         """The gripper set-point used while ``robot`` holds (``None``: pads keep contacts)."""
@@ -307,56 +363,105 @@ class GraspManager:
     def wrenches(self, data: mujoco.MjData) -> dict[str, Wrench]:
         """The wrench each holding hand applies to the object (weld + finger pads), world frame.
 
-        Force [N] and torque [N m] about the hand's EE site. Needs the constraint forces of the
-        last ``mj_step`` / ``mj_forward``.
+        Force [N] and torque [N m] about the hand's EE site. Needs the constraint forces and
+        contacts of the last ``mj_step`` / ``mj_forward``. The pad term counts the pads of hands
+        whose pad contacts are on (a gripper without a hold set-point); while a hand holds at
+        its set-point its pads' contacts are off (see ``_pads``, which owns their ``contype`` /
+        ``conaffinity``).
         """
         out: dict[str, Wrench] = {}
+        ref = self._views_of
+        if ref is None or ref() is not data:
+            self._views_of = weakref.ref(data)
+            self._views = (data.eq_active, data.xpos, data.xmat, data.site_xpos)
+        eq_active, xpos, xmat, site_xpos = self._views
+        key = eq_active.tobytes()
+        hit = self._holding.get(key)
+        held = (hit or self._holding_of(eq_active, key))[1]
+        if not held:
+            return out
         m = self.model
-        p_obj = data.xpos[self._object]
-        r_obj = data.xmat[self._object].reshape(3, 3)
-        ncon = data.ncon
-        if ncon:
-            geom = data.contact.geom
-            pos = data.contact.pos
-            frames = data.contact.frame
-        weld_rows = data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-        c6 = np.zeros(6)
-        for r in self._names:
-            k = self.held_site(data, r)
-            if k is None:
-                continue
-            f = np.zeros(3)
-            t = np.zeros(3)
-            p_ee = data.site_xpos[self._ee[r]]
-            eq = self._eq[r][k]
-            rows = np.flatnonzero(weld_rows & (data.efc_id == eq))
-            if rows.size:
+        ox, oy, oz = xpos[self._object].tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = xmat[self._object].tolist()
+        # the equality rows come first in the constraint arrays (data.ne of them), and the rows
+        # of one equality are contiguous
+        ne = data.ne
+        ids = data.efc_id[:ne].tolist() if ne else []
+        if ids:
+            efc_force = data.efc_force
+            nefc = len(efc_force)
+        qfrc = self._qfrc
+        dof = self._free_dof
+        for _, r, ee, eq in held:
+            fx = fy = fz = tx = ty = tz = 0.0
+            if eq in ids:
+                a = ids.index(eq)
+                b = a + ids.count(eq)
                 # generalized force of this weld alone; its part on the object's free joint is
                 # the force (at the object origin) and torque the hand applies through the weld
-                sel = np.zeros(data.nefc)
-                sel[rows] = data.efc_force[rows]
-                qfrc = np.zeros(m.nv)
+                sel = np.zeros(nefc)
+                sel[a:b] = efc_force[a:b]
                 mujoco.mj_mulJacTVec(m, data, qfrc, sel)
-                dof = self._free_dof
-                f_obj = qfrc[dof:dof + 3]
-                # free-joint angular dofs are in the body frame
-                t_obj = r_obj @ qfrc[dof + 3:dof + 6]
-                f += f_obj
-                t += t_obj + _cross(p_obj - p_ee, f_obj)
-            if ncon:
-                pads = self._pad_mask[r]
-                on2 = pads[geom[:, 0]] & self._object_mask[geom[:, 1]]  # pad is geom1
-                on1 = pads[geom[:, 1]] & self._object_mask[geom[:, 0]]  # pad is geom2
-                for i in np.flatnonzero(on1 | on2):
-                    mujoco.mj_contactForce(m, data, int(i), c6)
-                    # c6 is the force on geom2 in the contact frame (rows: normal, tangents)
-                    frame = frames[i].reshape(3, 3)
-                    sign = 1.0 if on2[i] else -1.0
-                    fw = sign * (frame.T @ c6[:3])
-                    f += fw
-                    t += sign * (frame.T @ c6[3:]) + _cross(pos[i] - p_ee, fw)
-            out[r] = Wrench(f, t)
+                fx, fy, fz, ax, ay, az = qfrc[dof:dof + 6].tolist()
+                # free-joint angular dofs are in the body frame; torque about the EE site is
+                # that torque plus (p_obj - p_ee) x f
+                ex, ey, ez = site_xpos[ee].tolist()
+                dx, dy, dz = ox - ex, oy - ey, oz - ez
+                tx = (r00 * ax + r01 * ay + r02 * az) + (dy * fz - dz * fy)
+                ty = (r10 * ax + r11 * ay + r12 * az) + (dz * fx - dx * fz)
+                tz = (r20 * ax + r21 * ay + r22 * az) + (dx * fy - dy * fx)
+            w = np.array([fx, fy, fz, tx, ty, tz])
+            out[r] = Wrench(w[0:3], w[3:6])
+        # pad contacts: only for hands whose pads can collide (while a weld holds they are
+        # switched off, see _pads; contacts a collision pass found before that are not counted)
+        live = self._pads_live
+        if any([live[h[0]] for h in held]) and data.ncon:
+            geom = data.contact.geom.ravel().tolist()
+            if not self._object_geoms.isdisjoint(geom):
+                self._add_pad_contacts(data, geom, held, out)
         return out
+
+    def _add_pad_contacts(self, data: mujoco.MjData, geom: list[int],
+                          held: tuple[tuple[int, str, int, int], ...],
+                          out: dict[str, Wrench]) -> None:
+        """Add the forces and moments (about the EE) of the holding robots' pad contacts on the
+        object to their wrenches in ``out``; ``geom`` is the contacts' geom pairs, flattened."""
+        pairs = self._pad_pair
+        m = self.model
+        # robot index -> [force, torque, EE position] as floats, summed in the contacts' order
+        acc = {i: (out[r].force.tolist() + out[r].torque.tolist()
+                   + data.site_xpos[ee].tolist()) for i, r, ee, _ in held}
+        pos = data.contact.pos
+        frames = data.contact.frame
+        c6 = self._c6
+        for ci, key in enumerate(zip(geom[0::2], geom[1::2])):
+            c = pairs.get(key)
+            if c is None:
+                continue
+            w = acc.get(abs(c) - 1)
+            if w is None:
+                continue  # the pad's robot holds nothing
+            mujoco.mj_contactForce(m, data, ci, c6)
+            # c6 is the force on geom2 in the contact frame (rows: normal, tangents); the
+            # frame's rows are the contact axes, so the world vector is frame.T @ c6
+            sign = 1.0 if c > 0 else -1.0
+            f0, f1, f2, f3, f4, f5, f6, f7, f8 = frames[ci].tolist()
+            n0, n1, n2, m0, m1, m2 = c6.tolist()
+            gx = sign * (f0 * n0 + f3 * n1 + f6 * n2)
+            gy = sign * (f1 * n0 + f4 * n1 + f7 * n2)
+            gz = sign * (f2 * n0 + f5 * n1 + f8 * n2)
+            px, py, pz = pos[ci].tolist()
+            dx, dy, dz = px - w[6], py - w[7], pz - w[8]
+            w[0] += gx
+            w[1] += gy
+            w[2] += gz
+            w[3] += sign * (f0 * m0 + f3 * m1 + f6 * m2) + (dy * gz - dz * gy)
+            w[4] += sign * (f1 * m0 + f4 * m1 + f7 * m2) + (dz * gx - dx * gz)
+            w[5] += sign * (f2 * m0 + f5 * m1 + f8 * m2) + (dx * gy - dy * gx)
+        for i, r, _, _ in held:
+            w = acc[i]
+            out[r].force[:] = w[0:3]
+            out[r].torque[:] = w[3:6]
 
     def internal_force(self, wrenches: dict[str, Wrench]) -> float:
         """Magnitude of the internal (squeeze or stretch) force between the holding hands [N].
@@ -364,31 +469,60 @@ class GraspManager:
         Each hand's force minus its share of the resultant; for two hands this is the force they
         exert against each other. Zero with fewer than two holding hands.
         """
-        if len(wrenches) < 2:
+        n = len(wrenches)
+        if n < 2:
             return 0.0
-        forces = np.array([w.force for w in wrenches.values()])
-        internal = forces - forces.mean(axis=0)
-        return float(np.linalg.norm(internal, axis=1).max())
+        forces = [np.asarray(w.force, dtype=float).tolist() for w in wrenches.values()]
+        sx = sy = sz = 0.0
+        for fx, fy, fz in forces:
+            sx += fx
+            sy += fy
+            sz += fz
+        mx, my, mz = sx / n, sy / n, sz / n
+        peak = -1.0
+        for fx, fy, fz in forces:
+            dx, dy, dz = fx - mx, fy - my, fz - mz
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d > peak or d != d:  # a NaN wins, as in np.max
+                peak = d
+                if d != d:
+                    break
+        return peak
 
     def check_slip(self, data: mujoco.MjData, wrenches: dict[str, Wrench],
                    dt: float) -> list[GraspEvent]:
-        """Release every grasp whose force or torque has exceeded its limit for
-        ``slip_after_s``; returns the slip events."""
-        events = []
+        """Release a grasp whose force or torque has exceeded its limit for ``slip_after_s``;
+        returns the slip events.
+
+        At most one grasp slips per check: the one over its limit the longest (then the most
+        overloaded: largest ratio of force or torque to its limit). Letting go changes the load
+        on the other hands, so whether they slip too is decided on the next check, from
+        wrenches read after the release; their over-limit timers carry on meanwhile."""
+        cfg = self.config
+        over = self._over
+        worst: tuple[float, float, str, float, float] | None = None
         for r, w in wrenches.items():
-            fn, tn = float(np.linalg.norm(w.force)), float(np.linalg.norm(w.torque))
-            if fn > self.config.force_limit or tn > self.config.torque_limit:
-                self._over[r] += dt
+            fx, fy, fz = np.asarray(w.force, dtype=float).tolist()
+            tx, ty, tz = np.asarray(w.torque, dtype=float).tolist()
+            fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+            tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+            if fn > cfg.force_limit or tn > cfg.torque_limit:
+                over[r] += dt
             else:
-                self._over[r] = 0.0
-            if self._over[r] > self.config.slip_after_s:
-                k = self.held_site(data, r)
-                assert k is not None
-                data.eq_active[self._eq[r][k]] = 0
-                self._pads(data, r, False)
-                self._over[r] = 0.0
-                events.append(GraspEvent(
-                    r, "slipped", self.layout.grasp_sites[k],
-                    f"grasp force {fn:.0f} N / torque {tn:.1f} N m exceeded the limit "
-                    f"{self.config.force_limit:.0f} N / {self.config.torque_limit:.1f} N m"))
-        return events
+                over[r] = 0.0
+            if over[r] > cfg.slip_after_s:
+                load = max(fn / cfg.force_limit, tn / cfg.torque_limit)
+                if worst is None or (over[r], load) > worst[:2]:
+                    worst = (over[r], load, r, fn, tn)
+        if worst is None:
+            return []
+        _, _, r, fn, tn = worst
+        k = self.held_site(data, r)
+        assert k is not None
+        data.eq_active[self._eq[r][k]] = 0
+        self._pads(data, r, False)
+        over[r] = 0.0
+        return [GraspEvent(
+            r, "slipped", self.layout.grasp_sites[k],
+            f"grasp force {fn:.0f} N / torque {tn:.1f} N m exceeded the limit "
+            f"{cfg.force_limit:.0f} N / {cfg.torque_limit:.1f} N m")]

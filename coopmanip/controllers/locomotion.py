@@ -8,10 +8,11 @@ A model-based trotting controller with torque-driven legs on real foot contacts:
 - swing legs: Raibert foot placement (hip under the foot at mid-stance, plus velocity-error
   feedback and a shift for the arm's wrench, below) and a smooth swing curve tracked by a
   Cartesian PD through the leg Jacobian;
-- stance legs: a force-distribution QP (daqp): ground forces whose wrench on the robot's centre
+- stance legs: a force-distribution QP: ground forces whose wrench on the robot's centre
   of mass best matches a desired wrench (PD on the integrated desired pose and the commanded
   velocity, plus the arm's wrench, plus gravity), under friction pyramids and normal-force
-  bounds; torques are ``-J^T f`` plus the leg's gravity/Coriolis terms ``qfrc_bias``.
+  bounds (its unconstrained minimiser in closed form where that meets every constraint, else
+  daqp); torques are ``-J^T f`` plus the leg's gravity/Coriolis terms ``qfrc_bias``.
 
 Arm wrench. The arm is a subtree of the trunk; what it does to the trunk (its weight, its
 inertial forces while it moves, and whatever the grasp does through it) is one wrench at the
@@ -56,6 +57,8 @@ __all__ = ["BaseState", "GaitConfig", "LeggedController", "gait_config", "is_fal
 _G = 9.81
 _COS45 = math.cos(math.radians(45.0))
 _ZERO4 = [(0.0, 0.0, 0.0)] * 4
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 # diagonal pairs: FR+RL lift together, FL+RR half a period later
 _TROT_OFFSETS = (0.0, 0.5, 0.5, 0.0)
 
@@ -135,9 +138,10 @@ class GaitConfig:
         step_height: swing apex above the floor [m].
         control_dt: the controller's period [s] (default 500 Hz). A call less than this after
             the last update (by ``data.time``) re-applies the last torques without computing
-            (a zero-order hold), so calling at every physics step with ``control_dt=0.004``
-            runs the controller at 250 Hz. Updates integrate over the actual time elapsed;
-            when the clock goes back or jumps, one nominal period is assumed.
+            (a zero-order hold), so calling at every 5 ms physics step with
+            ``control_dt=0.01`` runs the controller at 100 Hz. Updates integrate over the
+            actual time elapsed; when the clock goes back or jumps, one nominal period is
+            assumed.
         kp_pos, kd_pos: trunk position / velocity gains per world axis (x, y, z) [1/s^2, 1/s].
         kp_rot, kd_rot: trunk orientation / angular velocity gains (roll, pitch, yaw)
             [1/s^2, 1/s].
@@ -335,6 +339,9 @@ class LeggedController:
         self._l1 = [float(v) for v in l1]
         self._l2 = [float(v) for v in l2]
         self.foot_radius = float(rad[0])
+        # per leg, for the inlined kinematics of compute: l1, l2, y0, hip x, y, z
+        self._leg_geom = tuple((a, b, y) + h for a, b, y, h in
+                               zip(self._l1, self._l2, self._yoff, self._hip_t))
         # where a foot sits under its hip at rest (trunk frame, x and y)
         self._nominal_t = tuple((h[0], h[1] + y) for h, y in zip(self._hip_t, self._yoff))
         self._arm = -1
@@ -347,7 +354,6 @@ class LeggedController:
                  mujoco.mjtSensor.mjSENS_TORQUE, mujoco.mjtSensor.mjSENS_FRAMELINACC,
                  mujoco.mjtSensor.mjSENS_FRAMEANGACC}
         self._rne_in_step = any(int(t) in {int(n) for n in needs} for t in model.sensor_type)
-        self._use_arm = self._arm >= 0 and self.config.use_arm_wrench
         self._tree_root = int(model.body_rootid[self.trunk])
         self._mount = self._id(mujoco.mjtObj.mjOBJ_SITE, spec.mount_site, "site")
         if model.site_bodyid[self._mount] != self.trunk:
@@ -388,15 +394,29 @@ class LeggedController:
         return root == 0
 
     def _allocate(self) -> None:
-        c = self.config
+        self._tau = [0.0] * 12
+        self._derived_from: GaitConfig | None = None
+        self._derive(self.config)
+        self._bound_data: mujoco.MjData | None = None
+
+    def _derive(self, c: GaitConfig) -> None:
+        """The constants :meth:`compute` takes from the config ``c``; computed again when
+        ``self.config`` is replaced."""
+        self._use_arm = self._arm >= 0 and c.use_arm_wrench
         self._Sf = tuple(float(v) for v in c.qp_weights[:3])
         self._St = tuple(float(v) for v in c.qp_weights[3:])
         self._St_sqrt = tuple(math.sqrt(v) for v in self._St)
+        # the QP's regularisation: H = A' S A + lam I, g = -(A' S w + smooth f_prev)
+        lam = c.qp_reg + c.qp_smooth
+        self._smooth = float(c.qp_smooth)
+        self._lam = float(lam)
+        self._lam_s = tuple(self._lam / v for v in self._Sf + self._St)
+        self._kappa = self._smooth / self._lam
         # force part of the QP Hessian, T' S_f T with T = [I ... I], plus the regularisation
         self._H0 = {}
         for n in range(1, 5):
             T = np.tile(np.eye(3), (1, n))
-            reg = (c.qp_reg + c.qp_smooth) * np.eye(3 * n)
+            reg = lam * np.eye(3 * n)
             self._H0[n] = (T.T * np.array(self._Sf)) @ T + reg
         # friction pyramid rows and bounds for 1..4 stance feet (simple bounds first: daqp)
         self._qp_const = {}
@@ -417,8 +437,38 @@ class LeggedController:
                 bl[3 * i + 2] = c.fz_min
                 bu[3 * i + 2] = c.fz_max
             self._qp_const[n] = (C, bu, bl, np.zeros(nv + 4 * n, dtype=np.int32))
-        self._tau = [0.0] * 12
-        self._smooth = float(c.qp_smooth)
+        self._mu = float(mu)
+        self._fz_lim = (float(c.fz_min), float(c.fz_max))
+        # swing timing (the same expressions as per call, so the same floats)
+        self._t_sw = (1.0 - c.duty) * c.period
+        self._t_st = c.duty * c.period
+        self._hold_dt = c.control_dt - 1e-9
+        self._derived_from = c
+
+    def _bind(self, data: mujoco.MjData) -> None:
+        """Views of the parts of ``data`` that :meth:`compute` reads and writes (an ``MjData``'s
+        buffers never move, so they stay valid for as long as ``data`` lives)."""
+        qa, va = self._root_q, self._root_v
+        self._d_root_q = data.qpos[qa : qa + 7]
+        self._d_root_v = data.qvel[va : va + 6]
+        self._d_q = _View.of(data.qpos, self._q_idx)
+        self._d_qd = _View.of(data.qvel, self._v_idx)
+        self._d_bias = _View.of(data.qfrc_bias, self._v_idx)
+        self._d_ctrl = _View.of(data.ctrl, self._u_idx)
+        self._d_xmat = data.xmat[self.trunk]
+        if self._arm >= 0:
+            self._d_cfrc = data.cfrc_int[self._arm]
+            self._d_com = data.subtree_com[self._tree_root]
+            self._d_mount = data.site_xpos[self._mount]
+        self._bound_data = data
+
+    def __getstate__(self) -> dict:
+        # the views are not pickled along (a copy's would not look into the copied data)
+        state = self.__dict__.copy()
+        state["_bound_data"] = None
+        for k in [k for k in state if k.startswith("_d_")]:
+            del state[k]
+        return state
 
     # ------------------------------------------------------------------ public API
 
@@ -443,7 +493,7 @@ class LeggedController:
         self._wrench = [0.0] * 6
         self._wrench_init = False
         self._z_floor = float(base_state.pos[2]) - self.spec.height
-        self.last_forces = np.zeros((4, 3))
+        self._last_forces = [0.0] * 12
         self.last_qp_status = 1
 
     def set_command(self, vx: float, vy: float, yaw_rate: float) -> None:
@@ -466,6 +516,12 @@ class LeggedController:
     def walking(self) -> bool:
         """Whether the gait is stepping (else the robot stands on four feet)."""
         return self._walking
+
+    @property
+    def last_forces(self) -> np.ndarray:
+        """The ground forces of the last update, on each foot (world frame, zeros for swing
+        feet), shape (4, 3) [N] (a new array at each read)."""
+        return np.array(self._last_forces).reshape(4, 3)
 
     def arm_wrench(self, data: mujoco.MjData) -> np.ndarray:
         """What the arm does to the trunk: force [N] and torque about the mount point [N m],
@@ -508,23 +564,27 @@ class LeggedController:
                 compensate the arm, else zeros.
         """
         # The hot path works on Python floats: on 3-vectors and 3x3 matrices a numpy call
-        # costs more than the arithmetic it does, and this runs at 500 Hz per robot.
+        # costs more than the arithmetic it does. Constants derived from the config and views
+        # of ``data``'s arrays are made once (again when either object changes).
         c = self.config
+        if c is not self._derived_from:
+            self._derive(c)
+        if data is not self._bound_data:
+            self._bind(data)
         t = float(data.time)
         dt = t - self._t_last
         if self._fresh:
             dt = 0.0
             self._fresh = False
-        elif 0.0 <= dt < c.control_dt - 1e-9:  # between updates: hold the last torques
-            data.ctrl[self._u_idx] = self._tau
+        elif 0.0 <= dt < self._hold_dt:  # between updates: hold the last torques
+            self._d_ctrl[:] = self._tau
             return np.array(self._tau)
         elif dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
             dt = c.control_dt
         self._t_last = t
         if base_state is None:
-            qa, va = self._root_q, self._root_v
-            px, py, pz, qw, qx, qy, qz = data.qpos[qa : qa + 7].tolist()
-            vx, vy, vz, wbx, wby, wbz = data.qvel[va : va + 6].tolist()
+            px, py, pz, qw, qx, qy, qz = self._d_root_q.tolist()
+            vx, vy, vz, wbx, wby, wbz = self._d_root_v.tolist()
         else:
             if not isinstance(base_state, BaseState):
                 raise InvalidState(
@@ -544,26 +604,30 @@ class LeggedController:
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
         yaw = math.atan2(r10, r00)
 
-        # --- legs: foot centres (trunk frame), Jacobians, foot velocities, world positions
-        q = data.qpos[self._q_idx].tolist()
-        qd = data.qvel[self._v_idx].tolist()
-        kin = [self._leg(i, q[3 * i], q[3 * i + 1], q[3 * i + 2]) for i in range(4)]
-        feet_w = []
-        v_b = []
-        for i, (bx, by, bz, J) in enumerate(kin):
-            feet_w.append((px + r00 * bx + r01 * by + r02 * bz,
-                           py + r10 * bx + r11 * by + r12 * bz,
-                           pz + r20 * bx + r21 * by + r22 * bz))
-            d1, d2, d3 = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
-            v_b.append((J[1] * d2 + J[2] * d3,
-                        J[3] * d1 + J[4] * d2 + J[5] * d3,
-                        J[6] * d1 + J[7] * d2 + J[8] * d3))
+        # --- legs: foot centres (trunk frame) and Jacobians (as :meth:`_leg`)
+        q = self._d_q.tolist()
+        sin, cos = math.sin, math.cos
+        kin = []
+        for (l1, l2, y0, hx, hy, hz), q1, q2, q3 in zip(self._leg_geom, q[0::3], q[1::3],
+                                                        q[2::3]):
+            s1, c1 = sin(q1), cos(q1)
+            s2, c2 = sin(q2), cos(q2)
+            s23, c23 = sin(q2 + q3), cos(q2 + q3)
+            x = -l1 * s2 - l2 * s23
+            z0 = -l1 * c2 - l2 * c23
+            y = y0 * c1 - z0 * s1
+            z = y0 * s1 + z0 * c1
+            dz3 = l2 * s23
+            j2, j3, j4, j5, j6, j7, j8 = -l2 * c23, -z, s1 * x, -s1 * dz3, y, -c1 * x, c1 * dz3
+            bx, by, bz = hx + x, hy + y, hz + z
+            kin.append((bx, by, bz, (0.0, z0, j2, j3, j4, j5, j6, j7, j8)))
 
         # --- the arm's wrench at the mount (low-passed, world frame)
         if external_wrench is None:
-            w = self._sensed_wrench(data, (r00, r01, r02, r10, r11, r12, r20, r21, r22))
+            w = self._sensed_wrench(data, rot)
         else:
             wa = np.asarray(external_wrench, dtype=float)
             if wa.shape != (6,) or not np.all(np.isfinite(wa)):
@@ -576,9 +640,11 @@ class LeggedController:
             wf[:] = w
             self._wrench_init = True
         else:
-            a = min(1.0, dt / c.wrench_filter)
-            for k in range(6):
-                wf[k] += a * (w[k] - wf[k])
+            a = dt / c.wrench_filter
+            a = a if a < 1.0 else 1.0  # min(1, a) (a builtin call costs more)
+            u0, u1, u2, u3, u4, u5 = wf
+            wf[:] = (u0 + a * (w[0] - u0), u1 + a * (w[1] - u1), u2 + a * (w[2] - u2),
+                     u3 + a * (w[3] - u3), u4 + a * (w[4] - u4), u5 + a * (w[5] - u5))
         fex, fey, fez, mex, mey, mez = wf
         # the robot's centre of mass and the mount point, from the (estimated) trunk pose
         cbx, cby, cbz = self._com_b
@@ -596,11 +662,15 @@ class LeggedController:
 
         # --- reference: rate-limited command integrated into a desired pose
         ref = self._ref_cmd
+        cmd = self._cmd
         lim_v, lim_w = c.max_acc * dt, c.max_yaw_acc * dt
-        for k, lim in ((0, lim_v), (1, lim_v), (2, lim_w)):
-            ref[k] += min(max(self._cmd[k] - ref[k], -lim), lim)
-        self._yaw_d = _wrap(self._yaw_d + ref[2] * dt)
-        cyd, syd = math.cos(self._yaw_d), math.sin(self._yaw_d)
+        # ref += clip(cmd - ref, -lim, lim), spelt out (as min(max(.)) gives it, faster)
+        e0, e1, e2 = cmd[0] - ref[0], cmd[1] - ref[1], cmd[2] - ref[2]
+        ref[0] += -lim_v if -lim_v > e0 else (lim_v if lim_v < e0 else e0)
+        ref[1] += -lim_v if -lim_v > e1 else (lim_v if lim_v < e1 else e1)
+        ref[2] += -lim_w if -lim_w > e2 else (lim_w if lim_w < e2 else e2)
+        yaw_d = (self._yaw_d + ref[2] * dt + _PI) % _TWO_PI - _PI  # _wrap, inlined
+        cyd, syd = cos(yaw_d), sin(yaw_d)
         vdx = cyd * ref[0] - syd * ref[1]
         vdy = syd * ref[0] + cyd * ref[1]
         pd = self._pos_d
@@ -608,29 +678,47 @@ class LeggedController:
         pd[1] += vdy * dt
         ex, ey = pd[0] - px, pd[1] - py
         n = math.hypot(ex, ey)
-        if n > c.max_pos_error:  # do not chase a pose the trunk was pushed far away from
-            pd[0] = px + ex * (c.max_pos_error / n)
-            pd[1] = py + ey * (c.max_pos_error / n)
+        max_e = c.max_pos_error
+        if n > max_e:  # do not chase a pose the trunk was pushed far away from
+            pd[0] = px + ex * (max_e / n)
+            pd[1] = py + ey * (max_e / n)
             ex, ey = pd[0] - px, pd[1] - py
-        yaw_err = _wrap(self._yaw_d - yaw)
+        yaw_err = (yaw_d - yaw + _PI) % _TWO_PI - _PI
         if abs(yaw_err) > c.max_yaw_error:
             yaw_err = math.copysign(c.max_yaw_error, yaw_err)
-            self._yaw_d = _wrap(yaw + yaw_err)
+            yaw_d = _wrap(yaw + yaw_err)
+        self._yaw_d = yaw_d
 
         # --- gait schedule
         self._update_gait(dt, kin, vx - vdx, vy - vdy, vx, vy)
-        phases = self._phases()
+        p = self._phase
+        phases = [(p + o) % 1.0 for o in _TROT_OFFSETS]
         duty = c.duty
-        stance = [(not self._walking) or ph < duty for ph in phases]
+        walking = self._walking
+        was, start = self._stance, self._swing_start
+        stance = []
+        idx = []
+        rel = []  # stance feet from the centre of mass
+        zs = 0.0
         for i in range(4):
-            if self._stance[i] and not stance[i]:
-                self._swing_start[i] = feet_w[i]
+            down = (not walking) or phases[i] < duty
+            stance.append(down)
+            if down or was[i]:
+                bx, by, bz, _ = kin[i]  # the foot in the world
+                x = px + r00 * bx + r01 * by + r02 * bz
+                y = py + r10 * bx + r11 * by + r12 * bz
+                z = pz + r20 * bx + r21 * by + r22 * bz
+                if down:
+                    idx.append(i)
+                    rel.append((x - cx, y - cy_, z - cz))
+                    zs += z
+                else:  # lifts off now
+                    start[i] = (x, y, z)
         self._stance = stance
-        idx = [i for i in range(4) if stance[i]]
 
         # --- desired wrench on the robot's centre of mass (world frame)
         if idx:
-            self._z_floor = sum(feet_w[i][2] for i in idx) / len(idx) - self.foot_radius
+            self._z_floor = zs / len(idx) - self.foot_radius
         ez = self._z_floor + self.spec.height - pz
         kp, kd, m = c.kp_pos, c.kd_pos, self.mass
         fdx = m * (kp[0] * ex + kd[0] * (vdx - vx)) - fex
@@ -658,45 +746,40 @@ class LeggedController:
 
         # --- forces at the feet, in the trunk frame: what each leg pushes on its foot with
         forces_b = [(0.0, 0.0, 0.0)] * 4
-        last = self.last_forces
-        last[:] = 0.0
+        last = [0.0] * 12
         if idx:
-            rel = [(feet_w[i][0] - cx, feet_w[i][1] - cy_, feet_w[i][2] - cz) for i in idx]
             f = self._solve_qp(idx, rel, (fdx, fdy, fdz, tdx, tdy, tdz))
             for k, i in enumerate(idx):
                 gx, gy, gz = f[3 * k], f[3 * k + 1], f[3 * k + 2]
-                last[i] = (gx, gy, gz)
+                last[3 * i], last[3 * i + 1], last[3 * i + 2] = gx, gy, gz
                 # the leg pushes the ground with -f: in the trunk frame, -R^T f
                 forces_b[i] = (-(r00 * gx + r10 * gy + r20 * gz),
                                -(r01 * gx + r11 * gy + r21 * gz),
                                -(r02 * gx + r12 * gy + r22 * gz))
+        self._last_forces = last
         if len(idx) < 4:
-            rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
             shift = (self._cop_shift(cz, (fex, fey, fez, tex, tey)) if c.foot_shift
                      else (0.0, 0.0))
-            for i in range(4):
-                if not stance[i]:
-                    forces_b[i] = self._swing_force(
-                        i, phases[i], (px, py, pz), rot, (vx, vy, vz), (wbx, wby, wbz),
-                        kin[i], v_b[i], (vdx, vdy), yaw, shift,
-                    )
+            self._swing_forces(forces_b, stance, phases, (px, py, pz), rot, (vx, vy, vz),
+                               (wbx, wby, wbz), kin, self._d_qd.tolist(), (vdx, vdy), yaw,
+                               shift)
 
         # --- joint torques: J^T F + gravity/Coriolis of the legs, clipped to the motors
-        bias = data.qfrc_bias[self._v_idx].tolist()
-        out = self._tau
-        lo, hi = self._lo, self._hi
-        for i in range(4):
-            J = kin[i][3]
-            fx, fy, fz = forces_b[i]
-            k = 3 * i
-            t_a = J[3] * fy + J[6] * fz + bias[k]
-            t_b = J[1] * fx + J[4] * fy + J[7] * fz + bias[k + 1]
-            t_c = J[2] * fx + J[5] * fy + J[8] * fz + bias[k + 2]
-            out[k] = min(max(t_a, lo[k]), hi[k])
-            out[k + 1] = min(max(t_b, lo[k + 1]), hi[k + 1])
-            out[k + 2] = min(max(t_c, lo[k + 2]), hi[k + 2])
-        data.ctrl[self._u_idx] = out
-        return np.array(out)
+        bias = self._d_bias.tolist()
+        raw: list[float] = []
+        for (_, _, _, J), (fx, fy, fz), b0, b1, b2 in zip(
+            kin, forces_b, bias[0::3], bias[1::3], bias[2::3]
+        ):
+            raw += (J[3] * fy + J[6] * fz + b0,
+                    J[1] * fx + J[4] * fy + J[7] * fz + b1,
+                    J[2] * fx + J[5] * fy + J[8] * fz + b2)
+        # min(max(v, lo), hi), spelt out
+        out = [lo if lo > v else (hi if hi < v else v)
+               for v, lo, hi in zip(raw, self._lo, self._hi)]
+        self._tau = out
+        tau = np.array(out)
+        self._d_ctrl[:] = tau
+        return tau
 
     def is_fallen(self, data: mujoco.MjData) -> bool:
         """Whether this robot has fallen: trunk below half its standing height above the floor
@@ -717,21 +800,22 @@ class LeggedController:
 
     def _sensed_wrench(self, data: mujoco.MjData, rot: tuple[float, ...]) -> tuple[float, ...]:
         """The mount force/torque reading (see :meth:`arm_wrench`), taken in the trunk frame as a
-        sensor would and turned to the world with the (estimated) trunk rotation ``rot``."""
+        sensor would and turned to the world with the (estimated) trunk rotation ``rot``.
+        ``data`` must be the one :meth:`_bind` made the views of."""
         if not self._use_arm:
             return (0.0,) * 6
         if not self._rne_in_step:
             mujoco.mj_rnePostConstraint(self.model, data)
-        t0, t1, t2, f0, f1, f2 = data.cfrc_int[self._arm].tolist()
-        ox, oy, oz = data.subtree_com[self._tree_root].tolist()
-        sx, sy, sz = data.site_xpos[self._mount].tolist()
+        t0, t1, t2, f0, f1, f2 = self._d_cfrc.tolist()
+        ox, oy, oz = self._d_com.tolist()
+        sx, sy, sz = self._d_mount.tolist()
         lx, ly, lz = ox - sx, oy - sy, oz - sz
         fx, fy, fz = -f0, -f1, -f2
         mx = -t0 + ly * fz - lz * fy
         my = -t1 + lz * fx - lx * fz
         mz = -t2 + lx * fy - ly * fx
         # into the trunk frame with the simulator's rotation, out with the estimate's
-        x = data.xmat[self.trunk].tolist()
+        x = self._d_xmat.tolist()
         fbx = x[0] * fx + x[3] * fy + x[6] * fz
         fby = x[1] * fx + x[4] * fy + x[7] * fz
         fbz = x[2] * fx + x[5] * fy + x[8] * fz
@@ -771,8 +855,8 @@ class LeggedController:
                      vy: float) -> None:
         c = self.config
         cmd, ref = self._cmd, self._ref_cmd
-        moving = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]), abs(ref[0]), abs(ref[1]),
-                     abs(ref[2])) > 1e-3
+        moving = (abs(cmd[0]) > 1e-3 or abs(cmd[1]) > 1e-3 or abs(cmd[2]) > 1e-3
+                  or abs(ref[0]) > 1e-3 or abs(ref[1]) > 1e-3 or abs(ref[2]) > 1e-3)
         if not self._walking:
             off = self._foot_offset(kin)
             pushed = math.hypot(evx, evy) > 0.25 or off > 0.08
@@ -802,7 +886,32 @@ class LeggedController:
         from the centre of mass, whose wrench best matches ``wrench`` (force, torque).
 
         min (A f - w)' S (A f - w) + reg |f|^2 + smooth |f - f_prev|^2 under friction pyramids
-        and normal-force bounds; A = [I ... I; [r_1]x ... [r_n]x]."""
+        and normal-force bounds; A = [I ... I; [r_1]x ... [r_n]x].
+
+        The cost is strictly convex, so where its unconstrained minimiser meets every
+        constraint it is the solution (what daqp returns then, after one iteration: nearly
+        every call while walking or standing). It is computed first, in plain floats
+        (:meth:`_qp_two_feet`, :meth:`_qp_many_feet`); daqp solves the QP only where it
+        breaks a constraint (or for one stance foot, or three or more nearly on a line)."""
+        n = len(idx)
+        fp = self._f_prev
+        f = None
+        if n == 2:
+            f = self._qp_two_feet(rel, wrench, fp[idx[0]], fp[idx[1]])
+        elif n > 2:
+            f = self._qp_many_feet(rel, wrench, [fp[i] for i in idx])
+        if f is None:
+            f = self._qp_daqp(idx, rel, wrench)
+        else:
+            self.last_qp_status = 1  # daqp's "optimal"
+        fp[:] = _ZERO4
+        for k, i in enumerate(idx):
+            fp[i] = (f[3 * k], f[3 * k + 1], f[3 * k + 2])
+        return f
+
+    def _qp_daqp(self, idx: list[int], rel: list[tuple[float, float, float]],
+                 wrench: tuple[float, ...]) -> list[float]:
+        """The QP of :meth:`_solve_qp` solved by daqp (sets ``last_qp_status``)."""
         n = len(idx)
         # A = [T; K] with T = [I ... I] constant and K = [[r_1]x ... [r_n]x]. Then
         # H = T'S_f T + reg (precomputed) + K'S_t K, and since [r]x' v = v x r, the linear
@@ -836,71 +945,230 @@ class LeggedController:
         x, _, status, _ = daqp.solve(H, g, C, bu, bl, sense)
         self.last_qp_status = int(status)
         if status < 0:  # infeasible or failed: share the weight evenly
-            f = [0.0, 0.0, max(wrench[2], 0.0) / n] * n
-        else:
-            f = x.tolist()
-        fp[:] = _ZERO4
-        for k, i in enumerate(idx):
-            fp[i] = f[3 * k : 3 * k + 3]
-        return f
+            return [0.0, 0.0, max(wrench[2], 0.0) / n] * n
+        return x.tolist()
 
-    def _swing_force(self, i: int, phase: float, pos: tuple, rot: tuple, vel: tuple,
-                     omega_b: tuple, kin_i: tuple, v_i: tuple, v_d: tuple, yaw: float,
-                     shift: tuple[float, float]) -> tuple[float, float, float]:
-        """Cartesian PD force on swing foot ``i`` (trunk frame) [N] toward its swing curve."""
+    def _feasible(self, f: list[float]) -> bool:
+        """Whether the forces ``f`` (3 per foot) meet the QP's friction pyramids and normal
+        force bounds (the rows daqp gets, exactly; NaN fails)."""
+        mu = self._mu
+        lo, hi = self._fz_lim
+        for k in range(0, len(f), 3):
+            gx, gy, gz = f[k], f[k + 1], f[k + 2]
+            m = mu * gz
+            if not (lo <= gz <= hi and gx - m <= 0.0 <= gx + m and gy - m <= 0.0 <= gy + m):
+                return False
+        return True
+
+    def _qp_two_feet(self, rel: list[tuple[float, float, float]], wrench: tuple[float, ...],
+                     fp1: tuple, fp2: tuple) -> list[float] | None:
+        """The unconstrained minimiser of :meth:`_solve_qp`'s cost for two stance feet, or
+        ``None`` where it breaks a constraint.
+
+        H f = -g with H = [[H11, P], [P', H22]] (3x3 blocks H_ij = S_f + [r_i]x' S_t [r_j]x,
+        plus (reg + smooth) I on the diagonal) by block elimination: the foot-1 block is well
+        conditioned (S_f >= 1 on its diagonal), the Schur complement is solved by LDL'."""
+        (x1, y1, z1), (x2, y2, z2) = rel
+        sf0, sf1, sf2 = self._Sf
+        s0, s1, s2 = self._St
+        lam, b = self._lam, self._smooth
+        fx, fy, fz, tx, ty, tz = wrench
+        fx, fy, fz = sf0 * fx, sf1 * fy, sf2 * fz
+        tx, ty, tz = s0 * tx, s1 * ty, s2 * tz
+        # -g per foot: S_f F + smooth f_prev_i + (S_t tau) x r_i
+        p1x, p1y, p1z = fp1
+        p2x, p2y, p2z = fp2
+        q1x = fx + b * p1x + ty * z1 - tz * y1
+        q1y = fy + b * p1y + tz * x1 - tx * z1
+        q1z = fz + b * p1z + tx * y1 - ty * x1
+        q2x = fx + b * p2x + ty * z2 - tz * y2
+        q2y = fy + b * p2y + tz * x2 - tx * z2
+        q2z = fz + b * p2z + tx * y2 - ty * x2
+        # ([r_i]x' S_t [r_j]x)_ab: 00 s1 zi zj + s2 yi yj, 01 -s2 yi xj, 02 -s1 zi xj,
+        # 10 -s2 xi yj, 11 s0 zi zj + s2 xi xj, 12 -s0 zi yj, 20 -s1 xi zj, 21 -s0 yi zj,
+        # 22 s0 yi yj + s1 xi xj
+        m00, m01, m02, m11, m12, m22 = _inv_sym3(
+            sf0 + lam + s1 * z1 * z1 + s2 * y1 * y1, -s2 * y1 * x1, -s1 * z1 * x1,
+            sf1 + lam + s0 * z1 * z1 + s2 * x1 * x1, -s0 * z1 * y1,
+            sf2 + lam + s0 * y1 * y1 + s1 * x1 * x1)
+        p00 = sf0 + s1 * z1 * z2 + s2 * y1 * y2
+        p01 = -s2 * y1 * x2
+        p02 = -s1 * z1 * x2
+        p10 = -s2 * x1 * y2
+        p11 = sf1 + s0 * z1 * z2 + s2 * x1 * x2
+        p12 = -s0 * z1 * y2
+        p20 = -s1 * x1 * z2
+        p21 = -s0 * y1 * z2
+        p22 = sf2 + s0 * y1 * y2 + s1 * x1 * x2
+        # X = H11^-1 P
+        X00 = m00 * p00 + m01 * p10 + m02 * p20
+        X01 = m00 * p01 + m01 * p11 + m02 * p21
+        X02 = m00 * p02 + m01 * p12 + m02 * p22
+        X10 = m01 * p00 + m11 * p10 + m12 * p20
+        X11 = m01 * p01 + m11 * p11 + m12 * p21
+        X12 = m01 * p02 + m11 * p12 + m12 * p22
+        X20 = m02 * p00 + m12 * p10 + m22 * p20
+        X21 = m02 * p01 + m12 * p11 + m22 * p21
+        X22 = m02 * p02 + m12 * p12 + m22 * p22
+        # y = H11^-1 q1; foot 2 from the Schur complement H22 - P' X, foot 1 back from it
+        yx = m00 * q1x + m01 * q1y + m02 * q1z
+        yy = m01 * q1x + m11 * q1y + m12 * q1z
+        yz = m02 * q1x + m12 * q1y + m22 * q1z
+        sol = _ldl_solve3(
+            sf0 + lam + s1 * z2 * z2 + s2 * y2 * y2 - (p00 * X00 + p10 * X10 + p20 * X20),
+            -s2 * y2 * x2 - (p00 * X01 + p10 * X11 + p20 * X21),
+            -s1 * z2 * x2 - (p00 * X02 + p10 * X12 + p20 * X22),
+            sf1 + lam + s0 * z2 * z2 + s2 * x2 * x2 - (p01 * X01 + p11 * X11 + p21 * X21),
+            -s0 * z2 * y2 - (p01 * X02 + p11 * X12 + p21 * X22),
+            sf2 + lam + s0 * y2 * y2 + s1 * x2 * x2 - (p02 * X02 + p12 * X12 + p22 * X22),
+            q2x - (p00 * yx + p10 * yy + p20 * yz),
+            q2y - (p01 * yx + p11 * yy + p21 * yz),
+            q2z - (p02 * yx + p12 * yy + p22 * yz),
+            0.0,
+        )
+        if sol is None:
+            return None
+        gx, gy, gz = sol
+        f = [yx - (X00 * gx + X01 * gy + X02 * gz),
+             yy - (X10 * gx + X11 * gy + X12 * gz),
+             yz - (X20 * gx + X21 * gy + X22 * gz), gx, gy, gz]
+        return f if self._feasible(f) else None
+
+    def _qp_many_feet(self, rel: list[tuple[float, float, float]], wrench: tuple[float, ...],
+                      fps: list[tuple]) -> list[float] | None:
+        """The unconstrained minimiser of :meth:`_solve_qp`'s cost for three or more stance
+        feet, or ``None`` where it breaks a constraint (or the feet are nearly collinear).
+
+        With lam = reg + smooth and kappa = smooth / lam, f = A' a + kappa f_prev solves the
+        normal equations (A'SA + lam I) f = A'S w + smooth f_prev when
+        (A A' + lam S^-1) a = w - kappa A f_prev: a 6x6 system whatever the number of feet.
+        A A' = [[n I, -[c]x], [[c]x, sum |r_i|^2 I - r_i r_i']] (c = sum r_i); the force part is
+        diagonal, the torque part's Schur complement is the scatter of the feet about their
+        centroid (plus lam S_t^-1), well conditioned unless the feet are nearly on a line."""
+        n = len(rel)
+        l0, l1, l2, l3, l4, l5 = self._lam_s
+        kap = self._kappa
+        cx = cy = cz = sxx = syy = szz = sxy = sxz = syz = 0.0
+        pfx = pfy = pfz = ptx = pty = ptz = 0.0
+        for (rx, ry, rz), (qx, qy, qz) in zip(rel, fps):
+            cx += rx
+            cy += ry
+            cz += rz
+            sxx += rx * rx
+            syy += ry * ry
+            szz += rz * rz
+            sxy += rx * ry
+            sxz += rx * rz
+            syz += ry * rz
+            pfx += qx
+            pfy += qy
+            pfz += qz
+            ptx += ry * qz - rz * qy
+            pty += rz * qx - rx * qz
+            ptz += rx * qy - ry * qx
+        u0, u1, u2 = 1.0 / (n + l0), 1.0 / (n + l1), 1.0 / (n + l2)
+        fx, fy, fz, tx, ty, tz = wrench
+        rfx, rfy, rfz = fx - kap * pfx, fy - kap * pfy, fz - kap * pfz
+        vx, vy, vz = u0 * rfx, u1 * rfy, u2 * rfz
+        a00 = syy + szz + l3 - (cz * cz * u1 + cy * cy * u2)
+        a11 = sxx + szz + l4 - (cz * cz * u0 + cx * cx * u2)
+        a22 = sxx + syy + l5 - (cy * cy * u0 + cx * cx * u1)
+        sol = _ldl_solve3(
+            a00, cx * cy * u2 - sxy, cx * cz * u1 - sxz, a11, cy * cz * u0 - syz, a22,
+            tx - kap * ptx - (cy * vz - cz * vy),
+            ty - kap * pty - (cz * vx - cx * vz),
+            tz - kap * ptz - (cx * vy - cy * vx),
+            1e-3 * ((a00 + a11 + a22) / 3.0) ** 3,
+        )
+        if sol is None:
+            return None
+        ax, ay, az = sol
+        # force part of a: D^-1 (w_f - kappa sum f_prev + c x a_t); f_i = a_f + a_t x r_i + ...
+        afx = u0 * (rfx + cy * az - cz * ay)
+        afy = u1 * (rfy + cz * ax - cx * az)
+        afz = u2 * (rfz + cx * ay - cy * ax)
+        f: list[float] = []
+        for (rx, ry, rz), (qx, qy, qz) in zip(rel, fps):
+            f += (afx + (ay * rz - az * ry) + kap * qx,
+                  afy + (az * rx - ax * rz) + kap * qy,
+                  afz + (ax * ry - ay * rx) + kap * qz)
+        return f if self._feasible(f) else None
+
+    def _swing_forces(self, out: list, stance: list[bool], phases: list[float], pos: tuple,
+                      rot: tuple, vel: tuple, omega_b: tuple, kin: list, qd: list[float],
+                      v_d: tuple, yaw: float, shift: tuple[float, float]) -> None:
+        """Cartesian PD forces on the swing feet (trunk frame) [N] toward their swing curves,
+        written into ``out[i]`` for each leg ``i`` not in ``stance`` (``kin``: foot centres and
+        Jacobians per leg, ``qd``: the 12 leg joint velocities)."""
         c = self.config
-        t_sw = (1.0 - c.duty) * c.period
-        t_st = c.duty * c.period
-        s = (phase - c.duty) / (1.0 - c.duty)
-        tr = (1.0 - s) * t_sw
+        duty = c.duty
+        t_sw = self._t_sw
+        half_st = 0.5 * self._t_st
         wz = self._ref_cmd[2]
         px, py, pz = pos
+        vx, vy, vz = vel
         vdx, vdy = v_d
-        # nominal foothold: under the hip where the hip will be at touchdown
-        yaw_td = yaw + wz * tr
-        ct, st = math.cos(yaw_td), math.sin(yaw_td)
-        nx, ny = self._nominal_t[i]
-        hx = px + vdx * tr + ct * nx - st * ny
-        hy = py + vdy * tr + st * nx + ct * ny
-        # the hip's velocity over the coming stance (translation plus the turn)
-        vhx = vdx - wz * (st * nx + ct * ny)
-        vhy = vdy + wz * (ct * nx - st * ny)
+        shx, shy = shift
         k = c.raibert_k
-        dx = 0.5 * t_st * vhx + k * (vel[0] - vdx) + shift[0]
-        dy = 0.5 * t_st * vhy + k * (vel[1] - vdy) + shift[1]
-        # clip the foothold around the hip, in the heading frame
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        lx = min(max(cy * dx + sy * dy, -c.max_step[0]), c.max_step[0])
-        ly = min(max(-sy * dx + cy * dy, -c.max_step[1]), c.max_step[1])
-        tx = hx + cy * lx - sy * ly
-        ty = hy + sy * lx + cy * ly
-        x0, y0, z0 = self._swing_start[i]
-        blend = s * s * (3.0 - 2.0 * s)
-        dblend = 6.0 * s * (1.0 - s) / t_sw
-        z_end = self._z_floor + self.foot_radius - 0.005  # aim slightly into the floor
-        u = s * (1.0 - s)
-        bump = 64.0 * u * u * u
-        dbump = 192.0 * u * u * (1.0 - 2.0 * s) / t_sw
+        mx, my = c.max_step
         h = c.step_height
-        pwx = x0 + (tx - x0) * blend - px
-        pwy = y0 + (ty - y0) * blend - py
-        pwz = z0 + (z_end - z0) * blend + h * bump - pz
-        vwx = (tx - x0) * dblend - vel[0]
-        vwy = (ty - y0) * dblend - vel[1]
-        vwz = (z_end - z0) * dblend + h * dbump - vel[2]
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
-        # desired foot position and velocity relative to the trunk, in the trunk frame
-        bx = r00 * pwx + r10 * pwy + r20 * pwz
-        by = r01 * pwx + r11 * pwy + r21 * pwz
-        bz = r02 * pwx + r12 * pwy + r22 * pwz
-        wx, wy, wzb = omega_b
-        ux = r00 * vwx + r10 * vwy + r20 * vwz - (wy * bz - wzb * by)
-        uy = r01 * vwx + r11 * vwy + r21 * vwz - (wzb * bx - wx * bz)
-        uz = r02 * vwx + r12 * vwy + r22 * vwz - (wx * by - wy * bx)
         kp, kd = c.swing_kp, c.swing_kd
-        return (kp * (bx - kin_i[0]) + kd * (ux - v_i[0]),
-                kp * (by - kin_i[1]) + kd * (uy - v_i[1]),
-                kp * (bz - kin_i[2]) + kd * (uz - v_i[2]))
+        z_end = self._z_floor + self.foot_radius - 0.005  # aim slightly into the floor
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        wx, wy, wzb = omega_b
+        last_phase = None
+        for i in range(4):
+            if stance[i]:
+                continue
+            phase = phases[i]
+            if phase != last_phase:  # the legs of a pair share these
+                last_phase = phase
+                s = (phase - duty) / (1.0 - duty)
+                tr = (1.0 - s) * t_sw
+                # nominal foothold: under the hip where the hip will be at touchdown
+                yaw_td = yaw + wz * tr
+                ct, st = math.cos(yaw_td), math.sin(yaw_td)
+                blend = s * s * (3.0 - 2.0 * s)
+                dblend = 6.0 * s * (1.0 - s) / t_sw
+                u = s * (1.0 - s)
+                hbump = h * (64.0 * u * u * u)
+                hdbump = h * (192.0 * u * u * (1.0 - 2.0 * s) / t_sw)
+            nx, ny = self._nominal_t[i]
+            hx = px + vdx * tr + ct * nx - st * ny
+            hy = py + vdy * tr + st * nx + ct * ny
+            # the hip's velocity over the coming stance (translation plus the turn)
+            vhx = vdx - wz * (st * nx + ct * ny)
+            vhy = vdy + wz * (ct * nx - st * ny)
+            dx = half_st * vhx + k * (vx - vdx) + shx
+            dy = half_st * vhy + k * (vy - vdy) + shy
+            # clip the foothold around the hip, in the heading frame
+            lx = cy * dx + sy * dy
+            ly = -sy * dx + cy * dy
+            lx = -mx if -mx > lx else (mx if mx < lx else lx)  # min(max(lx, -mx), mx)
+            ly = -my if -my > ly else (my if my < ly else ly)
+            tx = hx + cy * lx - sy * ly
+            ty = hy + sy * lx + cy * ly
+            x0, y0, z0 = self._swing_start[i]
+            pwx = x0 + (tx - x0) * blend - px
+            pwy = y0 + (ty - y0) * blend - py
+            pwz = z0 + (z_end - z0) * blend + hbump - pz
+            vwx = (tx - x0) * dblend - vx
+            vwy = (ty - y0) * dblend - vy
+            vwz = (z_end - z0) * dblend + hdbump - vz
+            # desired foot position and velocity relative to the trunk, in the trunk frame
+            bx = r00 * pwx + r10 * pwy + r20 * pwz
+            by = r01 * pwx + r11 * pwy + r21 * pwz
+            bz = r02 * pwx + r12 * pwy + r22 * pwz
+            ux = r00 * vwx + r10 * vwy + r20 * vwz - (wy * bz - wzb * by)
+            uy = r01 * vwx + r11 * vwy + r21 * vwz - (wzb * bx - wx * bz)
+            uz = r02 * vwx + r12 * vwy + r22 * vwz - (wx * by - wy * bx)
+            # the foot's velocity relative to the trunk (trunk frame): J qd
+            fbx, fby, fbz, J = kin[i]
+            d1, d2, d3 = qd[3 * i], qd[3 * i + 1], qd[3 * i + 2]
+            out[i] = (kp * (bx - fbx) + kd * (ux - (J[1] * d2 + J[2] * d3)),
+                      kp * (by - fby) + kd * (uy - (J[3] * d1 + J[4] * d2 + J[5] * d3)),
+                      kp * (bz - fbz) + kd * (uz - (J[6] * d1 + J[7] * d2 + J[8] * d3)))
 
     def _cop_shift(self, cz: float, w: tuple[float, ...]) -> tuple[float, float]:
         """Horizontal offset of the needed centre of pressure from under the centre of mass
@@ -917,11 +1185,61 @@ class LeggedController:
         lim = self.config.max_step[1]
         dx = (h * fx + ty) / n
         dy = (h * fy - tx) / n
-        return (min(max(dx, -lim), lim), min(max(dy, -lim), lim))
+        return (-lim if -lim > dx else (lim if lim < dx else dx),  # min(max(dx, -lim), lim)
+                -lim if -lim > dy else (lim if lim < dy else dy))
 
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _inv_sym3(a: float, b: float, c: float, d: float, e: float,
+              f: float) -> tuple[float, ...]:
+    """Inverse of the symmetric [[a, b, c], [b, d, e], [c, e, f]] (nonsingular), as its upper
+    entries 00 01 02 11 12 22 (adjugate over determinant)."""
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    r = 1.0 / (a * A + b * B + c * C)
+    return (A * r, B * r, C * r, (a * f - c * c) * r, (b * c - a * e) * r, (a * d - b * b) * r)
+
+
+def _ldl_solve3(a: float, b: float, c: float, d: float, e: float, f: float,
+                r0: float, r1: float, r2: float, min_det: float) -> tuple[float, ...] | None:
+    """x with [[a, b, c], [b, d, e], [c, e, f]] x = r by LDL', or ``None`` unless every pivot
+    is positive and their product (the determinant) above ``min_det``."""
+    if not a > 0.0:
+        return None
+    l1, l2 = b / a, c / a
+    d1 = d - l1 * b
+    if not d1 > 0.0:
+        return None
+    m = (e - l2 * b) / d1
+    d2 = f - l2 * c - m * m * d1
+    if not (d2 > 0.0 and a * d1 * d2 > min_det):
+        return None
+    z1 = r1 - l1 * r0
+    x2 = (r2 - l2 * r0 - m * z1) / d2
+    x1 = z1 / d1 - m * x2
+    return (r0 / a - l1 * x1 - l2 * x2, x1, x2)
+
+
+class _View:
+    """``arr[idx]`` for an index array ``idx`` (not a view), read and written like one."""
+
+    __slots__ = ("arr", "idx")
+
+    def __init__(self, arr: np.ndarray, idx: np.ndarray) -> None:
+        self.arr, self.idx = arr, idx
+
+    @staticmethod
+    def of(arr: np.ndarray, idx: slice | np.ndarray) -> np.ndarray | _View:
+        """A view of ``arr[idx]`` where ``idx`` is a slice, else a :class:`_View`."""
+        return arr[idx] if isinstance(idx, slice) else _View(arr, idx)
+
+    def tolist(self) -> list[float]:
+        return self.arr[self.idx].tolist()
+
+    def __setitem__(self, key: slice, value) -> None:
+        self.arr[self.idx] = value
 
 
 def _as_slice(idx: np.ndarray) -> slice | np.ndarray:

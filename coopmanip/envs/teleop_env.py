@@ -261,8 +261,10 @@ class CoopManipEnv(gym.Env):
         ees = self.ik.forward(bases, arm_q)
         obj = self.localiser.estimate(self.layout.object_body)
         grasped = self.grasp.grasped(self.data)
-        state = TeamState(bases, ees, _pose(obj.pos, obj.quat),
-                          frozenset(n for n, g in zip(self._names, grasped) if g))
+        # the poses come from our own estimator and kinematics: no need for the checks that
+        # TeamState applies to user input
+        state = TeamState._unchecked(bases, ees, _pose(obj.pos, obj.quat),
+                                     frozenset(n for n, g in zip(self._names, grasped) if g))
         return state, bases, worst
 
     def _view(self, state: TeamState, internal: float) -> StepView:
@@ -329,10 +331,12 @@ class CoopManipEnv(gym.Env):
         if axes.shape != (6,):
             raise InvalidAction(f"action['axes'] must have shape (6,) (x, y, z, roll, pitch, "
                                 f"yaw), got {axes.shape}")
-        if not np.all(np.isfinite(axes)):
-            raise InvalidAction(f"action['axes'] must be finite, got {axes.tolist()}")
-        if np.any(np.abs(axes) > 1.0 + 1e-6):
-            raise InvalidAction(f"action['axes'] must lie in [-1, 1], got {axes.tolist()}")
+        # six floats: plain Python checks cost less than numpy calls here
+        vals = axes.tolist()
+        if not all(math.isfinite(v) for v in vals):
+            raise InvalidAction(f"action['axes'] must be finite, got {vals}")
+        if max(vals) > 1.0 + 1e-6 or min(vals) < -1.0 - 1e-6:
+            raise InvalidAction(f"action['axes'] must lie in [-1, 1], got {vals}")
         try:
             grip = np.asarray(action["grip"])
             if grip.dtype.kind not in "biuf":
@@ -344,10 +348,12 @@ class CoopManipEnv(gym.Env):
         if grip.shape != (n,):
             raise InvalidAction(f"action['grip'] must have shape ({n},) (one per arm: "
                                 f"{', '.join(self._names)}), got {grip.shape}")
-        if not np.all((grip == 0) | (grip == 1)):
-            raise InvalidAction(f"action['grip'] must hold 0 (open) or 1 (close), got "
-                                f"{grip.tolist()}")
-        return mode_i, np.clip(axes, -1.0, 1.0), grip.astype(np.int8)
+        gl = grip.tolist()
+        if not all(g == 0 or g == 1 for g in gl):
+            raise InvalidAction(f"action['grip'] must hold 0 (open) or 1 (close), got {gl}")
+        np.minimum(axes, 1.0, out=axes)
+        np.maximum(axes, -1.0, out=axes)
+        return mode_i, axes, np.array(gl, dtype=np.int8)
 
     # ------------------------------------------------------------------ gym API
 

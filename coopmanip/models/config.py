@@ -194,7 +194,9 @@ class SceneConfig:
             (the object rests on its stand, arms at home).
         base_fidelity: ``'gait'`` (torque-driven legs on real contacts) or ``'ideal'`` (legged
             bases on planar joints that track the commanded twist, legs held in stance).
-        timestep: physics step [s].
+        timestep: physics step [s] (default 5 ms, 200 Hz: the step of legged_gym and close to
+            MuJoCo Playground's 4 ms; the grasp welds' time constant of 10 ms needs at most
+            5 ms, and ``benchmarks/locomotion.py`` checks the gait at it).
         name: a label for the scene.
     """
 
@@ -202,7 +204,7 @@ class SceneConfig:
     object: ObjectConfig = field(default_factory=ObjectConfig)
     start: str = "grasped"
     base_fidelity: str = "gait"
-    timestep: float = 0.002
+    timestep: float = 0.005
     name: str = "custom"
 
     def __post_init__(self) -> None:

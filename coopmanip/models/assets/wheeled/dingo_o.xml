@@ -45,6 +45,8 @@
     <!-- stiff, as a wheel-speed-controlled base is against the small forces of a held object -->
     <velocity name="x" joint="x" kv="6000" ctrlrange="-1.3 1.3" forcerange="-400 400"/>
     <velocity name="y" joint="y" kv="6000" ctrlrange="-1.3 1.3" forcerange="-400 400"/>
-    <velocity name="yaw" joint="yaw" kv="600" ctrlrange="-2 2" forcerange="-200 200"/>
+    <!-- yaw kv 300: at the 5 ms physics step a kv of 600 on the base's small yaw inertia rings
+         (the implicit step does not damp it when the force clamps) -->
+    <velocity name="yaw" joint="yaw" kv="300" ctrlrange="-2 2" forcerange="-200 200"/>
   </actuator>
 </mujoco>
