@@ -624,11 +624,12 @@ the scheduler gave to other processes. Rerun the command on your machine."""]
 `gait` and `ideal` are one scene), the env under its most demanding everyday command: the whole
 team moving with the object at half stick, 2 s forward then 2 s back (group 5 with two or more
 mobile bases, group 3 with one, group 4 with none), OptiTrack localisation, 20 Hz control,
-200 Hz physics (5 ms), the gait updated at 100 Hz. *env steps/s*: control steps per wall
-second; *RTF*: simulated seconds per wall second; *bare mj_step*: MuJoCo's step alone on the
-same model from the same state; *bare / env*: how much faster the physics alone runs than
-the whole env; *physics share*: the part of an env step spent in `mj_step`. The second table splits the controllers' cost: the arm IK (mink +
-daqp, all arms) per control step, the legged controller per update and per control step
+200 Hz physics (5 ms), the gait updated at 100 Hz. *env steps/s*: control steps per wall second;
+*RTF*: simulated seconds per wall second; *bare mj_step*: MuJoCo's step alone on the same model
+from the same state; *bare / env*: how much faster the physics alone runs than the whole env;
+*physics share*: the part of an env step spent in `mj_step`. The second table splits the
+controllers' cost: the arm IK (mink + daqp, all arms) per control step, the legged controller
+per update and per control step
 (all legged bases), and the tracker (sampling, delivery, estimates) per control
 step.{ended_line}""", speed_tables(d["speed"])]
     if "scaling" in d:
