@@ -86,17 +86,34 @@ class PlanarDriver(BaseDriver):
     def __init__(self, model: mujoco.MjModel, robot: RobotLayout) -> None:
         super().__init__(model, robot)
         self._act = np.array([model.actuator(a).id for a in robot.base_actuators])
-        self._yaw_q = model.joint(robot.base_joints[2]).qposadr[0]
+        self._yaw_q = int(model.joint(robot.base_joints[2]).qposadr[0])
+        a = self._act
+        # x, y, yaw actuators are consecutive in every scene we build: write them as a slice
+        self._ctrl_slice = (slice(int(a[0]), int(a[0]) + 3) if a.tolist() == list(
+            range(int(a[0]), int(a[0]) + 3)) else None)
+        self._tw = (0.0, 0.0, 0.0)
+
+    def set_twist(self, twist: np.ndarray) -> None:
+        super().set_twist(twist)
+        self._tw = tuple(self.twist.tolist())
+
+    def reset(self, data: mujoco.MjData) -> None:
+        super().reset(data)
+        self._tw = (0.0, 0.0, 0.0)
 
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
         if state is not None:
             q = state.quat
             yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
         else:
-            yaw = float(data.qpos[self._yaw_q])
+            yaw = data.qpos[self._yaw_q]
         c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy, wz = self.twist
-        data.ctrl[self._act] = (c * vx - s * vy, s * vx + c * vy, wz)
+        vx, vy, wz = self._tw
+        u = (c * vx - s * vy, s * vx + c * vy, wz)
+        if self._ctrl_slice is not None:
+            data.ctrl[self._ctrl_slice] = u
+        else:
+            data.ctrl[self._act] = u
 
 
 class SkidSteerDriver(BaseDriver):

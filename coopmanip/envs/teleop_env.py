@@ -67,12 +67,20 @@ class Limits:
 
 
 def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, quat)
-    T[:3, :3] = m.reshape(3, 3)
-    T[:3, 3] = pos
-    return T
+    """4x4 pose from a position and a quaternion (w x y z); plain floats, cheaper than numpy
+    here. A quaternion that is not unit (the estimates are) is normalised first."""
+    w, x, y, z = quat.tolist()
+    px, py, pz = pos.tolist()
+    n = w * w + x * x + y * y + z * z
+    if abs(n - 1.0) > 1e-14:
+        s = 1.0 / math.sqrt(n)
+        w, x, y, z = w * s, x * s, y * s, z * s
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    wx, wy, wz, xy, xz, yz = w * x, w * y, w * z, x * y, x * z, y * z
+    return np.array(((ww + xx - yy - zz, 2 * (xy - wz), 2 * (xz + wy), px),
+                     (2 * (xy + wz), ww - xx + yy - zz, 2 * (yz - wx), py),
+                     (2 * (xz - wy), 2 * (yz + wx), ww - xx - yy + zz, pz),
+                     (0.0, 0.0, 0.0, 1.0)))
 
 
 def _yaw_of(T: np.ndarray) -> float:
@@ -240,6 +248,8 @@ class CoopManipEnv(gym.Env):
         self._mode_id = 0
         self._captured: Captured | None = None
         self._reset_done = False
+        self._est_key: tuple | None = None
+        self._est_val: Any = None
 
     # ------------------------------------------------------------------ helpers
 
@@ -248,7 +258,19 @@ class CoopManipEnv(gym.Env):
         return self.modes[self._mode_id]
 
     def _estimate(self) -> tuple[TeamState, dict[str, np.ndarray], str]:
-        """The team's estimated state, the estimates of base poses, and the worst status."""
+        """The team's estimated state, the estimates of base poses, and the worst status.
+
+        The estimate made at the end of a step is reused at the start of the next one while the
+        simulation has not moved (same time, joint state and grasps); reset() clears it."""
+        d = self.data
+        key = (d.time, d.qpos.tobytes(), d.eq_active.tobytes())
+        if key == self._est_key:
+            return self._est_val
+        out = self._estimate_now()
+        self._est_key, self._est_val = key, out
+        return out
+
+    def _estimate_now(self) -> tuple[TeamState, dict[str, np.ndarray], str]:
         bases: dict[str, np.ndarray] = {}
         worst = "tracked"
         rank = {"tracked": 0, "bridged": 1, "lost": 2}
@@ -257,7 +279,8 @@ class CoopManipEnv(gym.Env):
             bases[rl.name] = _pose(est.pos, est.quat)
             if rank[est.status] > rank[worst]:
                 worst = est.status
-        arm_q = {n: self.data.qpos[a].copy() for n, a in self._arm_qadr.items()}
+        q = self.data.qpos
+        arm_q = {n: q[a] for n, a in self._arm_qadr.items()}
         ees = self.ik.forward(bases, arm_q)
         obj = self.localiser.estimate(self.layout.object_body)
         grasped = self.grasp.grasped(self.data)
@@ -361,6 +384,7 @@ class CoopManipEnv(gym.Env):
         super().reset(seed=seed)
         options = dict(options or {})
         m, d = self.model, self.data
+        self._est_key = None
         reset_to_start(m, d)
         self.grasp.reset(d)
         self._randomise(options)
