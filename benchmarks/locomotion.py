@@ -115,7 +115,7 @@ class Episode:
     log: np.ndarray  # (n, 5): t, x, y, yaw, z
     cmd: np.ndarray  # (n, 3) command in force at each step
     fell_at: float | None
-    ctrl_s: np.ndarray  # wall time per compute call [s]
+    ctrl_s: np.ndarray  # wall time per compute call that updated (not a hold) [s]
     step_s: np.ndarray  # wall time per mj_step [s]
 
 
@@ -126,7 +126,7 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
     n = int(round(duration / m.opt.timestep))
     log = np.zeros((n, 5))
     cmds = np.zeros((n, 3))
-    tc = np.zeros(n)
+    tc = np.full(n, np.nan)
     ts = np.zeros(n)
     fell = None
     lo = m.actuator_ctrlrange[w.arm_act, 0]
@@ -142,12 +142,15 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
             disturb(w, t)
         if arm is not None:
             d.ctrl[w.arm_act] = np.clip(arm(t), lo, hi)
+        last = c._t_last
         t0 = time.perf_counter()
         c.compute(d)
         t1 = time.perf_counter()
         mujoco.mj_step(m, d)
         t2 = time.perf_counter()
-        tc[k], ts[k] = t1 - t0, t2 - t1
+        ts[k] = t2 - t1
+        if c._t_last != last or k == 0:  # an update, not a hold of the last torques
+            tc[k] = t1 - t0
         xm = d.xmat[w.trunk]
         log[k] = (d.time, d.xpos[w.trunk, 0], d.xpos[w.trunk, 1], math.atan2(xm[3], xm[0]),
                   d.xpos[w.trunk, 2])
@@ -155,7 +158,7 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
             fell = float(d.time)
             break
     k += 1
-    return Episode(log[:k], cmds[:k], fell, tc[:k], ts[:k])
+    return Episode(log[:k], cmds[:k], fell, tc[:k][np.isfinite(tc[:k])], ts[:k])
 
 
 def cycle_errors(ep: Episode, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -453,7 +456,7 @@ def report(res: dict) -> None:
         rr = r["random"]
         print(f"random episodes: {rr['falls']} falls in {rr['episodes']} x {rr['seconds']:.0f} s "
               f"(arm moving); lin RMS {rr['lin_rms']:.4f} m/s, yaw RMS {rr['yaw_rms']:.4f} rad/s")
-        print(f"controller per call: p50 {rr['ctrl_us_p50']:.0f} us, "
+        print(f"controller per update: p50 {rr['ctrl_us_p50']:.0f} us, "
               f"p99 {rr['ctrl_us_p99']:.0f} us; mj_step p50 {rr['mj_step_us_p50']:.0f} us; "
               f"ratio {rr['ctrl_over_step']:.1f}")
         if "lateral_margin" in r:

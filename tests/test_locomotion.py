@@ -380,7 +380,8 @@ def test_qp_shortcut_gives_daqps_forces() -> None:
     forces must be daqp's; the shortcut must carry most calls and daqp the rest. Two feet
     asked for more sideways force than friction allows, and three feet on a line (the
     shortcut's 6x6 system is singular there), go to daqp."""
-    w = World("a1")
+    step = SceneConfig((RobotConfig("r1", "a1", "coop6"),)).timestep
+    w = World("a1", replace(gait_config("a1"), control_dt=step))  # a QP at every step
     c = w.ctrl
     daqp_qp = c._qp_daqp
     used: list[int] = []

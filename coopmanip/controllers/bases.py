@@ -22,7 +22,7 @@ import math
 import mujoco
 import numpy as np
 
-from coopmanip.controllers.locomotion import BaseState, LeggedController, gait_config
+from coopmanip.controllers.locomotion import BaseState, GaitConfig, LeggedController, gait_config
 from coopmanip.errors import InvalidState
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import RobotLayout
@@ -168,7 +168,7 @@ class LeggedDriver(BaseDriver):
     cost)."""
 
     fidelity = "gait"
-    CONTROL_HZ = 100.0
+    CONTROL_HZ = 1.0 / GaitConfig.control_dt
 
     def __init__(self, model: mujoco.MjModel, robot: RobotLayout, base: str) -> None:
         super().__init__(model, robot)

@@ -136,10 +136,12 @@ class GaitConfig:
         period: gait cycle [s].
         duty: fraction of the cycle a foot is on the ground, in (0.5, 0.9).
         step_height: swing apex above the floor [m].
-        control_dt: the controller's period [s] (default 500 Hz). A call less than this after
+        control_dt: the controller's period [s] (default 10 ms, 100 Hz: what the env runs; the
+            benchmark's rate case shows 100 Hz walks and rejects the issue's disturbances as
+            well as updating at every 5 ms physics step). A call less than this after
             the last update (by ``data.time``) re-applies the last torques without computing
-            (a zero-order hold), so calling at every 5 ms physics step with
-            ``control_dt=0.01`` runs the controller at 100 Hz. Updates integrate over the
+            (a zero-order hold), so calling at every 5 ms physics step with the default runs
+            the controller at 100 Hz. Updates integrate over the
             actual time elapsed; when the clock goes back or jumps, one nominal period is
             assumed.
         kp_pos, kd_pos: trunk position / velocity gains per world axis (x, y, z) [1/s^2, 1/s].
@@ -167,7 +169,7 @@ class GaitConfig:
     period: float = 0.33
     duty: float = 0.6
     step_height: float = 0.07
-    control_dt: float = 0.002
+    control_dt: float = 0.01
     kp_pos: tuple[float, float, float] = (40.0, 40.0, 150.0)
     kd_pos: tuple[float, float, float] = (12.0, 12.0, 20.0)
     kp_rot: tuple[float, float, float] = (250.0, 250.0, 80.0)
