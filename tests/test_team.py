@@ -56,9 +56,12 @@ def test_group5_formation_holds_on_the_tracker(fidelity):
     assert np.linalg.norm(obs["base_pose"][0, :2] - np.array([-0.72, 0.0])) > 0.5
 
 
-def test_a_short_tracking_loss_is_bridged():
-    tracker = TrackerConfig(volume=VOLUME, dropouts=(Dropout("r2/trunk", 2.0, 0.5),))
-    errs, infos, obs = _run_group5("ideal", 3.0, 1.0, tracker)
+@pytest.mark.parametrize("fidelity", ["ideal", "gait"])
+def test_a_short_tracking_loss_is_bridged(fidelity):
+    # lost while turning: at gait the bridge reckons on the commanded twist (a twist fitted to
+    # the swaying trunk's last frames overloads the grasps here)
+    tracker = TrackerConfig(volume=VOLUME, dropouts=(Dropout("r2/trunk", 3.0, 0.5),))
+    errs, infos, obs = _run_group5(fidelity, 1.0, 4.0, tracker)
     assert any(i["tracking_status"] == "bridged" for i in infos)
     assert not infos[-1]["termination"]
     assert obs["grasped"].all()

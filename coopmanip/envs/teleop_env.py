@@ -391,6 +391,7 @@ class CoopManipEnv(gym.Env):
         mujoco.mj_forward(m, d)
         tracker_seed = int(self.np_random.integers(0, 2**31 - 1))
         self.localiser.reset(d, tracker_seed)
+        self._odometry: dict[str, tuple[float, float, float]] = {}
         for drv in self.drivers:
             drv.reset(d)
         self.servo.reset(d)
@@ -535,7 +536,9 @@ class CoopManipEnv(gym.Env):
             if not np.any(tw):
                 planned[n] = bases[n]
                 continue
-            age = self.localiser.estimate(self.layout.robot(n).base_body).age_s
+            est = self.localiser.estimate(self.layout.robot(n).base_body)
+            # a tracked pose is the measurement of age_s ago; a bridged one is predicted to now
+            age = est.age_s if est.status == "tracked" else 0.0
             planned[n] = _advance(bases[n], tw, self.control_dt + min(age, 0.1))
         self.ik.set_bases(planned, state.object_pose)
         ik_res = self.ik.solve(targets, self.control_dt)
@@ -544,6 +547,14 @@ class CoopManipEnv(gym.Env):
             drv.set_twist(twists[drv.robot])
             if drv.note:
                 info["notes"].append(drv.note)
+            if drv.fidelity != "fixed":
+                # dead reckoning on the commanded twist bridges a tracking loss: a walking
+                # trunk sways, and a twist fitted to its last samples would extrapolate the sway
+                odo = (float(drv.twist[0]), float(drv.twist[1]), float(drv.twist[2]))
+                if odo != self._odometry.get(drv.robot):
+                    self._odometry[drv.robot] = odo
+                    self.localiser.set_odometry(self.layout.robot(drv.robot).base_body,
+                                                np.array([odo[0], odo[1], 0.0, 0.0, 0.0, odo[2]]))
         # 7. physics
         slip_events = []
         internal_max = 0.0
