@@ -33,8 +33,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from types import MappingProxyType
+from typing import TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +58,40 @@ def _ro(a: npt.ArrayLike) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.flags.writeable = False  # captured and output arrays are shared; nobody may edit them
     return a
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a``, made read-only in place: for float arrays this module has just computed and
+    holds no other reference to (the copy that :func:`_ro` makes would be wasted)."""
+    a.setflags(write=False)
+    return a
+
+
+_D = TypeVar("_D")
+
+
+def _build(cls: type[_D], fields: dict[str, object]) -> _D:
+    """An instance of the frozen record ``cls`` with ``fields`` (every field, in declaration
+    order), without its ``__init__``: for values this module has just made itself."""
+    new = object.__new__(cls)
+    object.__setattr__(new, "__dict__", fields)
+    return new
+
+
+def _evolve(obj: _D, changes: dict[str, object]) -> _D:
+    """``dataclasses.replace(obj, **changes)`` for the frozen records here (none of which has
+    a ``__post_init__``), without re-running ``__init__``."""
+    fields = obj.__dict__.copy()
+    fields.update(changes)
+    return _build(type(obj), fields)
+
+
+_I4 = np.eye(4)
+_I4.setflags(write=False)
+_ZERO_TWIST = (0.0, 0.0, 0.0)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW.setflags(write=False)
+_NO_GRASPS: Mapping[str, np.ndarray] = MappingProxyType({})
 
 
 def _rot_x(a: float) -> np.ndarray:
@@ -82,7 +117,7 @@ def _wrap(a: float) -> float:
 def make_pose(rotation: np.ndarray | None = None, translation: np.ndarray | None = None
               ) -> np.ndarray:
     """A 4x4 pose from a rotation matrix, shape (3, 3), and a translation, shape (3,) [m]."""
-    T = np.eye(4)
+    T = _I4.copy()
     if rotation is not None:
         T[:3, :3] = rotation
     if translation is not None:
@@ -92,10 +127,10 @@ def make_pose(rotation: np.ndarray | None = None, translation: np.ndarray | None
 
 def inverse_pose(T: np.ndarray) -> np.ndarray:
     """The inverse of a rigid transform, shape (4, 4)."""
-    R = T[:3, :3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ T[:3, 3]
+    Rt = T[:3, :3].T
+    out = _I4.copy()
+    out[:3, :3] = Rt
+    out[:3, 3] = -Rt @ T[:3, 3]
     return out
 
 
@@ -218,24 +253,37 @@ def _check_pose_map(value: object, field: str) -> dict[str, np.ndarray]:
     return out
 
 
+def _axes(axes: object) -> list[float]:
+    """The six values of :func:`check_axes` as Python floats (the same checks and errors)."""
+    if type(axes) is np.ndarray and axes.shape == (6,) and axes.dtype.char in "fd":
+        vals = axes.tolist()  # float32 or float64: what np.array(axes, dtype=float) holds
+    else:
+        try:
+            a = np.array(axes, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidAction(
+                f"axes must be 6 numbers ({', '.join(AXES)}) in [-1, 1], got {axes!r}"
+            ) from None
+        if a.shape != (6,):
+            raise InvalidAction(
+                f"axes must have shape (6,) ({', '.join(AXES)}), got shape {a.shape}"
+            )
+        vals = a.tolist()
+    x, y, z, roll, pitch, yaw = vals
+    # one chained comparison per axis (NaN fails it too); the loop below names the culprit
+    if not (-1.0 <= x <= 1.0 and -1.0 <= y <= 1.0 and -1.0 <= z <= 1.0
+            and -1.0 <= roll <= 1.0 and -1.0 <= pitch <= 1.0 and -1.0 <= yaw <= 1.0):
+        for i, (name, v) in enumerate(zip(AXES, vals, strict=True)):
+            if not math.isfinite(v):
+                raise InvalidAction(f"axes[{i}] ({name}) is {v}; allowed: finite in [-1, 1]")
+            if abs(v) > 1.0:
+                raise InvalidAction(f"axes[{i}] ({name}) = {v} is outside [-1, 1]")
+    return vals
+
+
 def check_axes(axes: object) -> np.ndarray:
     """The command axes as float64, shape (6,), each in [-1, 1]; else :class:`InvalidAction`."""
-    try:
-        a = np.array(axes, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidAction(
-            f"axes must be 6 numbers ({', '.join(AXES)}) in [-1, 1], got {axes!r}"
-        ) from None
-    if a.shape != (6,):
-        raise InvalidAction(
-            f"axes must have shape (6,) ({', '.join(AXES)}), got shape {a.shape}"
-        )
-    for i, (name, v) in enumerate(zip(AXES, a.tolist(), strict=True)):
-        if not math.isfinite(v):
-            raise InvalidAction(f"axes[{i}] ({name}) is {v}; allowed: finite in [-1, 1]")
-        if abs(v) > 1.0:
-            raise InvalidAction(f"axes[{i}] ({name}) = {v} is outside [-1, 1]")
-    return a
+    return np.array(_axes(axes))
 
 
 def _check_dt(dt: object) -> float:
@@ -285,6 +333,9 @@ class RateLimits:
         """The base twist ``(vx, vy, yaw_rate)`` [m/s, m/s, rad/s] that axes x, y, yaw give."""
         return np.array([axes[0] * self.base_vx, axes[1] * self.base_vy,
                          axes[5] * self.base_yaw_rate])
+
+
+_DEFAULT_LIMITS = RateLimits()  # frozen: one shared instance serves every couple(limits=None)
 
 
 @dataclass(frozen=True, eq=False)
@@ -440,6 +491,8 @@ class CouplingOutput:
         follower_targets: follower -> desired ground-frame pose ``(x, y, yaw)``, world,
             shape (3,), for the formation controller (groups 5, 6).
         captured: pass it to the next :func:`couple` call (it carries the reference).
+
+    Every array is read-only (the per-robot ones are rows of one array per field).
     """
 
     base_twists: Mapping[str, np.ndarray]
@@ -598,85 +651,156 @@ def couple(
             captured (capture again).
         InvalidState: a malformed state, or one whose robots differ from those at entry.
     """
-    a = check_axes(axes)
+    ax, ay, az, aroll, apitch, ayaw = _axes(axes)
     dt = _check_dt(dt)
     if limits is None:
-        limits = RateLimits()
+        limits = _DEFAULT_LIMITS
     elif not isinstance(limits, RateLimits):
         raise ConfigError(f"limits must be a RateLimits, got {type(limits).__name__}")
     if not isinstance(state, TeamState):
         raise InvalidState(f"state must be a TeamState, got {type(state).__name__}")
     if not isinstance(captured, Captured):
         raise ModeError(f"captured must come from capture(), got {type(captured).__name__}")
-    if captured.mode != mode:
+    if captured.mode is not mode and captured.mode != mode:
         raise ModeError(f"captured was recorded for mode {captured.mode.label!r}, not "
                         f"{getattr(mode, 'label', mode)!r}; call capture() on mode entry")
-    if set(state.robots) != set(captured.robots):
-        raise InvalidState(f"state robots {list(state.robots)} differ from those at capture "
+    robots = state.robots
+    if robots != captured.robots and set(robots) != set(captured.robots):
+        raise InvalidState(f"state robots {list(robots)} differ from those at capture "
                            f"{list(captured.robots)}")
-    if state.grasping != captured.grasping:
+    if state.grasping is not captured.grasping and state.grasping != captured.grasping:
         raise ModeError(f"the grasping arms changed from {sorted(captured.grasping)} to "
                         f"{sorted(state.grasping)} since capture; call capture() again")
 
+    # Every array below is computed here and made read-only in place (no defensive copies);
+    # the arithmetic is that of the plain formulas in the comments, operation for operation,
+    # with the same numpy (BLAS) products for the 4x4 and 3x3 matrices: bit for bit the
+    # results of those formulas. Per-robot arrays are rows of one array per output.
     T_WB = state.base_poses
-    twists = {r: np.zeros(3) for r in state.robots}
-    followers: dict[str, np.ndarray] = {}
+    twists: dict[str, tuple[float, float, float]] = {}
+    followers: list[tuple[float, float, float]] = []
     ref = captured.reference
     g = mode.group
+    bases = mode.bases
     T_WO: np.ndarray | None = None
+    object_target: np.ndarray | None = None
 
-    if g in (1, 2, 3) and mode.bases:
-        twists[mode.bases[0]] = limits.base_twist(a)
+    if bases and g != 4:
+        # the driven base (the leader in groups 5, 6): limits.base_twist(a)
+        vx, vy, w = ax * limits.base_vx, ay * limits.base_vy, ayaw * limits.base_yaw_rate
+        twists[bases[0]] = (vx, vy, w)
+        if g != 1 and g != 2:
+            # planar_pose(T_WB[bases[0]]), its ground frame (group 3) or the leader's
+            (r00, _, _, lx), (r10, _, _, ly) = T_WB[bases[0]][:2].tolist()
+            lyaw = math.atan2(r10, r00)
+            lc, ls = math.cos(lyaw), math.sin(lyaw)
     if g == 1 and mode.arms:
         target = np.array(ref.arm_target)
-        target[:3, 3] += limits.ee_linear * a[:3] * dt  # Eq. (2), in the arm's base frame
-        ref = replace(ref, arm_target=_ro(target))
+        # Eq. (2), in the arm's base frame: target[:3, 3] += ee_linear * a[:3] * dt
+        el = limits.ee_linear
+        tx, ty, tz = target[:3, 3].tolist()
+        target[:3, 3] = (tx + el * ax * dt, ty + el * ay * dt, tz + el * az * dt)
+        ref = _evolve(ref, {"arm_target": _frozen(target)})
     elif g == 2 or g == 6:
         T_WO = captured.object_pose  # Eqs. (15), (19): fixed in the world
-    elif g == 3:
-        anchor = pose_from_planar(planar_pose(T_WB[mode.bases[0]]))
-        T_WO = anchor @ captured.object_in_anchor  # Eq. (16)
+        if T_WO is not None:
+            object_target = _frozen(T_WO.copy())
+    elif g == 3 or g == 5:
+        # Eq. (16); in group 5 the object is fixed in the leader's ground frame:
+        # T_WO = pose_from_planar(planar_pose(T_WB[bases[0]])) @ object_in_anchor
+        anchor = np.array([lc, -ls, 0.0, lx, ls, lc, 0.0, ly,
+                           0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
+        T_WO = object_target = anchor @ captured.object_in_anchor
+        T_WO.setflags(write=False)
     elif g == 4:
         R_WG = captured.command_frame
         assert R_WG is not None and captured.sphere_to_object is not None
         assert ref.object_position is not None and ref.object_angles is not None
-        pos = ref.object_position + R_WG @ (limits.object_linear * a[:3]) * dt  # Eq. (9)
-        rate = limits.object_angular * np.array([a[5], a[3], a[4]])  # yaw, roll, pitch
-        ang = ref.object_angles + rate * dt
-        R_WS = R_WG @ _rot_z(ang[0]) @ _rot_x(ang[1]) @ _rot_y(ang[2])
-        T_WO = make_pose(R_WS @ captured.sphere_to_object, pos)
-        ref = replace(ref, object_position=_ro(pos), object_angles=_ro(ang))
-    if g == 5:
-        anchor = pose_from_planar(planar_pose(T_WB[mode.bases[0]]))
-        T_WO = anchor @ captured.object_in_anchor  # object fixed in the leader's frame
-    if g in (5, 6):
-        lead = mode.bases[0]
-        lead_twist = limits.base_twist(a)
-        twists[lead] = lead_twist
-        lead_now = planar_pose(T_WB[lead])
-        for f in mode.followers:
-            rel = captured.relative_bases[f]
-            twists[f] = follower_twist(lead_twist, rel)  # Eqs. (17)-(18), feed-forward
-            followers[f] = _ro(compose_planar(lead_now, rel))
+        ol, oa = limits.object_linear, limits.object_angular
+        # Eq. (9): object_position + R_WG @ (object_linear * a[:3]) * dt
+        pos = ref.object_position + R_WG @ np.array([ol * ax, ol * ay, ol * az]) * dt
+        # ang = object_angles + (object_angular * (a[5], a[3], a[4])) * dt: yaw, roll, pitch
+        y0, r0, p0 = ref.object_angles.tolist()
+        yaw, roll, pitch = y0 + oa * ayaw * dt, r0 + oa * aroll * dt, p0 + oa * apitch * dt
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        R3 = np.array([  # _rot_z(yaw), _rot_x(roll), _rot_y(pitch)
+            cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0,
+            1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr,
+            cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp,
+        ]).reshape(3, 3, 3)
+        R_WS = R_WG @ R3[0] @ R3[1] @ R3[2]
+        T_WO = object_target = _frozen(make_pose(R_WS @ captured.sphere_to_object, pos))
+        ang = _frozen(np.array([yaw, roll, pitch]))
+        ref = _evolve(ref, {"object_position": _frozen(pos), "object_angles": ang})
+    follower_names = mode.followers
+    if follower_names:
+        relative = captured.relative_bases
+        for f in follower_names:
+            x, y, yaw = relative[f].tolist()
+            # follower_twist(lead twist, rel): Eqs. (17)-(18), feed-forward
+            ux, uy = vx - w * y, vy + w * x
+            c, s = math.cos(yaw), math.sin(yaw)
+            twists[f] = (c * ux + s * uy, -s * ux + c * uy, w)
+            # compose_planar(planar_pose(T_WB[leader]), rel)
+            followers.append((lx + lc * x - ls * y, ly + ls * x + lc * y, _wrap(lyaw + yaw)))
 
-    ee: dict[str, np.ndarray] = {}
-    for r in state.robots:
-        if T_WO is not None and r in captured.grasps:
-            ee[r] = _ro(T_WO @ captured.grasps[r])
-        elif g == 1 and mode.arms and r == mode.arms[0]:
-            ee[r] = _ro(T_WB[r] @ ref.arm_target)
+    # EE targets: T_WO @ T_OE for the arms that hold the object, else T_WB @ T_BE
+    held = captured.grasps if T_WO is not None else _NO_GRASPS
+    ee_in_base = captured.ee_in_base
+    driven_arm = mode.arms[0] if g == 1 and mode.arms else None
+    n = len(robots)
+    base_list = [T_WB[r] for r in robots]
+    T_WB_all = np.array(base_list)  # (n, 4, 4)
+    rights: list[np.ndarray] = []
+    n_held = 0
+    for r in robots:
+        if r in held:
+            rights.append(held[r])
+            n_held += 1
+        elif r == driven_arm:
+            rights.append(cast(np.ndarray, ref.arm_target))
         else:
-            ee[r] = _ro(T_WB[r] @ captured.ee_in_base[r])
-    ee_base = {r: _ro(inverse_pose(T_WB[r]) @ ee[r]) for r in state.robots}
-    ref = replace(ref, elapsed=ref.elapsed + dt)
-    return CouplingOutput(
-        base_twists=MappingProxyType({r: _ro(v) for r, v in twists.items()}),
-        ee_targets=MappingProxyType(ee),
-        ee_targets_base=MappingProxyType(ee_base),
-        object_target=None if T_WO is None else _ro(T_WO),
-        follower_targets=MappingProxyType(followers),
-        captured=replace(captured, reference=ref),
-    )
+            rights.append(ee_in_base[r])
+    if n_held == n:
+        lefts = T_WO
+    elif n_held == 0:
+        lefts = T_WB_all
+    else:
+        lefts = np.array([T_WO if r in held else T for r, T in zip(robots, base_list)])
+    ee_all = lefts @ np.array(rights)  # one 4x4 product per robot, as ``T_WO @ T_OE``
+    # inverse_pose(T_WB) for every robot: [[R^T, -R^T @ p], [0, 1]]. Each -R^T is laid out
+    # as inverse_pose's -R.T (column-major 3x3), and p strided as T[:3, 3]: the same BLAS
+    # matrix-vector product, robot by robot
+    Rt_all = T_WB_all.transpose(0, 2, 1)
+    T_BW = Rt_all.copy()
+    T_BW[:, :3, 3:] = -Rt_all[:, :3, :3] @ T_WB_all[:, :3, 3:]
+    T_BW[:, 3] = _LAST_ROW
+    ee_base_all = T_BW @ ee_all
+    rows = [twists.get(r, _ZERO_TWIST) for r in robots]
+    rows += followers
+    planar_all = np.array(rows)  # the twists, then the follower targets
+    ee_all.setflags(write=False)  # its rows (views) are read-only, and cannot be unlocked
+    ee_base_all.setflags(write=False)
+    planar_all.setflags(write=False)
+    ee: dict[str, np.ndarray] = {}
+    ee_base: dict[str, np.ndarray] = {}
+    base_twists: dict[str, np.ndarray] = {}
+    for i, r in enumerate(robots):
+        ee[r] = ee_all[i]
+        ee_base[r] = ee_base_all[i]
+        base_twists[r] = planar_all[i]
+    follower_targets = {f: planar_all[i] for i, f in enumerate(follower_names, n)}
+    ref = _evolve(ref, {"elapsed": ref.elapsed + dt})
+    return _build(CouplingOutput, {
+        "base_twists": MappingProxyType(base_twists),
+        "ee_targets": MappingProxyType(ee),
+        "ee_targets_base": MappingProxyType(ee_base),
+        "object_target": object_target,
+        "follower_targets": MappingProxyType(follower_targets),
+        "captured": _evolve(captured, {"reference": ref}),
+    })
 
 
 __all__ = [
