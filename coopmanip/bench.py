@@ -656,7 +656,9 @@ interval (after its 3 s settle). {verdict}""", quality_table(d["quality"])]
         ours = next((r for r in d.get("speed", []) if r["scene"] == "fixed-pair"), None)
         parts += ["""**Peer.** robosuite's `TwoArmLift` (two fixed Pandas, its default
 controller: operational-space control, 20 Hz, 500 Hz physics, random actions), measured in the
-same run, next to our `fixed-pair` row (two fixed arms, bimanual mode, 20 Hz).""",
+same run, next to our `fixed-pair` row (two fixed arms, bimanual mode, 20 Hz). The physics
+rates differ: robosuite steps at 500 Hz, coopmanip at 200 Hz (5 ms), so per simulated second
+robosuite runs 2.5 times as many physics steps; the bare columns show each physics alone.""",
                   peer_table(d["peer"], ours), f"""robosuite needs its own virtual environment
 (1.5.2 pins `mink==0.0.5` where coopmanip needs mink >= 1, and on MuJoCo 4 its `TwoArmLift`
 fails at reset):
