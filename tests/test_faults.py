@@ -9,7 +9,7 @@ asserts is the documented behaviour (docs/limits.md, "Faults"):
 |---|---|---|
 | a base unseen < ``max_loss_s`` | recovers: bridged, then tracked | ``tracking_status`` |
 | a base unseen > ``max_loss_s`` | ends at ``start + max_loss_s`` | 'tracking lost: ...' |
-| a base unseen at reset | ``reset`` raises a ``CoopManipError`` | the exception |
+| a base unseen at reset | ``reset`` raises ``TrackingLost`` naming the body | the exception |
 | a 100 N, 0.1 s push on a walking follower | recovers | ``formation_error`` |
 | a 400 N, 0.3 s push (gait) | ends | 'fall: r2 fell' |
 | the same push (ideal bases) | cannot fall; ends on the grasp | 'force limit: ...' |
@@ -27,7 +27,7 @@ import pytest
 
 from coopmanip.controllers.grasp import GraspConfig
 from coopmanip.envs.teleop_env import CoopManipEnv, Limits
-from coopmanip.errors import CoopManipError
+from coopmanip.errors import TrackingLost
 from coopmanip.localisation import Dropout, TrackerConfig
 
 # a volume that holds a 3 s walk (the paper's 4.5 m x 3 m is the default)
@@ -107,11 +107,14 @@ def test_a_loss_longer_than_max_loss_ends_the_episode_when_the_limit_runs_out():
     env.close()
 
 
-def test_a_base_unseen_at_reset_raises_a_typed_error():
-    # no frame of r2 has ever been delivered, so its pose is NaN: reset cannot build a state
-    tracker = TrackerConfig(dropouts=(Dropout("r2/trunk", 0.0, 2.0),))
+@pytest.mark.parametrize("tracker", [
+    TrackerConfig(dropouts=(Dropout("r2/trunk", 0.0, 2.0),)),
+    TrackerConfig(volume=((-0.5, 3.0), (-1.0, 1.0), (0.0, 2.5))),  # r1 starts at x = -0.72
+], ids=["dropout", "outside-volume"])
+def test_a_base_unseen_at_reset_raises_tracking_lost(tracker):
+    # no frame of the base has ever been delivered, so there is no pose to start from
     env = CoopManipEnv(scene="paper-real", base_fidelity="ideal", localisation=tracker)
-    with pytest.raises(CoopManipError, match="r2"):
+    with pytest.raises(TrackingLost, match="not seen by the tracker at reset"):
         env.reset(seed=0)
     env.close()
 

@@ -40,7 +40,13 @@ from coopmanip.controllers.formation import FormationController, FormationGains
 from coopmanip.controllers.grasp import GraspConfig, GraspManager
 from coopmanip.controllers.modes import Mode, enumerate_modes
 from coopmanip.envs.tasks import StepView, Task, make_task
-from coopmanip.errors import ConfigError, CoopManipError, InvalidAction, UnknownNameError
+from coopmanip.errors import (
+    ConfigError,
+    CoopManipError,
+    InvalidAction,
+    TrackingLost,
+    UnknownNameError,
+)
 from coopmanip.localisation import TrackerConfig, make_localiser
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
 from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
@@ -392,6 +398,14 @@ class CoopManipEnv(gym.Env):
         tracker_seed = int(self.np_random.integers(0, 2**31 - 1))
         self.localiser.reset(d, tracker_seed)
         self._odometry: dict[str, tuple[float, float, float]] = {}
+        for body in [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]:
+            est = self.localiser.estimate(body)
+            if est.status == "lost":  # never measured: there is no pose to start from
+                vol = getattr(getattr(self.localiser, "config", None), "volume", None)
+                raise TrackingLost(
+                    f"{body!r} is not seen by the tracker at reset ({est.reason or 'unseen'}); "
+                    f"start it inside the capture volume {vol} (TrackerConfig.volume) and "
+                    "outside any dropout at t = 0")
         for drv in self.drivers:
             drv.reset(d)
         self.servo.reset(d)
