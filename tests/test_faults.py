@@ -257,11 +257,16 @@ def test_an_arm_driven_past_its_joint_limits_is_held_there_and_recovers_on_mode_
     assert np.all(q >= lo - 0.01) and np.all(q <= hi + 0.01)  # held at, not through, them
     # the residual reports what the arm cannot do, and grows while the target runs away
     assert residual[-1] > 0.1 and residual[-1] > residual[50] > residual[10]
+    # and a note says why, naming the joint held at its limit
+    notes = [n for n in info["notes"] if n.startswith("r1: EE target not reached")]
+    assert len(notes) == 1 and "joints at their limits" in notes[0] and "shoulder" in notes[0]
+    assert f"{100 * residual[-1]:.1f} cm" in notes[0]
     # leaving and re-entering the mode recaptures the target where the EE is: recovered
     env.step(_act(env, arm2, grip=open_grip))
     for _ in range(5):
         obs, _, terminated, _, info = env.step(_act(env, arm1, grip=open_grip))
     assert not terminated and info["tracking_residual"]["r1"] < 1e-3
+    assert not any(n.startswith("r1: EE target not reached") for n in info["notes"])
     # and the arm moves off its limits again when commanded forward
     for _ in range(10):
         obs, _, _, _, info = env.step(_act(env, arm1, (1.0, 0, 0, 0, 0, 0), open_grip))

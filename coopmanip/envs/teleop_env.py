@@ -72,6 +72,11 @@ class Limits:
     stop_on_slip: bool = True
 
 
+#: an arm further than this from its IK target gets a note in ``info["notes"]`` saying why
+UNREACHED_M = 0.01
+UNREACHED_RAD = math.radians(5.0)
+
+
 def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
     """4x4 pose from a position and a quaternion (w x y z); plain floats, cheaper than numpy
     here. A quaternion that is not unit (the estimates are) is normalised first."""
@@ -228,6 +233,11 @@ class CoopManipEnv(gym.Env):
         self._arm_qadr = {rl.name: np.array([self.model.joint(j).qposadr[0]
                                              for j in rl.arm_joints]) for rl in self.layout.robots}
         self._object_id = self.model.body(self.layout.object_body).id
+        self._arm_ranges = {
+            rl.name: ([float(self.model.joint(j).range[0]) for j in rl.arm_joints],
+                      [float(self.model.joint(j).range[1]) for j in rl.arm_joints],
+                      [j.rsplit("/", 1)[-1] for j in rl.arm_joints])
+            for rl in self.layout.robots}
         self._ee_sites = [self.model.site(rl.ee_site).id for rl in self.layout.robots]
 
         T = len(self.modes)
@@ -295,6 +305,16 @@ class CoopManipEnv(gym.Env):
         state = TeamState._unchecked(bases, ees, _pose(obj.pos, obj.quat),
                                      frozenset(n for n, g in zip(self._names, grasped) if g))
         return state, bases, worst
+
+    def _unreached_note(self, name: str, err: float, rot: float, q: np.ndarray) -> str:
+        """Why an arm does not reach its target: the joints at their limits, if any."""
+        lo, hi, joints = self._arm_ranges[name]
+        pinned = [j for j, v, a, b in zip(joints, np.asarray(q).tolist(), lo, hi)
+                  if v <= a + 0.01 or v >= b - 0.01]
+        why = (f"joints at their limits: {', '.join(pinned)}" if pinned
+               else "out of its reach or held back by a collision limit")
+        return (f"{name}: EE target not reached by {100 * err:.1f} cm / {math.degrees(rot):.0f} "
+                f"deg ({why}); the arm holds the closest pose it can")
 
     def _view(self, state: TeamState, internal: float) -> StepView:
         T_o = state.object_pose
@@ -557,6 +577,10 @@ class CoopManipEnv(gym.Env):
         self.ik.set_bases(planned, state.object_pose)
         ik_res = self.ik.solve(targets, self.control_dt)
         self.servo.set_targets(ik_res.q, self.control_dt)
+        for n, err in ik_res.pos_error.items():
+            rot = ik_res.rot_error.get(n, 0.0)
+            if err > UNREACHED_M or rot > UNREACHED_RAD:
+                info["notes"].append(self._unreached_note(n, err, rot, ik_res.q[n]))
         for drv in self.drivers:
             drv.set_twist(twists[drv.robot])
             if drv.note:
