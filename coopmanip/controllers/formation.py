@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coopmanip.controllers.coupling import follower_twist
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
 
 STATUSES = ("tracked", "bridged", "lost")  # as coopmanip.localisation.STATUSES
@@ -69,13 +70,12 @@ def feedforward_twist(leader_twist: Pose2, desired_rel: Pose2) -> np.ndarray:
 
     Returns:
         ``(vx, vy, yaw_rate)`` in the follower's (desired) frame, shape (3,).
+
+    The same map as :func:`coopmanip.controllers.coupling.follower_twist` (one formula, kept in
+    the coupling module), on floats.
     """
-    vx, vy, w = (float(v) for v in leader_twist)
-    rx, ry, ryaw = (float(v) for v in desired_rel)
-    # velocity of the point desired_rel on the leader's rigid body, in the leader frame
-    ux, uy = vx - w * ry, vy + w * rx
-    c, s = math.cos(ryaw), math.sin(ryaw)
-    return np.array([c * ux + s * uy, -s * ux + c * uy, w])
+    return follower_twist(tuple(float(v) for v in leader_twist),
+                          tuple(float(v) for v in desired_rel))
 
 
 def worst_status(*statuses: str) -> str:
