@@ -142,14 +142,14 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
             disturb(w, t)
         if arm is not None:
             d.ctrl[w.arm_act] = np.clip(arm(t), lo, hi)
-        last = c._t_last
+        update = c.due(d.time)  # else compute holds the last torques
         t0 = time.perf_counter()
         c.compute(d)
         t1 = time.perf_counter()
         mujoco.mj_step(m, d)
         t2 = time.perf_counter()
         ts[k] = t2 - t1
-        if c._t_last != last or k == 0:  # an update, not a hold of the last torques
+        if update:
             tc[k] = t1 - t0
         xm = d.xmat[w.trunk]
         log[k] = (d.time, d.xpos[w.trunk, 0], d.xpos[w.trunk, 1], math.atan2(xm[3], xm[0]),

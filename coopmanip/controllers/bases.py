@@ -175,12 +175,10 @@ class LeggedDriver(BaseDriver):
         self.spec = base_spec(base)
         config = dataclasses.replace(gait_config(base), control_dt=1.0 / self.CONTROL_HZ)
         self.controller = LeggedController(model, robot.prefix, self.spec, config)
-        self._last = -math.inf
 
     def reset(self, data: mujoco.MjData) -> None:
         super().reset(data)
         self.controller.reset(data)
-        self._last = -math.inf
 
     def set_twist(self, twist: np.ndarray) -> None:
         super().set_twist(twist)
@@ -189,11 +187,8 @@ class LeggedDriver(BaseDriver):
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
         # between updates the torques written last stay in data.ctrl (the controller's own
         # zero-order hold, without the call)
-        t = data.time
-        if self._last <= t < self._last + self.controller.config.control_dt - 1e-9:
-            return
-        self._last = t
-        self.controller.compute(data, state)
+        if self.controller.due(data.time):
+            self.controller.compute(data, state)
 
     def is_fallen(self, data: mujoco.MjData) -> bool:
         return bool(self.controller.is_fallen(data))

@@ -444,7 +444,6 @@ class LeggedController:
         # swing timing (the same expressions as per call, so the same floats)
         self._t_sw = (1.0 - c.duty) * c.period
         self._t_st = c.duty * c.period
-        self._hold_dt = c.control_dt - 1e-9
         self._derived_from = c
 
     def _bind(self, data: mujoco.MjData) -> None:
@@ -514,6 +513,15 @@ class LeggedController:
         """The clipped command (vx, vy, yaw rate), shape (3,) [m/s, m/s, rad/s]."""
         return np.array(self._cmd)
 
+    def due(self, time: float) -> bool:
+        """Whether :meth:`compute` at ``time`` [s] updates the torques, rather than re-applying
+        the last ones: the first call after :meth:`reset`, a call ``config.control_dt`` or more
+        after the last update, or one whose clock went back."""
+        if self._fresh:
+            return True
+        dt = time - self._t_last
+        return not (0.0 <= dt < self.config.control_dt - 1e-9)
+
     @property
     def walking(self) -> bool:
         """Whether the gait is stepping (else the robot stands on four feet)."""
@@ -574,14 +582,12 @@ class LeggedController:
         if data is not self._bound_data:
             self._bind(data)
         t = float(data.time)
-        dt = t - self._t_last
-        if self._fresh:
-            dt = 0.0
-            self._fresh = False
-        elif 0.0 <= dt < self._hold_dt:  # between updates: hold the last torques
+        if not self.due(t):  # between updates: hold the last torques
             self._d_ctrl[:] = self._tau
             return np.array(self._tau)
-        elif dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
+        dt = 0.0 if self._fresh else t - self._t_last
+        self._fresh = False
+        if dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
             dt = c.control_dt
         self._t_last = t
         if base_state is None:
