@@ -743,9 +743,14 @@ class OptiTrack:
         """Bridge losses of ``name`` with this body twist ``(vx, vy, vz, wx, wy, wz)`` in the
         body frame [m/s, rad/s], shape (6,), from now on (e.g. the commanded base twist);
         ``None`` goes back to the twist fitted to the last samples. Piecewise-constant twists
-        are integrated exactly if set when they change."""
+        are integrated exactly if set when they change; setting the twist already in force
+        changes nothing (callers may set it at every control step)."""
         i = self._idx(name)
         tw = _check_twist(twist)
+        old = self._odometry[i]
+        same = old is None if tw is None else (old is not None and np.array_equal(tw, old))
+        if same:  # the twist already in force: nothing to switch, the estimates stay valid
+            return
         self._deliver_due()
         last = self._last[i]
         if self._bridge[i] is not None and not self._seen[i] and last is not None:

@@ -91,15 +91,6 @@ class PlanarDriver(BaseDriver):
         # x, y, yaw actuators are consecutive in every scene we build: write them as a slice
         self._ctrl_slice = (slice(int(a[0]), int(a[0]) + 3) if a.tolist() == list(
             range(int(a[0]), int(a[0]) + 3)) else None)
-        self._tw = (0.0, 0.0, 0.0)
-
-    def set_twist(self, twist: np.ndarray) -> None:
-        super().set_twist(twist)
-        self._tw = tuple(self.twist.tolist())
-
-    def reset(self, data: mujoco.MjData) -> None:
-        super().reset(data)
-        self._tw = (0.0, 0.0, 0.0)
 
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
         if state is not None:
@@ -108,7 +99,7 @@ class PlanarDriver(BaseDriver):
         else:
             yaw = data.qpos[self._yaw_q]
         c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy, wz = self._tw
+        vx, vy, wz = self.twist.tolist()
         u = (c * vx - s * vy, s * vx + c * vy, wz)
         if self._ctrl_slice is not None:
             data.ctrl[self._ctrl_slice] = u

@@ -227,8 +227,8 @@ class CoopManipEnv(gym.Env):
         self._formation: dict[str, FormationController] = {}
         self.localisation_kind = ("optitrack" if isinstance(localisation, TrackerConfig)
                                   else localisation)
-        tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
-        self.localiser = make_localiser(localisation, self.model, tracked, 0)
+        self._tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
+        self.localiser = make_localiser(localisation, self.model, self._tracked, 0)
         self.task = make_task(task, task_params)
         self._arm_qadr = {rl.name: np.array([self.model.joint(j).qposadr[0]
                                              for j in rl.arm_joints]) for rl in self.layout.robots}
@@ -417,8 +417,7 @@ class CoopManipEnv(gym.Env):
         mujoco.mj_forward(m, d)
         tracker_seed = int(self.np_random.integers(0, 2**31 - 1))
         self.localiser.reset(d, tracker_seed)
-        self._odometry: dict[str, tuple[float, float, float]] = {}
-        for body in [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]:
+        for body in self._tracked:
             est = self.localiser.estimate(body)
             if est.status == "lost":  # never measured: there is no pose to start from
                 vol = getattr(getattr(self.localiser, "config", None), "volume", None)
@@ -588,11 +587,9 @@ class CoopManipEnv(gym.Env):
             if drv.fidelity != "fixed":
                 # dead reckoning on the commanded twist bridges a tracking loss: a walking
                 # trunk sways, and a twist fitted to its last samples would extrapolate the sway
-                odo = (float(drv.twist[0]), float(drv.twist[1]), float(drv.twist[2]))
-                if odo != self._odometry.get(drv.robot):
-                    self._odometry[drv.robot] = odo
-                    self.localiser.set_odometry(self.layout.robot(drv.robot).base_body,
-                                                np.array([odo[0], odo[1], 0.0, 0.0, 0.0, odo[2]]))
+                vx, vy, wz = drv.twist.tolist()
+                self.localiser.set_odometry(self.layout.robot(drv.robot).base_body,
+                                            np.array([vx, vy, 0.0, 0.0, 0.0, wz]))
         # 7. physics
         slip_events = []
         internal_max = 0.0
