@@ -150,13 +150,19 @@ def pose_from_pos_quat(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
     nq = float(np.linalg.norm(q))
     if nq < 1e-12:
         raise InvalidState("quat_wxyz is zero; a rotation needs a non-zero quaternion")
-    w, x, y, z = q / nq
-    R = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    w, x, y, z = (q / nq).tolist()
+    return _pose_of_unit(p.tolist(), w, x, y, z)
+
+
+def _pose_of_unit(p: list[float], w: float, x: float, y: float, z: float) -> np.ndarray:
+    """The 4x4 pose of position ``p`` and the unit quaternion ``w, x, y, z``, unchecked (NaN
+    in, NaN out); :func:`pose_from_pos_quat` checks and normalises first."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y), p[0]],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x), p[1]],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y), p[2]],
+        [0.0, 0.0, 0.0, 1.0],
     ])
-    return make_pose(R, p)
 
 
 def pose_to_pos_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -33,6 +33,7 @@ from coopmanip.controllers.coupling import (
     Captured,
     RateLimits,
     TeamState,
+    _pose_of_unit,
     capture,
     couple,
 )
@@ -78,20 +79,15 @@ UNREACHED_RAD = math.radians(5.0)
 
 
 def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    """4x4 pose from a position and a quaternion (w x y z); plain floats, cheaper than numpy
-    here. A quaternion that is not unit (the estimates are) is normalised first."""
+    """4x4 pose from an estimate's position and quaternion (w x y z), without the checks of
+    :func:`~coopmanip.controllers.coupling.pose_from_pos_quat` (a lost pose is NaN). A
+    quaternion that is not unit (the estimates are) is normalised first."""
     w, x, y, z = quat.tolist()
-    px, py, pz = pos.tolist()
     n = w * w + x * x + y * y + z * z
     if abs(n - 1.0) > 1e-14:
         s = 1.0 / math.sqrt(n)
         w, x, y, z = w * s, x * s, y * s, z * s
-    ww, xx, yy, zz = w * w, x * x, y * y, z * z
-    wx, wy, wz, xy, xz, yz = w * x, w * y, w * z, x * y, x * z, y * z
-    return np.array(((ww + xx - yy - zz, 2 * (xy - wz), 2 * (xz + wy), px),
-                     (2 * (xy + wz), ww - xx + yy - zz, 2 * (yz - wx), py),
-                     (2 * (xz - wy), 2 * (yz + wx), ww - xx - yy + zz, pz),
-                     (0.0, 0.0, 0.0, 1.0)))
+    return _pose_of_unit(pos.tolist(), w, x, y, z)
 
 
 def _yaw_of(T: np.ndarray) -> float:
