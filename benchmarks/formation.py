@@ -26,18 +26,21 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
-import coopmanip  # noqa: F401  (registers the envs)
 from coopmanip.controllers.coupling import relative_planar
 from coopmanip.localisation import Dropout, TrackerConfig
 
-OUT = Path(__file__).parent / "results" / "formation.json"
-VOLUME = ((-3.5, 3.5), (-3.0, 3.0), (0.0, 2.5))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from team_harness import VOLUME  # noqa: E402  (the loop test_team.py runs, full length here)
+from team_harness import run_group5 as run_group5_env  # noqa: E402
+
+OUT = HERE / "results" / "formation.json"
 
 
 def _planar_truth(u, body: str) -> np.ndarray:
@@ -48,40 +51,29 @@ def _planar_truth(u, body: str) -> np.ndarray:
 
 def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerConfig,
                vx: float = 0.2, yaw_rate: float = 0.08) -> dict:
-    env = gym.make("coopmanip/Teleop-v0", scene="paper-real", base_fidelity=fidelity,
-                   localisation=tracker)
-    env.reset(seed=0)
-    u = env.unwrapped
-    g5 = next(m.id for m in u.modes if m.group == 5)
-    lim = u.rate_limits
-    bodies = [r.base_body for r in u.layout.robots]
-    rel0 = relative_planar(_planar_truth(u, bodies[0]), _planar_truth(u, bodies[1]))
-    est, truth, statuses = [], [], []
-    info: dict = {}
-    t0 = time.perf_counter()
-    steps = int(round((forward_s + turn_s) / u.control_dt))
-    obs = None
-    for k in range(steps):
-        axes = np.zeros(6, np.float32)
-        if k * u.control_dt < forward_s:
-            axes[0] = vx / lim.base_vx
-        else:
-            axes[0] = 0.5 * vx / lim.base_vx
-            axes[5] = yaw_rate / lim.base_yaw_rate
-        obs, _, term, _, info = env.step({"mode": g5, "axes": axes,
-                                          "grip": np.ones(2, np.int8)})
-        statuses.append(info["tracking_status"])
-        if info["formation_error"]:
-            est.append(info["formation_error"]["r2"])
+    truth: list[tuple[float, float]] = []
+    rel0: list[np.ndarray] = []
+    sim = [0.0]
+
+    def each_step(u) -> None:
+        bodies = [r.base_body for r in u.layout.robots]
         rel = relative_planar(_planar_truth(u, bodies[0]), _planar_truth(u, bodies[1]))
-        truth.append((float(np.hypot(*(rel[:2] - rel0[:2]))),
-                      abs(math.atan2(math.sin(rel[2] - rel0[2]), math.cos(rel[2] - rel0[2])))))
-        if term:
-            break
+        if not rel0:  # after the reset: the formation held from mode entry on
+            rel0.append(rel)
+            return
+        d = rel - rel0[0]
+        truth.append((float(np.hypot(d[0], d[1])),
+                      abs(math.atan2(math.sin(d[2]), math.cos(d[2])))))
+        sim[0] = float(u.data.time)
+
+    t0 = time.perf_counter()
+    errs, infos, obs = run_group5_env(fidelity, forward_s, turn_s, tracker, vx, yaw_rate,
+                                      each_step)
+    info = infos[-1]
+    statuses = [i["tracking_status"] for i in infos]
+    est = list(errs)
     wall = time.perf_counter() - t0
-    sim = float(u.data.time)
     moved = float(np.linalg.norm(obs["base_pose"][0, :2] - np.array([-0.72, 0.0])))
-    env.close()
     e = np.array(est) if est else np.zeros((0, 2))
     g = np.array(truth)
 
@@ -89,7 +81,7 @@ def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerC
         return float(np.sqrt(np.mean(a ** 2))) if a.size else 0.0
 
     return {
-        "fidelity": fidelity, "seconds": sim, "wall_s": wall,
+        "fidelity": fidelity, "seconds": sim[0], "wall_s": wall,
         "termination": info.get("termination", ""),
         "held": bool(obs["grasped"].all()), "leader_moved_m": moved,
         "bridged_steps": statuses.count("bridged"), "lost_steps": statuses.count("lost"),
