@@ -1,0 +1,105 @@
+"""Where an env step's time goes: wall time per control step of each piece, on one preset.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/profile_step.py [PRESET] [FIDELITY] [STEPS]``
+(defaults ``paper-real gait 300``; prints a table, writes nothing). The env runs the bench
+workload (``coopmanip.bench``: the whole team moving with the object at half stick). Each
+piece (``mj_step``, the base drivers, the IK, the servo, the tracker, the estimate, the
+coupling, the grasp wrenches, the observation...) is wrapped with a ``perf_counter`` timer, so
+the whole step is a little slower than in ``coopmanip bench``; the pieces' shares are what
+this is for. Nested pieces (``ArmIK.forward`` inside the estimate) are also counted in their
+caller.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import sys
+import time
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import coopmanip.envs.teleop_env as te  # noqa: E402
+from coopmanip.bench import _workload  # noqa: E402
+from coopmanip.envs.teleop_env import CoopManipEnv  # noqa: E402
+
+
+def profile(preset: str = "paper-real", fidelity: str = "gait", steps: int = 300) -> dict:
+    env = CoopManipEnv(scene=preset, base_fidelity=fidelity)
+    env.reset(seed=0)
+    mode, axes_of = _workload(env)
+    grip = np.ones(len(env.layout.robots), np.int8)
+    total: dict[str, float] = collections.defaultdict(float)
+    calls: dict[str, int] = collections.defaultdict(int)
+
+    def timed(label: str, fn: Any) -> Any:
+        def w(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            r = fn(*a, **k)
+            total[label] += time.perf_counter() - t
+            calls[label] += 1
+            return r
+        return w
+
+    def wrap(obj: Any, name: str, label: str | None = None) -> None:
+        setattr(obj, name, timed(label or f"{type(obj).__name__}.{name}", getattr(obj, name)))
+
+    for name in ("solve", "forward"):
+        wrap(env.ik, name)
+    for name in ("apply", "set_targets"):
+        wrap(env.servo, name)
+    for name in ("update", "estimate"):
+        wrap(env.localiser, name)
+    for name in ("wrenches", "check_slip", "internal_force", "grasped"):
+        wrap(env.grasp, name)
+    for drv in env.drivers:
+        wrap(drv, "apply", f"{type(drv).__name__}.apply")
+    for name in ("_estimate", "_obs", "_view", "_check_action"):
+        wrap(env, name)
+    wrap(env, "step", "step")
+    # the env module's own references to mujoco.mj_step and couple
+    real_mujoco = te.mujoco
+
+    class _Mujoco:
+        mj_step = staticmethod(timed("mj_step", mujoco.mj_step))
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(real_mujoco, name)
+
+    te.mujoco = _Mujoco()  # type: ignore[assignment]
+    te.couple = timed("couple", te.couple)
+    try:
+        def run(n: int) -> None:
+            for k in range(n):
+                a = {"mode": mode, "axes": axes_of(env.data.time), "grip": grip}
+                *_, terminated, _, _ = env.step(a)
+                if terminated:
+                    env.reset(seed=k)
+
+        run(20)  # warm up
+        total.clear()
+        calls.clear()
+        run(steps)
+    finally:
+        te.mujoco = real_mujoco  # type: ignore[assignment]
+        env.close()
+    step = total.pop("step") / steps
+    calls.pop("step")
+    print(f"{preset} {fidelity}: {1e3 * step:.2f} ms per {1e3 * env.control_dt:.0f} ms control "
+          f"step (RTF {env.control_dt / step:.1f} with the timers on)")
+    print(f"{'piece':28s} {'ms / step':>9s} {'calls / step':>12s} {'us / call':>9s}")
+    for label, t in sorted(total.items(), key=lambda kv: -kv[1]):
+        print(f"{label:28s} {1e3 * t / steps:9.3f} {calls[label] / steps:12.1f} "
+              f"{1e6 * t / max(calls[label], 1):9.1f}")
+    return {"step_s": step, "pieces_s": {k: v / steps for k, v in total.items()}}
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    profile(args[0] if args else "paper-real", args[1] if len(args) > 1 else "gait",
+            int(args[2]) if len(args) > 2 else 300)
