@@ -72,6 +72,87 @@ def run_eval(run: Path, episodes: int, seed: int, jobs: int) -> list[dict]:
     return out
 
 
+#: the evaluation rows, in the order the tables list them: (row name, model or baseline, base)
+ROWS = (("ppo (trained on ideal)", "model", "ideal"), ("ppo (trained on ideal)", "model", "gait"),
+        ("scripted", "scripted", "ideal"), ("scripted", "scripted", "gait"),
+        ("random", "random", "ideal"), ("random", "random", "gait"))
+
+
+def _physics() -> dict:
+    """The physics the evaluations run on (what a re-evaluation records next to its rows)."""
+    from coopmanip.controllers.bases import LeggedDriver
+    from coopmanip.models.config import SceneConfig
+
+    return {"timestep_s": SceneConfig.timestep, "gait_hz": LeggedDriver.CONTROL_HZ}
+
+
+def _git_head() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip() or None
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
+               work: Path = Path("/tmp/coopmanip_rl_reeval")) -> dict:
+    """Evaluate the shipped model and the baselines on the current physics, without training.
+
+    Runs every row of :data:`ROWS` on the same reset seeds as the benchmark's evaluation and
+    writes them into ``rl.json`` under ``"reevaluation"``, keeping the training run and its
+    evaluation (``"results"``) as they were. Each finished row is also kept in ``work`` (a row
+    already there with the same physics, model, seeds and episodes is not run again), so an
+    interrupted run resumes.
+    """
+    from coopmanip.rl import EpisodeRecord, EvalResult, format_table
+
+    physics, head = _physics(), _git_head()  # the commit the evaluation starts from
+    work.mkdir(parents=True, exist_ok=True)
+    todo, done = [], {}
+    for name, what, fid in ROWS:
+        key = f"{name} on {fid}"
+        f = work / (key.replace(" ", "_").replace("(", "").replace(")", "") + ".json")
+        if f.exists():
+            d = json.loads(f.read_text())
+            if (d.get("physics") == physics and d.get("episodes") == episodes
+                    and d.get("seed") == seed):
+                done[key] = d
+                continue
+        todo.append((f, (name, str(model) if what == "model" else what, fid, episodes, seed)))
+    if todo:
+        with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+            for (f, job), d in zip(todo, pool.map(_eval_job, [j for _, j in todo])):
+                d.update(physics=physics, seed=seed)
+                f.write_text(json.dumps(d, indent=1))
+                done[f"{job[0]} on {job[2]}"] = d
+    table = [done[f"{name} on {fid}"] for name, _, fid in ROWS]
+    results = [EvalResult(r["row"], r["task"], r["base_fidelity"],
+                          tuple(EpisodeRecord(**e) for e in r["records"])) for r in table]
+    text = format_table(results)
+    print(text)
+    path = RESULTS / "rl.json"
+    out = json.loads(path.read_text())
+    out["reevaluation"] = {
+        "what": "the shipped model (rl_carry_ppo.zip, trained once, not retrained) and the "
+                "baselines, re-evaluated on the current physics",
+        "model": str(model.relative_to(ROOT.parent)) if model.is_relative_to(ROOT.parent)
+        else str(model),
+        "physics": physics, "seed": seed, "episodes_per_row": episodes,
+        "commit": head, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "platform": platform.platform(), "load_avg": list(os.getloadavg())},
+        "results": [{k: v for k, v in r.items() if k not in ("records", "physics", "seed")}
+                    for r in table],
+        "records": {f"{r['row']} on {r['base_fidelity']}": r["records"] for r in table},
+        "table_markdown": text,
+    }
+    path.write_text(json.dumps(out, indent=1, default=float))
+    print(f"wrote {path} (reevaluation)")
+    return out["reevaluation"]
+
+
 def _curve(run: Path) -> tuple[dict, list[dict]]:
     rows = list(csv.DictReader((run / "episodes.csv").open()))
     steps = np.array([int(r["timesteps"]) for r in rows])
@@ -164,14 +245,22 @@ def report(run: Path) -> dict:
         "curve": curve,
         "table_markdown": text,
     }
-    (RESULTS / "rl.json").write_text(json.dumps(out, indent=1, default=float))
+    previous = RESULTS / "rl.json"
+    if previous.exists() and "reevaluation" in (old := json.loads(previous.read_text())):
+        out["reevaluation"] = old["reevaluation"]  # a later physics' rows stay until rerun
+    previous.write_text(json.dumps(out, indent=1, default=float))
     print(f"wrote {RESULTS / 'rl.json'} and {RESULTS / 'rl_curve.png'}")
     return out
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--phase", choices=("all", "train", "eval", "report"), default="all")
+    p.add_argument("--phase", choices=("all", "train", "eval", "report", "reevaluate"),
+                   default="all", help="reevaluate: the shipped model and the baselines on the "
+                                       "current physics, into rl.json's 'reevaluation' (no "
+                                       "training)")
+    p.add_argument("--model", default=str(RESULTS / "rl_carry_ppo.zip"),
+                   help="with --phase reevaluate: the model zip (default the shipped one)")
     p.add_argument("--run", default="/tmp/coopmanip_rl_bench", help="the training run's folder")
     p.add_argument("--minutes", type=float, default=60.0, help="training wall-time budget")
     p.add_argument("--episodes", type=int, default=50, help="episodes per evaluation row")
@@ -180,6 +269,9 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2, help="evaluation processes at once")
     args = p.parse_args()
     run = Path(args.run)
+    if args.phase == "reevaluate":
+        reevaluate(Path(args.model).resolve(), args.episodes, args.eval_seed, args.jobs)
+        return
     if args.phase in ("all", "train"):
         run_train(run, args.minutes, args.seed)
     if args.phase in ("all", "eval"):
