@@ -651,10 +651,9 @@ class CoopManipEnv(gym.Env):
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 os.environ.setdefault("MUJOCO_GL", "egl")
-                self.model.vis.global_.offwidth = max(self._width, self.model.vis.global_.offwidth)
-                self.model.vis.global_.offheight = max(self._height,
-                                                       self.model.vis.global_.offheight)
-                self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+                from coopmanip.render import offscreen_renderer
+
+                self._renderer = offscreen_renderer(self.model, self._height, self._width)
             self._renderer.update_scene(self.data, camera=self.layout.camera)
             return self._renderer.render()
         if self._viewer is None:
