@@ -4,7 +4,7 @@ Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/formation.py`` (prints a table, 
 ``benchmarks/results/formation.json``; about 1 min). ``tests/test_team.py`` runs a short version
 of each case.
 
-Targets (issue 5, "checked by"):
+Targets (the bounds this benchmark checks):
 - group 5 on ``paper-real`` with the object held, OptiTrack localisation, 10 s forward at
   0.2 m/s then 10 s turning: relative base pose error RMS <= 3 cm and <= 2 deg, object not
   dropped, no fall;
