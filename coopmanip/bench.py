@@ -12,7 +12,8 @@ Four sections, each printed as a table and written to one JSON document
   simulated second against robot count, for the env (2 to 6 robots: the env needs two
   manipulators, Equation 1) and for physics plus the low-level controllers alone (1 to 6).
 - **quality**: the shipped experiment scripts replayed headless (``coopmanip replay``), with
-  the EE-tracking, internal-force and formation figures of issues 4 and 5 and their checks.
+  the EE-tracking, internal-force and formation figures and the scripts' own checks (their
+  bounds: targets for groups 4 and 5).
 - **peer**: robosuite's ``TwoArmLift`` (two fixed Pandas, default controller, 20 Hz) in the
   same run, as steps/s and real-time factor, when robosuite can be run (see :func:`peer`).
 
@@ -361,8 +362,7 @@ def scaling(quick: bool) -> dict[str, Any]:
     steps, warmup = (8, 2) if quick else (200, 10)
     low_s = 0.3 if quick else 4.0
     # Cost, not quality: grasps that cannot slip, so that no run ends early (with the default
-    # limits a four- to six-robot grasped start holds 50-150 N of internal force at its first
-    # step and often slips within 0.5 s; see the issue note).
+    # limits a large team's grasped start can slip: benchmarks/ring_force.py measures it).
     strong = GraspConfig(force_limit=1e4, torque_limit=1e4)
     rows = []
     for fid in ("ideal", "gait"):
@@ -418,7 +418,7 @@ def quality(quick: bool) -> list[dict[str, Any]]:
             "legged": m["legged"], "localisation": m["localisation"],
             "simulated_s": m["simulated_s"], "wall_s": m["wall_s"],
             "termination": m["termination"], "passed": m["passed"], "overall": m["overall"],
-            "checks": m["checks"],
+            "by_group": m["by_group"], "checks": m["checks"],
         })
         _progress(f"quality {name}: {'pass' if m['passed'] else 'FAIL'} "
                   f"({m['simulated_s']:.0f} s in {m['wall_s']:.0f} s)")
@@ -592,6 +592,16 @@ def soak_table(soak: dict[str, Any]) -> str:
                   "of which group 1", "exceptions", "NaN obs", "finished"], rows)
 
 
+def _reruns(d: dict[str, Any]) -> str:
+    """``'; the quality section from a rerun of DATE (N s, load average A to B)'`` for each
+    section merged in from another run (``run(merge=True)``), else ``''``."""
+    runs = d.get("section_runs") or {}
+    later = [(s, r) for s, r in runs.items() if r["started"] != d["started"]]
+    return "".join(f"; the {s} section from a rerun of {r['started'][:10]} ({r['wall_s']:.0f} s, "
+                   f"load average {r['load_start'][0]} to {r['load_end'][0]})"
+                   for s, r in later)
+
+
 def performance_markdown(result: dict[str, Any], soak: dict[str, Any] | None = None) -> str:
     """README's "Performance" section: how to run, what each figure means, and the tables of
     ``result`` (a full run's JSON) and of ``soak`` (``soak.json``, optional)."""
@@ -608,12 +618,14 @@ OPENBLAS_NUM_THREADS=1 coopmanip bench --quick  # smoke test: under 2 minutes (C
 
 It prints the tables below and writes `benchmarks/results/bench.json` (`bench_quick.json` with
 `--quick`) and a Markdown copy beside it (`.md`); `--only speed,scaling,quality,peer` runs a
-subset, `--out FILE` writes elsewhere, and `--docs docs/performance.md` rewrites this section
-from the run. The figures below are the run of {d['started'][:10]} ({d['wall_s']:.0f} s) on the
+subset (`--merge` keeps the file's other sections), `--out FILE` writes elsewhere, and
+`coopmanip publish` rewrites this page and README's figures from the JSON files (`coopmanip
+publish --check` says whether they agree). The figures below are the run of
+{d['started'][:10]} ({d['wall_s']:.0f} s) on the
 project's machine ({m['cpus']} CPUs, {m['processor']}, Python {m['python']}, MuJoCo
 {m['mujoco']}), which other jobs shared (load average {d['load_start'][0]} at the start,
-{d['load_end'][0]} at the end): wall times are noisy, and the p99s include the time slices
-the scheduler gave to other processes. Rerun the command on your machine."""]
+{d['load_end'][0]} at the end){_reruns(d)}: wall times are noisy, and the p99s include the time
+slices the scheduler gave to other processes. Rerun the command on your machine."""]
     if "speed" in d:
         ended = [r for r in d["speed"] if r["terminations"]]
         ended_line = "" if not ended else (
@@ -640,7 +652,7 @@ a formation at half stick (2 to 6 robots: the env needs two manipulators, Equati
 *physics + low level*: `mj_step`, the base drivers (the gait) and the arm servos, holding still,
 without IK, tracker or env (1 to 6). Grasps in this section cannot slip
 (`GraspConfig(force_limit=1e4, torque_limit=1e4)`): it measures cost (with the default limits a
-four- to six-robot grasped start can slip within 0.5 s).""", scaling_table(d["scaling"])]
+large team's grasped start can slip; `benchmarks/ring_force.py` measures when).""", scaling_table(d["scaling"])]
     if "quality" in d:
         failed = [q for q in d["quality"] if not q["passed"]]
         verdict = ("Every check of every script passed." if not failed else "Missed: " + "; ".join(
@@ -648,8 +660,9 @@ four- to six-robot grasped start can slip within 0.5 s).""", scaling_table(d["sc
         parts += [f"""**Quality.** The shipped experiment scripts replayed headless, as `coopmanip
 replay NAME` does (ground-truth poses for the metrics; the controllers see the localiser). EE
 tracking is each arm's distance to the target its IK was given, and the internal force the
-squeeze or stretch between the hands (issue 4); the formation error is the follower's pose in
-the leader's frame against the one it had at mode entry (issue 5); the circle error is how far
+squeeze or stretch between the hands (the env samples it, and its slip test, on every fifth
+physics step: two samples per 50 ms control step); the formation error is the follower's pose in
+the leader's frame against the one it had at mode entry; the circle error is how far
 the EEs leave the circles of Figures 7-8. *in check window*: over the script's own checked
 interval (after its 3 s settle). {verdict}""", quality_table(d["quality"])]
     if "peer" in d:
@@ -712,7 +725,7 @@ def render(result: dict[str, Any]) -> str:
 
 def run(quick: bool = False, out: str | Path | None = None, *,
         sections: Sequence[str] = SECTIONS, robosuite_python: str | None = None,
-        quiet: bool = False) -> dict[str, Any]:
+        quiet: bool = False, merge: bool = False) -> dict[str, Any]:
     """Run the benchmark, print its tables and write its JSON.
 
     Args:
@@ -723,6 +736,9 @@ def run(quick: bool = False, out: str | Path | None = None, *,
         sections: which of :data:`SECTIONS` to run.
         robosuite_python: an interpreter that can import robosuite (see :func:`peer`).
         quiet: no progress lines on stderr.
+        merge: keep the sections of an existing ``out`` file that this run does not measure
+            (a rerun of one section beside the others); the document then records each
+            section's own run under ``section_runs`` (start, wall time, load, machine).
 
     Returns:
         The result document (what the JSON holds).
@@ -751,6 +767,8 @@ def run(quick: bool = False, out: str | Path | None = None, *,
         _progress(f"peer: {'measured' if result['peer'].get('measured') else 'not measured'}")
     result["load_end"] = _load()
     result["wall_s"] = time.perf_counter() - t0
+    if merge and path.is_file():
+        result = _merged(json.loads(path.read_text()), result)
     text = render(result)
     print(text)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -760,6 +778,27 @@ def run(quick: bool = False, out: str | Path | None = None, *,
     path.with_suffix(".md").write_text(text)
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return result
+
+
+def _merged(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """``old`` with the sections ``new`` measured replaced by ``new``'s, and where each section of
+    the result was run (``section_runs``)."""
+    if old.get("quick") != new["quick"]:
+        from coopmanip.errors import ConfigError
+
+        raise ConfigError("--merge joins runs of one kind: the file holds a "
+                          f"{'quick' if old.get('quick') else 'full'} run, this is a "
+                          f"{'quick' if new['quick'] else 'full'} one")
+    run_of = {k: old[k] for k in ("started", "wall_s", "load_start", "load_end", "machine")}
+    runs = old.get("section_runs") or {s: run_of for s in old.get("sections", []) if s in old}
+    this = {k: new[k] for k in ("started", "wall_s", "load_start", "load_end", "machine")}
+    out = dict(old)
+    for s in new["sections"]:
+        out[s] = new[s]
+        runs[s] = this
+    out["sections"] = [s for s in SECTIONS if s in out]
+    out["section_runs"] = {s: runs[s] for s in out["sections"]}
+    return out
 
 
 def _finite(o: Any) -> Any:
@@ -802,7 +841,7 @@ def _cmd(args: argparse.Namespace) -> int:
         return 0
     sections = tuple(s.strip() for s in args.only.split(",")) if args.only else SECTIONS
     result = run(args.quick, args.out, sections=sections,
-                 robosuite_python=args.robosuite_python, quiet=args.quiet)
+                 robosuite_python=args.robosuite_python, quiet=args.quiet, merge=args.merge)
     if args.docs:
         print(f"wrote {write_docs(args.docs, _finite(result))}")
     return 0
@@ -824,6 +863,9 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
                    help="a Python that can import robosuite, for the peer row (default: "
                         f"${ROBOSUITE_ENV_VAR}, else this one if it has robosuite)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--merge", action="store_true",
+                   help="with --only: keep the other sections of the existing --out file "
+                        "(each section's run is recorded under 'section_runs')")
     p.add_argument("--docs", default=None, metavar="MD",
                    help="also write README's 'Performance' section (text and tables) to MD, "
                         "with the soak's table from benchmarks/results/soak.json if present")

@@ -3,7 +3,7 @@
 All metrics come from ground truth (the :class:`~coopmanip.policies.trajectory.Trajectory`):
 
 - ``ee_tracking_rms_mm`` / ``ee_tracking_max_mm``: distance of each EE, after a control step,
-  to the world target its IK was given in that step (issue 4's figure), over every arm with a
+  to the world target its IK was given in that step (the figure the group-4 checks bound), over every arm with a
   target; steps whose mode was refused have no target.
 - ``circle_error_max_mm``, ``radial_error_max_mm`` (pure rotations in group 4 only, Figures 7
   and 8): each EE should move on the circle about the rotation axis through the grasp centre
@@ -15,10 +15,11 @@ All metrics come from ground truth (the :class:`~coopmanip.policies.trajectory.T
   in-plane distance to the circle (signed: outside > 0), the circle error also counts the
   distance out of the circle's plane.
 - ``internal_force_max_N``: the env's internal force, over steps where >= 2 arms hold the
-  object.
+  object. The env samples it (and its slip test) on every fifth physics step, two samples per
+  50 ms control step at the default rates, and reports the larger.
 - ``formation_pos_*_cm``, ``formation_yaw_*_deg`` (groups 5, 6): each follower's true planar
-  pose in the leader's frame against the one it had when the mode was entered (issue 5's
-  "relative base pose error"); the largest follower each step.
+  pose in the leader's frame against the one it had when the mode was entered (the relative
+  base pose error the group-5 checks bound); the largest follower each step.
 - ``object_motion_max_mm`` (groups 2, 6, where the object should stay fixed in the world): how
   far the object moved from where it was when the mode was entered.
 - ``drops``, ``falls``: 1 if the run ended that way within the samples; ``slips``: grasps that
@@ -298,7 +299,8 @@ class CheckResult:
 
 def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check]
              ) -> tuple[dict[str, Any], list[CheckResult]]:
-    """Metrics JSON (overall, per segment, per check) and every check's result."""
+    """Metrics JSON (overall, per segment, per mode group present, per check: every metric over
+    the check's rows, and the bounded ones as ``values``) and every check's result."""
     modes = timeline.modes
     s = samples(traj, timeline, modes)
     overall = metrics_of(traj, s, traj.segment >= 0)
@@ -320,6 +322,9 @@ def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check]
                                "radii_m": radii.tolist()}
         entry.update(metrics_of(traj, s, rows))
         segs.append(entry)
+    groups = np.array([modes[m].group for m in traj.mode])
+    by_group = {str(g): metrics_of(traj, s, (traj.segment >= 0) & (groups == g))
+                for g in sorted(set(groups[traj.segment >= 0].tolist()))}
     results: list[CheckResult] = []
     check_json = []
     for ch in checks:
@@ -327,13 +332,14 @@ def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check]
         for metric, bound in ch.max.items():
             results.append(CheckResult(ch.index, ch.describe(), metric, got[metric], bound))
         check_json.append({"index": ch.index, "where": ch.describe(), "max": dict(ch.max),
-                           "values": {k: got[k] for k in ch.max},
+                           "values": {k: got[k] for k in ch.max}, "metrics": got,
                            "passed": all(r.passed for r in results if r.check == ch.index)})
     doc = {
         "termination": traj.termination,
         "completed": not traj.termination,
         "overall": overall,
         "segments": segs,
+        "by_group": by_group,
         "checks": check_json,
         "passed": all(r.passed for r in results) and not traj.termination,
     }

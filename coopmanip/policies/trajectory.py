@@ -4,7 +4,7 @@ Row 0 is the state after ``reset``; row k (k >= 1) is the state after control st
 the command sent in that step. Poses are ground truth from the physics (the controllers only
 saw the localiser's estimates, which are recorded too). The EE target of a row is the world
 target the arm IK was given in that step; its distance to the EE after the step is the tracking
-error of issue 4's figures.
+error that the scripts' group-4 checks bound (RMS <= 3 mm, max <= 8 mm).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class TargetProbe:
     """Records the world EE targets the env hands its arm IK each step.
 
     It wraps the env's ``ik.solve`` on that instance only and changes nothing it computes.
-    (``info`` does not carry the targets; see the issue note.)
+    (A probe on the IK records exactly what the IK was given, whatever ``info`` reports.)
     """
 
     def __init__(self, env: Any) -> None:
@@ -250,7 +250,7 @@ class TrajectoryLogger:
             self.probe.last = {n: _target_position(T) for n, T in info["ee_targets"].items()}
         self._sample(int(action["mode"]), info["mode_label"], segment, action["axes"],
                      action["grip"], info["internal_force"], info.get("formation_error", {}),
-                     "mode_refused" in info, slips)
+                     bool(info.get("mode_refused")), slips)
         if info.get("termination"):
             self.termination = info["termination"]
 
