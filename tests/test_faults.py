@@ -3,27 +3,32 @@ arm is pinned at its joint limits.
 
 Each fault either *ends* the episode (``terminated`` with the reason in ``info['termination']``)
 or is *recovered* from (the episode runs on; ``info`` says what happened). What each test
-asserts is the documented behaviour (docs/limits.md, "Faults"):
+asserts is the documented behaviour (README, Limits, "Faults and what they do"):
 
 | fault | outcome | where it is said |
 |---|---|---|
-| a base unseen < ``max_loss_s`` | recovers: bridged, then tracked | ``tracking_status`` |
-| a base unseen > ``max_loss_s`` | ends at ``start + max_loss_s`` | 'tracking lost: ...' |
+| a base unseen < ``max_loss_s`` | recovers: bridged, then tracked; walks on | ``tracking_status`` |
+| a base unseen > ``max_loss_s`` | ends at ``start + max_loss_s``; then refused | 'tracking lost' |
 | a base unseen at reset | ``reset`` raises ``TrackingLost`` naming the body | the exception |
-| a 100 N, 0.1 s push on a walking follower | recovers | ``formation_error`` |
+| a 100 N, 0.1 s push on a walking follower | recovers its place | (ground truth) |
 | a 400 N, 0.3 s push (gait) | ends | 'fall: r2 fell' |
-| the same push (ideal bases) | cannot fall; ends on the grasp | 'force limit: ...' |
+| the same push (ideal bases) | shoves the base; ends on the grasp | 'force limit: ...' |
 | a grasp over its force limit | ends (default) | 'force limit: ...' |
 | the same, ``Limits(stop_on_slip=False)`` | recovers on one hand | ``grasp_events`` |
 | an arm driven past its joint limits | recovers: held at the limits | ``tracking_residual`` |
 
 (quoted reasons are ``info['termination']``; names are other ``info`` keys)
+
+Claims about the world (a base moved, stopped, kept its formation place) are checked on the
+ground truth, the base bodies' poses in MjData (``team_harness.TruePoses``), never on
+``info['formation_error']``, which comes from the estimates the controller itself uses.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from team_harness import TrueFormation, TruePoses
 
 from coopmanip.controllers.grasp import GraspConfig
 from coopmanip.envs.teleop_env import CoopManipEnv, Limits
@@ -49,23 +54,58 @@ def _finite(obs: dict) -> bool:
     return all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in obs.values())
 
 
+class _Truth:
+    """Ground truth after each step of a walk: time ``t`` (k,) [s], the bases' planar poses
+    ``pose[name]`` (k, 3) and r2's formation error ``err`` (k, 2) [m, rad] against the
+    relative pose at the mode's entry (the walk's first step)."""
+
+    def __init__(self, env: CoopManipEnv) -> None:
+        self._bodies = {r.name: r.base_body for r in env.layout.robots}
+        self._poses = TruePoses(env.model, list(self._bodies.values()))
+        self._formation = TrueFormation(env)
+        self._formation.capture(env.data)
+        self.t: list[float] = []
+        self.err: list[tuple[float, float]] = []
+        self.pose: dict[str, list[np.ndarray]] = {n: [] for n in self._bodies}
+
+    def record(self, env: CoopManipEnv) -> None:
+        p = self._poses.planar(env.data)
+        self.t.append(float(env.data.time))
+        self.err.append(self._formation.error(env.data))
+        for n, b in self._bodies.items():
+            self.pose[n].append(p[b])
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        return (np.array(self.t), np.array(self.err).reshape(-1, 2),
+                {n: np.array(v).reshape(-1, 3) for n, v in self.pose.items()})
+
+
+def _speed(t: np.ndarray, pose: np.ndarray, t0: float, t1: float) -> float:
+    """Mean planar speed of a base between times t0 and t1 (ground truth) [m/s]."""
+    i0, i1 = int(np.argmin(abs(t - t0))), int(np.argmin(abs(t - t1)))
+    return float(np.linalg.norm(pose[i1, :2] - pose[i0, :2]) / (t[i1] - t[i0]))
+
+
 def _walk(env: CoopManipEnv, seconds: float, vx_stick: float = 0.5, push=None):
     """Group 5 (both bases with the object) walking forward; ``push(t)`` may set forces.
 
-    Returns the infos, the last observation and the step at which the episode ended (or None).
+    Returns the infos, the last observation, the step at which the episode ended (or None)
+    and the ground truth (:class:`_Truth`) after every step.
     """
     g5 = _mode(env, group=5)
     infos, obs, ended = [], None, None
+    truth = _Truth(env)
     for k in range(int(round(seconds / env.control_dt))):
         if push is not None:
             push(env.data.time)
         obs, _, terminated, _, info = env.step(_act(env, g5, (vx_stick, 0, 0, 0, 0, 0)))
         assert _finite(obs)
         infos.append(info)
+        truth.record(env)
         if terminated:
             ended = k
             break
-    return infos, obs, ended
+    return infos, obs, ended, truth
 
 
 # ================================================================= tracking loss on one base
@@ -75,16 +115,23 @@ def test_a_short_loss_at_gait_is_bridged_then_tracked_again_and_the_walk_goes_on
                             dropouts=(Dropout("r2/trunk", 1.0, 0.4),))
     env = CoopManipEnv(scene="paper-real", base_fidelity="gait", localisation=tracker)
     env.reset(seed=0)
-    infos, obs, ended = _walk(env, 3.0)
+    infos, obs, ended, truth = _walk(env, 3.0)
     assert ended is None, infos[-1]["termination"]
     status = [i["tracking_status"] for i in infos]
-    t = env.control_dt * (1 + np.arange(len(status)))  # time after each step
+    t, err, pose = truth.arrays()
     bridged = t[np.array(status) == "bridged"]
     # unseen from 1.0 s for 0.4 s, delivered 5 ms late: bridged over about that window only
     assert bridged.size and 1.0 <= bridged.min() < 1.1 and 1.35 < bridged.max() <= 1.5, bridged
     assert all(s == "tracked" for s, tt in zip(status, t) if tt > 1.5)
     assert obs["grasped"].all()
-    assert infos[-1]["formation_error"]["r2"][0] < 0.03  # back in formation [m]
+    # the walk goes on (ground truth): both bases keep the leader's 0.15 m/s (0.5 of the stick)
+    # through the loss and after it (measured 0.145-0.173 m/s)
+    for name in ("r1", "r2"):
+        for t0, t1 in ((1.0, 1.4), (1.5, 3.0)):
+            assert 0.12 < _speed(t, pose[name], t0, t1) < 0.2, (name, t0, t1)
+    # and r2 keeps its place (ground truth): within 2.5 cm all along (README: a 0.5 s loss of
+    # the walking follower stays within 2.5 cm; measured max 1.6 cm, 1.1 cm while unseen)
+    assert err[:, 0].max() < 0.025, err[:, 0].max()
     env.close()
 
 
@@ -93,7 +140,7 @@ def test_a_loss_longer_than_max_loss_ends_the_episode_when_the_limit_runs_out():
                             dropouts=(Dropout("r2/trunk", 1.0, 4.0),))
     env = CoopManipEnv(scene="paper-real", base_fidelity="gait", localisation=tracker)
     env.reset(seed=0)
-    infos, obs, ended = _walk(env, 3.0)
+    infos, obs, ended, _ = _walk(env, 3.0)
     assert ended is not None
     last = infos[-1]
     assert last["termination"].startswith("tracking lost"), last["termination"]
@@ -101,9 +148,24 @@ def test_a_loss_longer_than_max_loss_ends_the_episode_when_the_limit_runs_out():
     # unseen from 1.0 s, lost after max_loss_s: ends in the control step that crosses 1.5 s
     assert 1.5 - 1e-9 <= env.data.time <= 1.5 + env.control_dt + 1e-9
     assert obs["grasped"].all()  # it ended before anything else went wrong
-    # a step taken anyway is refused: the bases get no twist while a pose is lost
-    _, _, terminated, _, info = env.step(_act(env, _mode(env, group=5), (0.5, 0, 0, 0, 0, 0)))
-    assert terminated and "tracking lost" in info["mode_refused"]
+    # steps taken anyway (the operator still pushing the stick, 2 s) are refused: the bases
+    # get no twist while a pose is lost, and they stop (ground truth)
+    g5 = _mode(env, group=5)
+    poses = TruePoses(env.model, [r.base_body for r in env.layout.robots])
+    at = []
+    for k in range(40):
+        obs, _, terminated, _, info = env.step(_act(env, g5, (0.5, 0, 0, 0, 0, 0)))
+        assert terminated and "tracking lost" in info["mode_refused"]
+        assert all(not np.any(drv.twist) for drv in env.drivers)
+        # README (faults, after the table): the grasps held (measured peak 38 N)
+        assert obs["grasped"].all(), (env.data.time, info["grasp_events"])
+        assert not info["termination"].startswith("fall")
+        if k in (9, 39):
+            at.append(poses.planar(env.data))
+    # at a stand from 0.5 s after the end: walking on at 0.15 m/s would have gone 22 cm in
+    # those 1.5 s; measured 0.8-0.9 cm (the gait's sway while standing)
+    for body in at[0]:
+        assert np.linalg.norm(at[1][body][:2] - at[0][body][:2]) < 0.03, body
     env.close()
 
 
@@ -135,7 +197,7 @@ def test_a_follower_pushed_over_ends_the_episode_with_fall_and_its_name():
     env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
                        localisation=TrackerConfig(volume=VOLUME))
     env.reset(seed=0)
-    infos, obs, ended = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
+    infos, obs, ended, _ = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
     assert ended is not None
     assert infos[-1]["termination"] == "fall: r2 fell"
     # ground truth agrees: r2's trunk is tilted past 45 deg or down at half height
@@ -151,11 +213,14 @@ def test_a_follower_pushed_moderately_recovers_its_place_in_the_formation():
     env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
                        localisation=TrackerConfig(volume=VOLUME))
     env.reset(seed=0)
-    infos, obs, ended = _walk(env, 4.0, push=_pusher(env, 100.0, 1.0, 0.1))
+    infos, obs, ended, truth = _walk(env, 4.0, push=_pusher(env, 100.0, 1.0, 0.1))
     assert ended is None, infos[-1]["termination"]
-    err = np.array([i["formation_error"]["r2"][0] for i in infos])
-    assert err.max() > 0.02  # the push did move it
-    assert err[-1] < 0.015  # and it came back [m]
+    t, err, _ = truth.arrays()
+    # ground truth: walking, r2 keeps within 1.6 cm of its place before the push (measured);
+    # the push moved it 4.4 cm
+    assert err[(t > 1.0) & (t < 1.6), 0].max() > 0.03
+    # and it came back: within 1.5 cm over the last 0.5 s (README; measured max 0.75 cm)
+    assert err[t > 3.5, 0].max() < 0.015, err[t > 3.5, 0]
     assert obs["grasped"].all()
     env.close()
 
@@ -164,10 +229,21 @@ def test_an_ideal_base_cannot_fall_the_same_push_tears_the_grasp_instead():
     env = CoopManipEnv(scene="paper-real", base_fidelity="ideal",
                        localisation=TrackerConfig(volume=VOLUME))
     env.reset(seed=0)
-    infos, obs, ended = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
+    y0 = env.data.xpos[env.model.body("r2/trunk").id, 1]
+    infos, obs, ended, truth = _walk(env, 2.5, push=_pusher(env, 400.0, 1.0, 0.3))
     assert ended is not None
     assert not any(i["termination"].startswith("fall") for i in infos)
-    assert infos[-1]["termination"].startswith("force limit"), infos[-1]["termination"]
+    last = infos[-1]
+    assert last["termination"].startswith("force limit"), last["termination"]
+    # the push moves the planar base instead of toppling it: r2 shoved 0.6 m along the push
+    # (+y, ground truth; measured 0.62 m by the end) until its grasp tears, during the push
+    t, _, pose = truth.arrays()
+    assert pose["r2"][-1, 1] - y0 > 0.3, pose["r2"][-1, 1] - y0
+    assert abs(pose["r1"][-1, 1]) < 0.05  # the leader, not pushed, stays on its line
+    assert 1.0 < t[-1] <= 1.35 + 1e-9, t[-1]  # measured: in the push's last step, at 1.30 s
+    slipped = [e for e in last["grasp_events"] if e.kind == "slipped"]
+    assert [e.robot for e in slipped] == ["r2"], slipped
+    assert obs["grasped"].tolist() == [1, 0]
     env.close()
 
 
