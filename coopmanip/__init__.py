@@ -6,13 +6,14 @@ The public surface is ``__all__``. Importing the package is cheap: submodules lo
 from __future__ import annotations
 
 import importlib
-import os
 from typing import Any
 
-# headless machines: MuJoCo picks its GL backend when it is first imported; without a display,
-# offscreen EGL is the one that works (set MUJOCO_GL yourself to choose another)
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+from coopmanip._gl import set_default_gl
+
+# headless Linux: MuJoCo picks its GL backend when it is first imported; without a display,
+# offscreen EGL is the one that works (only Linux has EGL: macOS and Windows keep MuJoCo's
+# default; set MUJOCO_GL yourself to choose another)
+set_default_gl()
 
 __version__ = "0.1.0"
 
@@ -82,10 +83,6 @@ ENV_IDS = {
     "coopmanip/Reorient-v0": ("reorient", 400),
 }
 
-#: Carry-v0's tracker: the paper's 4.5 m x 3 m volume cannot hold a team carrying an object
-#: 1-2 m in any direction, so Carry tracks in a larger 8 m x 8 m hall (same rate, noise, latency)
-CARRY_VOLUME = ((-4.0, 4.0), (-4.0, 4.0), (0.0, 2.5))
-
 __all__ = sorted([*_EXPORTS, "__version__", "ENV_IDS"])
 
 
@@ -95,9 +92,8 @@ def _register() -> None:
 
     for env_id, (task, steps) in ENV_IDS.items():
         if env_id not in registry:
+            # the task owns its tracking volume (Carry's hall: coopmanip.envs.tasks.CARRY_VOLUME)
             kwargs: dict[str, Any] = {"task": task}
-            if task == "carry":
-                kwargs["localisation"] = {"volume": CARRY_VOLUME}
             register(id=env_id, entry_point="coopmanip.envs.teleop_env:CoopManipEnv",
                      kwargs=kwargs, max_episode_steps=steps)
 

@@ -8,7 +8,6 @@ replay whose metrics miss its script's checks exits with code 1 (its outputs are
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,7 +16,9 @@ from coopmanip.errors import CoopManipError
 
 
 def _render_scene(args: argparse.Namespace) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    from coopmanip._gl import set_default_gl
+
+    set_default_gl()
     from coopmanip.render import render_still
 
     out = Path(args.out)
@@ -116,10 +117,12 @@ def _teleop(args: argparse.Namespace) -> int:
         def make(env):  # noqa: ANN001, ANN202
             return devices.GamepadOperator(env.modes, robots_of(env), backend, gmap)
 
-    if not headless and not os.environ.get("DISPLAY") and sys.platform.startswith("linux") \
-            and not os.environ.get("WAYLAND_DISPLAY"):
-        raise ConfigError("the viewer needs a display (DISPLAY is not set); run --headless "
-                          "(gamepad or virtual device)")
+    from coopmanip._gl import window_problem
+
+    why = "" if headless else window_problem()
+    if why:
+        raise ConfigError(f"the viewer needs a window, but {why}; run --headless (gamepad or "
+                          "virtual device)")
     res = run_teleop(session, make, record=args.record, duration=duration,
                      viewer=None if headless else "passive",
                      realtime=not (args.device == "virtual" or args.fast),

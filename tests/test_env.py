@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 import coopmanip
+from coopmanip.envs.teleop_env import INFO_KEYS
 from coopmanip.errors import ConfigError, InvalidAction, UnknownNameError
 
 
@@ -52,6 +56,8 @@ def _rollout(seed: int, steps: int, scene: str = "fixed-mobile", fidelity: str =
         for k, v in obs.items():
             assert np.all(np.isfinite(np.asarray(v, dtype=float))), k
         assert sum(info["reward_terms"].values()) == pytest.approx(r, abs=1e-12)
+        # the same keys whatever happened (refusal, termination, grasp events)
+        assert set(info) == set(INFO_KEYS)
         out.append(obs)
         infos.append(info)
         if term or trunc:
@@ -160,3 +166,147 @@ def test_rgb_array_render_frames_the_team():
     orange = (img[..., 0] > 150) & (img[..., 1] < 120) & (img[..., 2] < 80)
     assert orange.sum() > 50
     env.close()
+
+
+# ---------------------------------------------------------------- info keys, tracker volume
+
+
+def test_info_has_the_same_keys_at_reset_and_every_step_refused_or_not():
+    env = gym.make("coopmanip/Teleop-v0", scene="fixed-pair", base_fidelity="ideal",
+                   start="free")
+    _, info0 = env.reset(seed=0)
+    bimanual = [m.id for m in env.unwrapped.modes if m.group == 4][0]
+    arm = [m.id for m in env.unwrapped.modes if m.group == 1][0]
+    infos = [info0]
+    # open grippers: the bimanual mode has no grasps to hold and is refused; an arm mode is not
+    for mode in (arm, bimanual, bimanual, arm, arm):
+        infos.append(env.step(_action(env, mode=mode, axes=[0.3, 0, 0, 0, 0, 0],
+                                      grip=np.zeros(2, np.int8)))[4])
+    env.close()
+    for i, info in enumerate(infos):
+        assert tuple(info) == INFO_KEYS, (i, sorted(set(info) ^ set(INFO_KEYS)))
+        assert isinstance(info["mode_refused"], str) and isinstance(info["termination"], str)
+    refused = [bool(i["mode_refused"]) for i in infos]
+    assert refused == [False, False, True, True, False, False], refused
+    assert "hold" in infos[2]["mode_refused"]
+
+
+def _volume(env):
+    return env.unwrapped.localiser.config.volume
+
+
+def test_carry_tracks_in_its_own_hall_whatever_the_localisation_string():
+    from coopmanip.envs.tasks import CARRY_VOLUME
+    from coopmanip.localisation import TrackerConfig
+
+    kw = {"scene": "fixed-mobile", "base_fidelity": "ideal"}
+    default = gym.make("coopmanip/Carry-v0", **kw)
+    named = gym.make("coopmanip/Carry-v0", localisation="optitrack", **kw)
+    fields = gym.make("coopmanip/Carry-v0", localisation={"pos_noise_m": 0.001}, **kw)
+    assert _volume(default) == _volume(named) == _volume(fields) == CARRY_VOLUME
+    assert fields.unwrapped.localiser.config.pos_noise_m == 0.001
+    # the hall is wider than the paper's volume, and the other tasks keep the paper's
+    paper = TrackerConfig().volume
+    assert CARRY_VOLUME[0][1] - CARRY_VOLUME[0][0] > paper[0][1] - paper[0][0]
+    teleop = gym.make("coopmanip/Teleop-v0", localisation="optitrack", **kw)
+    assert _volume(teleop) == paper
+    # a TrackerConfig of the user's is used as given
+    mine = TrackerConfig(volume=((-3.0, 3.0), (-2.0, 2.0), (0.0, 2.0)))
+    explicit = gym.make("coopmanip/Carry-v0", localisation=mine, **kw)
+    assert explicit.unwrapped.localiser.config is mine
+    # the hall really tracks: a base carried 3 m along x (outside the paper's 2.25 m) is seen
+    for env, status in ((named, "tracked"), (teleop, "lost")):
+        u = env.unwrapped
+        env.reset(seed=0)
+        body = u.layout.robots[1].base_body  # the A1-class base, planar at 'ideal'
+        u.data.qpos[u.model.joint(u.layout.robots[1].base_joints[0]).qposadr[0]] += 3.0
+        mujoco.mj_forward(u.model, u.data)
+        assert u.data.body(body).xpos[0] > paper[0][1]
+        u.localiser.reset(u.data, 0)
+        assert u.localiser.estimate(body).status == status
+    for env in (default, named, fields, teleop, explicit):
+        env.close()
+
+
+# ---------------------------------------------------------------- bring-your-own legged robot
+
+
+def _byo_legged_scene(tmp_path):
+    """A legged robot of the user's own: our A1-class file with the coop6 arm attached, written
+    out as one MJCF file and loaded through CustomRobot(kind='legged')."""
+    from coopmanip.models.robots import arm_spec, base_spec
+
+    b, a = base_spec("a1"), arm_spec("coop6")
+    spec = mujoco.MjSpec.from_file(str(b.path))
+    spec.site(b.mount_site).attach_body(mujoco.MjSpec.from_file(str(a.path)).body(a.root_body),
+                                        "arm_", "")
+    spec.compile()
+    path = tmp_path / "my_quadruped.xml"
+    path.write_text(spec.to_xml())
+    mine = coopmanip.CustomRobot(
+        path=path, base_body="trunk", ee_site="arm_tcp",
+        arm_joints=tuple("arm_" + j for j in a.joints), home=a.home, leg_joints=b.joints,
+        leg_home=b.home, gripper_actuator="arm_gripper", height=b.height, kind="legged")
+    return coopmanip.SceneConfig((
+        coopmanip.RobotConfig("mine", custom=mine, pos=(-0.72, 0.0)),
+        coopmanip.RobotConfig("r2", base="pedestal", arm="vx300s", pos=(0.82, 0.0),
+                              yaw=math.pi)), start="free")
+
+
+def test_custom_legged_robot_is_refused_by_the_env_with_what_is_allowed(tmp_path):
+    from coopmanip.controllers.bases import make_driver
+
+    cfg = _byo_legged_scene(tmp_path)
+    for make in (lambda: coopmanip.CoopManipEnv(scene=cfg),
+                 lambda: gym.make("coopmanip/Teleop-v0", scene=cfg, base_fidelity="ideal")):
+        with pytest.raises(ConfigError) as exc:
+            make()
+        msg = str(exc.value)
+        assert "'mine'" in msg and "no gait controller" in msg
+        assert "kind='fixed'" in msg and "'a1'" in msg
+    # the bare model still builds (to render it or drive it yourself), and undriven it does
+    # collapse: which is why the env refuses it
+    model = coopmanip.build_scene(cfg)
+    data = mujoco.MjData(model)
+    coopmanip.reset_to_start(model, data)
+    z0 = float(data.body("mine/trunk").xpos[2])
+    mujoco.mj_step(model, data, nstep=int(2.0 / model.opt.timestep))
+    assert z0 > 0.25 and data.body("mine/trunk").xpos[2] < 0.5 * z0
+    with pytest.raises(ConfigError, match="no gait controller"):
+        make_driver(model, coopmanip.scene_layout(cfg).robots[0], None)
+
+
+def test_custom_fixed_robot_still_runs_in_the_env():
+    from coopmanip.models.robots import arm_spec
+
+    ours = arm_spec("vx300s")
+    mine = coopmanip.CustomRobot(path=ours.path, base_body=ours.root_body, ee_site=ours.ee_site,
+                                 arm_joints=ours.joints, home=ours.home,
+                                 gripper_actuator=ours.gripper_actuator, kind="fixed")
+    cfg = coopmanip.SceneConfig((
+        coopmanip.RobotConfig("mine", custom=mine, pos=(-0.82, 0.0)),
+        coopmanip.RobotConfig("r2", base="pedestal", arm="vx300s", pos=(0.82, 0.0),
+                              yaw=math.pi)), start="free")
+    env = gym.make("coopmanip/Teleop-v0", scene=cfg, localisation="ground-truth")
+    env.reset(seed=0)
+    u = env.unwrapped
+    arm = [m.id for m in u.modes if m.label == "1 arm mine"][0]
+    p0 = u.data.site("mine/tcp").xpos.copy()
+    for _ in range(20):  # 1 s at +z: the EE rises about 0.1 m
+        *_, info = env.step(_action(env, mode=arm, axes=[0, 0, 1, 0, 0, 0],
+                                    grip=np.zeros(2, np.int8)))
+    assert not info["termination"] and not info["mode_refused"]
+    assert u.data.site("mine/tcp").xpos[2] - p0[2] > 0.05
+    env.close()
+
+
+def test_limits_documents_exactly_its_fields():
+    import dataclasses
+    import re
+
+    from coopmanip.envs.teleop_env import Limits
+
+    doc = Limits.__doc__ or ""
+    attrs = doc.split("Attributes:")[1].split("\n\n")[0]
+    documented = re.findall(r"^\s{8}(\w+):", attrs, flags=re.M)
+    assert documented == [f.name for f in dataclasses.fields(Limits)], documented

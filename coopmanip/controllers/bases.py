@@ -11,6 +11,14 @@
   driver says so in :attr:`BaseDriver.note`); the operator turns and drives instead;
 - fixed: nothing to drive.
 
+A bring-your-own robot (:class:`~coopmanip.models.config.CustomRobot`) gets a driver only when
+its kind is ``'fixed'``: there is no gait controller for a user's legs, and no wheel or planar
+driver for a user's wheeled base, yet. :func:`check_drivable` (called by the env before it
+builds anything) and :func:`make_driver` refuse such a robot with a
+:class:`~coopmanip.errors.ConfigError` instead of leaving it undriven (an undriven legged robot
+sinks to the floor within 2 s while its base modes are still offered). ``build_scene`` still
+builds its bare ``MjModel``, to render it or to drive it with a controller of your own.
+
 Twists are in the base's heading frame: x forward, y left [m/s], yaw rate [rad/s].
 """
 
@@ -18,12 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 
 import mujoco
 import numpy as np
 
 from coopmanip.controllers.locomotion import BaseState, GaitConfig, LeggedController, gait_config
-from coopmanip.errors import InvalidState
+from coopmanip.errors import ConfigError, InvalidState
+from coopmanip.models.config import RobotConfig
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import RobotLayout
 
@@ -154,9 +164,9 @@ class SkidSteerDriver(BaseDriver):
 
 class LeggedDriver(BaseDriver):
     """The model-based gait of :mod:`coopmanip.controllers.locomotion`, updated at
-    ``CONTROL_HZ`` (it holds its torques between updates; 100 Hz walks and rejects the issue's
-    disturbances as well as 200 Hz, see ``benchmarks/locomotion.py``'s rate case, at half the
-    cost)."""
+    ``CONTROL_HZ`` (it holds its torques between updates; 100 Hz walks and rejects the
+    benchmark's pushes as well as 200 Hz, see ``benchmarks/locomotion.py``'s rate case, at half
+    the cost)."""
 
     fidelity = "gait"
     CONTROL_HZ = 1.0 / GaitConfig.control_dt
@@ -185,8 +195,48 @@ class LeggedDriver(BaseDriver):
         return bool(self.controller.is_fallen(data))
 
 
+#: what a bring-your-own base of each mobile kind lacks, and the built-in parts to use instead
+_CUSTOM_MISSING = {
+    "legged": ("has no gait controller yet (its leg motors would get no torque: it would sink "
+               "to the floor and never report a fall)", "'a1' or 'aliengo'"),
+    "skid_steer": ("has no wheel driver yet (its wheels would get no speed commands)",
+                   "'husky'"),
+    "omni": ("has no planar base driver yet (no planar joints or servos are added to a custom "
+             "file)", "'dingo_o'"),
+}
+
+
+def _custom_refusal(name: str, kind: str) -> str:
+    missing, builtin = _CUSTOM_MISSING[kind]
+    return (f"robot {name!r}: a bring-your-own {kind} robot (CustomRobot(kind={kind!r})) "
+            f"{missing}, so an env cannot drive its base. Allowed instead: CustomRobot("
+            f"kind='fixed') (your arm on a fixed mount), or a built-in base (RobotConfig(base="
+            f"{builtin}, arm='coop6', 'vx300s' or 'gen3')"
+            + (", at base_fidelity 'gait' or 'ideal'" if kind == "legged" else "")
+            + "). build_scene() still builds the bare MjModel (to render it, or to drive it "
+              "with your own controller)")
+
+
+def check_drivable(robots: Iterable[RobotConfig]) -> None:
+    """Refuse a team with a bring-your-own mobile base, which no driver here can move.
+
+    Raises:
+        ConfigError: naming the robot, what is missing and what is allowed instead.
+    """
+    for r in robots:
+        if r.custom is not None and r.custom.kind != "fixed":
+            raise ConfigError(_custom_refusal(r.name, r.custom.kind))
+
+
 def make_driver(model: mujoco.MjModel, robot: RobotLayout, base: str | None) -> BaseDriver:
-    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom)."""
+    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom).
+
+    Raises:
+        ConfigError: a custom (``base=None``) robot whose kind is not ``'fixed'`` (see
+            :func:`check_drivable`).
+    """
+    if base is None and robot.kind != "fixed":
+        raise ConfigError(_custom_refusal(robot.name, robot.kind))
     if robot.planar:
         return PlanarDriver(model, robot)
     if robot.kind == "legged" and robot.leg_joints and base is not None:

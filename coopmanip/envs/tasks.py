@@ -41,6 +41,10 @@ class StepView:
     dt: float
 
 
+#: a tracker capture volume, ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) [m]
+Volume = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+
+
 def _quat_angle(a: np.ndarray, b: np.ndarray) -> float:
     d = abs(float(np.dot(a, b)))
     return 2.0 * math.acos(min(1.0, d))
@@ -51,9 +55,19 @@ def _wrap(a: float) -> float:
 
 
 class Task:
-    """The base task: no reward, never succeeds (teleoperation and replay)."""
+    """The base task: no reward, never succeeds (teleoperation and replay).
+
+    Attributes:
+        name: the task's name.
+        tracker_volume: the capture volume this task needs the optical tracker to cover
+            (``((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))`` [m]), or ``None`` for the default
+            :class:`~coopmanip.localisation.TrackerConfig` volume. The env applies it whenever
+            the localisation is the string ``'optitrack'`` (or a dict without ``volume``); a
+            ``TrackerConfig`` the user passes is used as given.
+    """
 
     name = "teleop"
+    tracker_volume: Volume | None = None
 
     def observation_space(self) -> dict[str, gym.Space]:
         return {}
@@ -104,10 +118,17 @@ class CarryParams:
             raise ConfigError("CarryParams.goal_distance must be >= 0 [m]")
 
 
+#: Carry's tracking volume: the paper's 4.5 m x 3 m cannot hold a team carrying an object 1-2 m
+#: in any direction, so Carry tracks in a larger 8 m x 8 m hall (same rate, noise, latency)
+CARRY_VOLUME = ((-4.0, 4.0), (-4.0, 4.0), (0.0, 2.5))
+
+
 class Carry(Task):
-    """Carry the held object to a goal position and yaw (the bases walk, the arms hold)."""
+    """Carry the held object to a goal position and yaw (the bases walk, the arms hold); tracked
+    in :data:`CARRY_VOLUME`."""
 
     name = "carry"
+    tracker_volume = CARRY_VOLUME
 
     def __init__(self, params: CarryParams | None = None) -> None:
         self.params = params or CarryParams()

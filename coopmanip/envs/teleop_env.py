@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,9 +25,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from coopmanip._gl import set_default_gl, window_problem
 from coopmanip.controllers.arm_ik import ArmIK, IKConfig
 from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
-from coopmanip.controllers.bases import make_driver
+from coopmanip.controllers.bases import check_drivable, make_driver
 from coopmanip.controllers.coupling import (
     Captured,
     RateLimits,
@@ -65,13 +65,25 @@ class Limits:
 
     Attributes:
         drop_height: the object below this height [m] is dropped.
-        max_tilt_deg: a base tilted over this is fallen (legged bases use their own test).
         stop_on_slip: a grasp slipping over its force limit ends the episode.
+
+    A fall is not a field here: a legged base at ``gait`` fidelity has fallen when its trunk is
+    below half its standing height or tilted over 45 degrees (the gait controller's own test,
+    :meth:`~coopmanip.controllers.locomotion.LeggedController.is_fallen`); wheeled, planar and
+    ``ideal`` bases cannot fall.
     """
 
     drop_height: float = 0.15
     stop_on_slip: bool = True
 
+
+#: the keys of ``info``, the same at reset and at every step (empty or neutral when there is
+#: nothing to report: ``mode_refused`` ``''`` unless a mode is refused, ``termination`` ``''``
+#: while running; at reset no physics has run: ``internal_force`` 0, ``reward_terms``,
+#: ``tracking_residual`` and ``formation_error`` empty, no ``ee_targets``)
+INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_force",
+             "formation_error", "tracking_residual", "ee_targets", "tracking_status",
+             "reward_terms", "is_success", "termination", "fidelity", "localisation")
 
 #: an arm further than this from its IK target gets a note in ``info["notes"]`` saying why
 UNREACHED_M = 0.01
@@ -123,15 +135,25 @@ class CoopManipEnv(gym.Env):
         scene: a preset name or a :class:`SceneConfig` (default ``'paper-real'``).
         base_fidelity: ``'gait'`` (default) or ``'ideal'``; overrides the scene's.
         localisation: ``'optitrack'`` (default), ``'ground-truth'``, a
-            :class:`~coopmanip.localisation.TrackerConfig` or a dict of its fields.
+            :class:`~coopmanip.localisation.TrackerConfig` or a dict of its fields. With
+            ``'optitrack'`` (or a dict without ``volume``) the task's own capture volume is
+            used if it has one (:attr:`Task.tracker_volume`: Carry's 8 m x 8 m hall); a
+            ``TrackerConfig`` is used as given.
         start: ``'grasped'`` (default) or ``'free'``; overrides the scene's.
         control_hz: operator command rate [Hz] (default 20); must divide the physics rate.
-        render_mode: ``None``, ``'rgb_array'`` or ``'human'``.
+        render_mode: ``None``, ``'rgb_array'`` or ``'human'`` (needs a window: without a
+            display, or with ``MUJOCO_GL`` egl/osmesa, it raises :class:`ConfigError`, and
+            ``metadata['render_modes']`` leaves it out).
         task: ``'teleop'`` (default), ``'carry'``, ``'reorient'`` or a :class:`Task`.
         task_params: the task's parameter dataclass (``CarryParams``, ``ReorientParams``).
         rate_limits, ik, servo, grasp, formation, limits: controller configs.
         max_episode_seconds: truncation time [s] (``None``: never truncates).
         width, height: render size [px].
+
+    Raises:
+        ConfigError: a bad option (the message names it and what is allowed), ``'human'``
+            rendering without a window, or a bring-your-own mobile base, which has no driver
+            (:func:`~coopmanip.controllers.bases.check_drivable`).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
@@ -169,14 +191,31 @@ class CoopManipEnv(gym.Env):
             cfg = _replace(cfg, start=start)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise UnknownNameError("render_mode", render_mode, self.metadata["render_modes"])
+        if render_mode == "human":
+            # checked now: opening MuJoCo's viewer without a display kills the process (GLFW)
+            why = window_problem()
+            if why:
+                raise ConfigError(f"render_mode='human' opens MuJoCo's viewer window, but {why}; "
+                                  "use render_mode='rgb_array' (offscreen frames) or "
+                                  "render_mode=None, or run where DISPLAY is set")
+        check_drivable(cfg.robots)
+        task_obj = make_task(task, task_params)
+        # the task owns its tracking volume (Carry's hall): applied to 'optitrack' and to a
+        # dict of TrackerConfig fields without a volume; a TrackerConfig is used as given
+        volume = task_obj.tracker_volume
         if isinstance(localisation, dict):  # TrackerConfig fields, e.g. {"volume": ...}
+            fields = dict(localisation)
+            if volume is not None:
+                fields.setdefault("volume", volume)
             try:
-                localisation = TrackerConfig(**localisation)
+                localisation = TrackerConfig(**fields)
             except TypeError as exc:
                 raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
                                   ) from None
         if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
             raise UnknownNameError("localisation", localisation, LOCALISATIONS)
+        if localisation == "optitrack" and volume is not None:
+            localisation = TrackerConfig(volume=volume)
         for opt, value, cls in (("rate_limits", rate_limits, RateLimits), ("ik", ik, IKConfig),
                                 ("servo", servo, ServoConfig), ("grasp", grasp, GraspConfig),
                                 ("formation", formation, FormationGains),
@@ -206,7 +245,12 @@ class CoopManipEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.n_sub = int(round(n_sub))
         self.control_dt = self.n_sub * cfg.timestep
-        self.metadata = dict(self.metadata, render_fps=int(round(control_hz)))
+        # the render modes that work on this machine: without a window, 'human' is left out
+        # (so gymnasium's check_env, which tries every listed mode, stays offscreen)
+        modes = [r for r in type(self).metadata["render_modes"]
+                 if r != "human" or not window_problem()]
+        self.metadata = dict(self.metadata, render_fps=int(round(control_hz)),
+                             render_modes=modes)
         self.render_mode = render_mode
         self.modes: tuple[Mode, ...] = enumerate_modes(cfg)
         self.rate_limits = rate_limits or RateLimits()
@@ -225,7 +269,7 @@ class CoopManipEnv(gym.Env):
                                   else localisation)
         self._tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
         self.localiser = make_localiser(localisation, self.model, self._tracked, 0)
-        self.task = make_task(task, task_params)
+        self.task = task_obj
         self._arm_qadr = {rl.name: np.array([self.model.joint(j).qposadr[0]
                                              for j in rl.arm_joints]) for rl in self.layout.robots}
         self._object_id = self.model.body(self.layout.object_body).id
@@ -435,7 +479,7 @@ class CoopManipEnv(gym.Env):
         self._captured = None
         self._formation = {}
         self._grip = self.grasp.grasped(d).astype(np.int8)
-        state, bases, _ = self._estimate()
+        state, bases, worst = self._estimate()
         self.ik.set_bases(bases, state.object_pose)
         obj = state.object_pose
         assert obj is not None
@@ -448,8 +492,13 @@ class CoopManipEnv(gym.Env):
         self.task.reset(view, self.np_random, options)
         self._steps = 0
         self._reset_done = True
-        info = {"mode_label": self.mode.label, "fidelity": self.cfg.base_fidelity,
-                "localisation": self.localisation_kind}
+        # every key of a step's info (INFO_KEYS), with nothing to report yet
+        info = {"grasp_events": [], "notes": [], "mode_refused": "",
+                "mode_label": self.mode.label, "internal_force": 0.0, "formation_error": {},
+                "tracking_residual": {}, "ee_targets": dict.fromkeys(self._names),
+                "tracking_status": worst, "reward_terms": {},
+                "is_success": bool(self.task.success(view)), "termination": "",
+                "fidelity": self.cfg.base_fidelity, "localisation": self.localisation_kind}
         return self._obs(state, view), info
 
     def _randomise(self, options: dict) -> None:
@@ -492,7 +541,7 @@ class CoopManipEnv(gym.Env):
             raise CoopManipError("call reset() before step()")
         mode_i, axes, grip = self._check_action(action)
         m, d = self.model, self.data
-        info: dict[str, Any] = {"grasp_events": [], "notes": []}
+        info: dict[str, Any] = {"grasp_events": [], "notes": [], "mode_refused": ""}
         # 2. grip
         for i, name in enumerate(self._names):
             if grip[i] and not self._grip[i]:
@@ -550,8 +599,7 @@ class CoopManipEnv(gym.Env):
                                  self.control_dt, est.status)
                 twists[f] = res.twist
                 formation_err[f] = (res.pos_error_m, res.yaw_error_rad)
-        if refused:
-            info["mode_refused"] = refused
+        info["mode_refused"] = refused
         # 6. IK and drivers
         holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
         self.ik.set_holding(holding)
@@ -636,6 +684,7 @@ class CoopManipEnv(gym.Env):
             "is_success": bool(success),
             "termination": termination,
             "fidelity": self.cfg.base_fidelity,
+            "localisation": self.localisation_kind,
         })
         obs = self._obs(state, view)
         if self.render_mode == "human":
@@ -650,7 +699,7 @@ class CoopManipEnv(gym.Env):
             return None
         if self.render_mode == "rgb_array":
             if self._renderer is None:
-                os.environ.setdefault("MUJOCO_GL", "egl")
+                set_default_gl()
                 from coopmanip.render import offscreen_renderer
 
                 self._renderer = offscreen_renderer(self.model, self._height, self._width)

@@ -198,7 +198,9 @@ def replay(script: Script | str | Path, out: str | Path | None = None, *,
     if out_dir is not None:
         _unique_out(out_dir)
     if video:
-        os.environ.setdefault("MUJOCO_GL", "egl")
+        from coopmanip._gl import set_default_gl
+
+        set_default_gl()
     env = make_env(script, scene, base_fidelity, render=video)
     frames: list | None = [] if video else None
     bar = Progress(timeline.duration, script.name,
