@@ -339,10 +339,13 @@ def test_formation_rides_through_a_short_tracking_loss():
     _, log = _tracked_formation(0.5)
     statuses = [s for _, s, *_ in log]
     assert "bridged" in statuses and "lost" not in statuses
+    # the errors are the ground truth (the bodies' poses in MjData), not the estimates
     errs = np.array([np.hypot(e[0], e[1]) for *_, e in log])
     yaw_errs = np.degrees([abs(e[2]) for *_, e in log])
     times = np.array([t for t, *_ in log])
-    assert errs.max() < 0.05
+    assert errs.max() < 0.04  # measured 2.8 cm
+    unseen = (times >= 8.0) & (times <= 8.5)
+    assert errs[unseen].max() < 0.03  # while bridged: measured 2.4 cm
     assert np.sqrt(np.mean(errs[times > 1.0] ** 2)) < 0.03
     assert np.sqrt(np.mean(yaw_errs[times > 1.0] ** 2)) < 2.0
 
@@ -357,6 +360,14 @@ def test_formation_stops_when_a_loss_outlasts_the_limit():
     for _, reason, cmd in lost:
         np.testing.assert_array_equal(cmd, 0.0)
         assert "lost" in reason
-    # before the limit it was bridged, and it holds the formation again once tracked
+    # before the limit it was bridged, and once tracked again it closes the gap the stop
+    # opened (ground truth): 1.05 m at its peak, 0.93 m at the end (a 1 m gap at up to
+    # max_correction_lin, behind a leader that keeps walking and turning, takes longer than
+    # the 1 s left)
     assert any(s == "bridged" for t, s, *_ in log if 8.0 < t < first_lost)
     assert log[-1][1] == "tracked"
+    errs = np.array([np.hypot(e[0], e[1]) for *_, e in log])
+    times = np.array([t for t, *_ in log])
+    again = times > 8.0 + 3.0
+    assert errs[again].max() > 0.5  # the stop opened a real gap
+    assert errs[-1] < errs[again].max() - 0.08
