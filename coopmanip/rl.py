@@ -45,6 +45,7 @@ from coopmanip.models.config import BASE_FIDELITIES
 from coopmanip.policies.agents import (
     ACTIONS,
     ALGOS,
+    DEFAULT_ACTION,
     TASKS,
     AgentOperator,
     Operator,
@@ -185,6 +186,11 @@ class EvalResult:
 
     def to_dict(self) -> dict[str, Any]:
         return {**self.summary(), "records": [asdict(e) for e in self.episodes]}
+
+
+def _seconds(t: float) -> str:
+    """A time to goal for people: ``'7.0 s'``, or ``'- (no success)'`` when none succeeded."""
+    return "- (no success)" if math.isnan(t) else f"{t:.1f} s"
 
 
 def format_table(results: list[EvalResult]) -> str:
@@ -395,7 +401,7 @@ def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
                 self.best_path = save_model(self.model, spec, out / "best_model.zip")
             if log:
                 print(f"[eval] {self.num_timesteps} steps: success {100 * s['success_rate']:.0f}%"
-                      f", time to goal {s['time_to_goal_s']:.1f} s, "
+                      f", time to goal {_seconds(s['time_to_goal_s'])}, "
                       f"{s['wall_s'] / 60:.1f} min", flush=True)
 
         def _on_step(self) -> bool:
@@ -435,7 +441,9 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
     Args:
         task: ``'carry'`` or ``'reorient'``.
         algo: ``'ppo'`` or ``'sac'``.
-        steps: env steps to train for (all envs together).
+        steps: env steps to train for (all envs together), rounded up to whole collections
+            (a PPO rollout of ``n_steps`` per env, shortened for a short run; one step per env
+            for SAC), with a printed note when rounded; ``TrainResult.timesteps`` is the count.
         n_envs: parallel envs.
         base_fidelity: ``'ideal'`` (fast) or ``'gait'``.
         out: the run's folder (see the module docstring for what it holds).
@@ -490,9 +498,20 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
         else:
             kw[k] = v
     if algo == "ppo":
-        # a short run still gets whole updates: a rollout of at most steps / n_envs per env
-        kw["n_steps"] = max(16, min(int(kw["n_steps"]), steps // n_envs))
-        kw["batch_size"] = min(int(kw["batch_size"]), kw["n_steps"] * n_envs)
+        # PPO learns in whole rollouts (n_steps per env): a short run gets one rollout of at
+        # most ceil(steps / n_envs) per env, and an update needs two samples
+        per_env = -(-steps // n_envs)
+        kw["n_steps"] = max(2 if n_envs == 1 else 1, min(int(kw["n_steps"]), per_env))
+        kw["batch_size"] = max(2, min(int(kw["batch_size"]), kw["n_steps"] * n_envs))
+        unit = kw["n_steps"] * n_envs
+    else:
+        unit = n_envs  # every env steps once per collection
+    # stable-baselines3 only stops between whole collections: ask for what it will run, so the
+    # progress bar and the result agree with what was trained
+    total = -(-steps // unit) * unit
+    if total != steps:
+        print(f"training {total} steps, not {steps}: {algo} collects whole batches of {unit} "
+              f"steps ({unit // n_envs} per env x {n_envs} envs)")
     net = tuple(int(h) for h in kw["policy_kwargs"].get("net_arch", (64, 64)))
 
     probe = make_env(task, base_fidelity, ep_steps)
@@ -507,7 +526,7 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
                      or importlib.util.find_spec("rich") is None):
         print("no progress bar: it needs tqdm and rich (pip install 'coopmanip[rl]')")
         progress = False
-    settings = {"task": task, "algo": algo, "steps": steps, "n_envs": n_envs,
+    settings = {"task": task, "algo": algo, "steps": steps, "steps_run": total, "n_envs": n_envs,
                 "base_fidelity": base_fidelity, "seed": seed, "action": spec.action,
                 "mode": spec.mode, "episode_steps": ep_steps, "eval_every": eval_every,
                 "eval_episodes": eval_episodes, "max_minutes": max_minutes,
@@ -519,7 +538,7 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
     try:
         model = cls("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                     **kw)
-        model.learn(total_timesteps=steps, callback=cb, progress_bar=progress,
+        model.learn(total_timesteps=total, callback=cb, progress_bar=progress,
                     tb_log_name=f"{task}_{algo}")
         final = save_model(model, spec, out / "model.zip")
         if eval_every and (not cb.evals or cb.evals[-1]["timesteps"] != model.num_timesteps):
@@ -594,8 +613,9 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--out", required=True, help="folder for the model, checkpoints and logs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--action", choices=ACTIONS, default=None,
-                   help="what the policy sends (default: formation for carry, bimanual for "
-                        "reorient; discrete also chooses the mode)")
+                   help="what the policy sends (default: "
+                        + ", ".join(f"{a} for {t}" for t, a in DEFAULT_ACTION.items())
+                        + "; discrete also chooses the mode)")
     p.add_argument("--eval-every", type=int, default=25_000,
                    help="evaluate every N steps (0: never; default 25000)")
     p.add_argument("--eval-episodes", type=_positive, default=10)

@@ -1,0 +1,54 @@
+"""`coopmanip train` / `eval` as people see them: the steps run, the defaults named, the log."""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from coopmanip.cli import _build_parser  # noqa: E402
+from coopmanip.policies.agents import DEFAULT_ACTION, make_spec  # noqa: E402
+from coopmanip.rl import train  # noqa: E402
+
+
+def _short(tmp_path, steps, n_envs=2, **kw):
+    kw = {"eval_every": 0, "episode_steps": 5, "vec_env": "dummy", "progress": False, **kw}
+    return train("carry", "ppo", steps=steps, n_envs=n_envs, out=tmp_path, **kw)
+
+
+def test_a_short_run_trains_the_steps_asked_not_a_whole_default_rollout(tmp_path, capsys):
+    assert _short(tmp_path / "a", 10).timesteps == 10  # was 32: two rollouts of 16
+    assert _short(tmp_path / "b", 7, n_envs=1).timesteps == 7
+    # what cannot be split into whole rollouts is rounded up, and said
+    res = _short(tmp_path / "c", 11)
+    assert res.timesteps == 12
+    assert "training 12 steps, not 11" in capsys.readouterr().out
+
+
+def test_periodic_evaluation_without_a_success_prints_no_nan(tmp_path, capsys):
+    res = _short(tmp_path, 4, eval_every=2, eval_episodes=1, episode_steps=3, progress=True)
+    assert res.evals and all(e["success_rate"] == 0 for e in res.evals)
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if line.startswith("[eval]")]
+    assert lines and all("time to goal - (no success)" in line for line in lines), out
+    assert "nan" not in out.lower()
+
+
+def _help_of(parser: argparse.ArgumentParser, command: str, option: str) -> str:
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return next(a.help for a in sub.choices[command]._actions if option in a.option_strings)
+
+
+def test_train_action_help_names_the_default_each_task_really_uses():
+    text = " ".join(_help_of(_build_parser(), "train", "--action").split())
+    env = gym.make("coopmanip/Carry-v0", scene="paper-real", base_fidelity="ideal")
+    try:
+        used = make_spec(env, "carry").action
+    finally:
+        env.close()
+    assert used == DEFAULT_ACTION["carry"]
+    for task, action in DEFAULT_ACTION.items():
+        assert f"{action} for {task}" in text, text
