@@ -235,21 +235,50 @@ def test_shipped_scripts_are_the_papers_experiments():
                                                                        "optitrack")
 
 
-def _check_run(res):
+# What the shipped scripts measure over their checks' windows, and the bounds the tests hold
+# them to: the scripts' own checks are the issues' targets (EE tracking RMS <= 3 mm, max <= 8
+# mm, circle <= 3 mm, internal force < 20 N, formation RMS <= 3 cm / 2 deg); these bounds sit
+# about 1.5-2.5x over what the replay measures (never above the target), so a regression that
+# stays inside the targets still shows. Measured: fig7 EE RMS 1.92 mm, max 3.11 mm, force
+# 6.8 N, circle 0.17 mm; fig8 1.02 mm, 1.50 mm, 4.1 N, 0.44 mm; fig9 group 4 1.70 mm, 6.05 mm,
+# 13.0 N, group 5 0.09 cm / 0.035 deg; fig13 group 5 from 3 s 0.68 cm / 0.19 deg.
+MEASURED_BOUNDS = {
+    "fig7_roll": {"ee_tracking_rms_mm": 3.0, "ee_tracking_max_mm": 5.0,
+                  "internal_force_max_N": 12.0, "circle_error_max_mm": 0.5},
+    "fig8_yaw": {"ee_tracking_rms_mm": 2.0, "ee_tracking_max_mm": 3.0,
+                 "internal_force_max_N": 8.0, "circle_error_max_mm": 1.0},
+    "fig9_sequence": {"ee_tracking_rms_mm": 2.5, "ee_tracking_max_mm": 8.0,
+                      "internal_force_max_N": 18.0, "formation_pos_rms_cm": 0.3,
+                      "formation_yaw_rms_deg": 0.1},
+    "fig13_following": {"formation_pos_rms_cm": 1.5, "formation_yaw_rms_deg": 0.5},
+}
+
+
+def _check_run(res, name):
     failed = [r.line() for r in res.checks if not r.passed]
     assert not res.trajectory.termination, res.trajectory.termination
     assert not failed, "\n".join(failed)
     assert res.passed
+    bounds = MEASURED_BOUNDS[name]
+    seen = set()
+    for r in res.checks:
+        if r.metric in bounds:
+            assert r.value is not None and r.value <= bounds[r.metric], r.line()
+            seen.add(r.metric)
+    assert seen == set(bounds), seen
+    overall = res.metrics["overall"]
+    assert overall["drops"] == overall["falls"] == overall["slips"] == 0, overall
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["fig7_roll", "fig8_yaw"])
 def test_fig7_fig8_rotations_keep_the_ees_on_the_circle(name, tmp_path):
     res = replay(name, tmp_path, progress=False)
-    _check_run(res)
+    _check_run(res, name)
     segs = [s for s in res.metrics["segments"] if "circle" in s]
-    assert segs and all(s["circle_error_max_mm"] <= 3 for s in segs)
-    # the run really rotated: each EE swept an arc of >= 20 degrees on its circle
+    # every rotation segment on its circle (measured max 0.17 mm fig7, 0.44 mm fig8)
+    assert segs and all(s["circle_error_max_mm"] <= 1.0 for s in segs)
+    # the run really rotated: each EE swept an arc of >= 20 degrees on its circle (24, 26)
     c = segs[0]["circle"]
     p0 = res.trajectory.ee[int(round(segs[0]["t_start"] / 0.05))]
     far = res.trajectory.ee[int(round(segs[0]["t_end"] / 0.05))]
@@ -266,6 +295,11 @@ def test_fig9_sequence_runs_every_mode_from_the_readme_command(tmp_path, capsys)
         capsys.readouterr()
     m = json.loads((tmp_path / "fig9_sequence_metrics.json").read_text())
     assert m["passed"] and m["completed"]
+    assert all(c["passed"] for c in m["checks"]), m["checks"]
+    bounds = MEASURED_BOUNDS["fig9_sequence"]
+    got = {k: v for c in m["checks"] for k, v in c["values"].items() if k in bounds}
+    assert set(got) == set(bounds) and all(got[k] <= bounds[k] for k in bounds), got
+    assert m["overall"]["slips"] == 0 and m["overall"]["refused_steps"] == 0
     traj = read_csv(tmp_path / "fig9_sequence_trajectory.csv")
     assert set(traj.mode_label) == {md.label for md in enumerate_modes("paper-sim")}
     assert traj.grasped[-1].tolist() == [1, 1]  # grasped at 36 s and still held at the end
@@ -279,12 +313,18 @@ def test_fig9_sequence_runs_every_mode_from_the_readme_command(tmp_path, capsys)
 @pytest.mark.slow
 def test_fig13_following_on_the_real_team_with_optitrack(tmp_path):
     res = replay("fig13_following", tmp_path, progress=False)
-    _check_run(res)
+    _check_run(res, "fig13_following")
     tr = res.trajectory
     # the leader walked 0.75 m forward and 0.3 m left and came back; the follower followed
     assert np.ptp(tr.base[:, 0, 0]) > 0.6 and np.ptp(tr.base[:, 1, 0]) > 0.6
     assert np.ptp(tr.base[:, 0, 1]) > 0.2 and np.ptp(tr.base[:, 1, 1]) > 0.2
     # within the capture volume all the way
     assert np.all(np.abs(tr.base[:, :, 0]) < 2.25) and np.all(np.abs(tr.base[:, :, 1]) < 1.5)
-    assert res.metrics["overall"]["formation_pos_max_cm"] < 30  # the paper's drift: 30-50 cm
+    # the formation on the ground truth over the whole run: issue 5's targets (RMS <= 3 cm and
+    # <= 2 deg) and a max with a margin over the measured 2.2 cm / 0.63 deg (the paper's open
+    # loop drifted 30-50 cm)
+    overall = res.metrics["overall"]
+    assert overall["formation_pos_rms_cm"] <= 3.0 and overall["formation_yaw_rms_deg"] <= 2.0
+    assert overall["formation_pos_max_cm"] <= 4.0, overall["formation_pos_max_cm"]
+    assert overall["formation_yaw_max_deg"] <= 1.5, overall["formation_yaw_max_deg"]
     assert (tmp_path / "fig13_following.png").stat().st_size > 50_000
