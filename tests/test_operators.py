@@ -62,7 +62,7 @@ def test_virtual_gamepad_cycles_all_11_modes_of_paper_real_in_the_papers_order()
         assert "mode" in cmd.events
         _, _, term, _, info = env.step(cmd.action)
         assert not term, info["termination"]
-        assert "mode_refused" not in info, info["mode_refused"]  # every mode is enterable
+        assert not info["mode_refused"], info["mode_refused"]  # every mode is enterable
         seen.append(info["mode_label"])
         env.step(op.act().action)  # the button is released
     assert seen == [m.label for m in modes]
