@@ -818,12 +818,15 @@ def _default_out(quick: bool) -> Path:
 
 def write_docs(md: str | Path, result: dict[str, Any],
                soak_json: str | Path = "benchmarks/results/soak.json") -> Path:
-    """Write :func:`performance_markdown` of ``result`` (and the soak, if its JSON exists)."""
+    """Write :func:`performance_markdown` of ``result`` (and the soak, if its JSON exists), as
+    the ``performance`` block of ``coopmanip publish`` (its markers around the page)."""
+    from coopmanip.publish import wrap
+
     soak_path = Path(soak_json)
     soak = json.loads(soak_path.read_text()) if soak_path.is_file() else None
     out = Path(md)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(performance_markdown(result, soak))
+    out.write_text(wrap("performance", performance_markdown(result, soak)) + "\n")
     return out
 
 

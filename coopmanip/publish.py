@@ -1,0 +1,740 @@
+"""``coopmanip publish``: every measured figure in the docs, written from a results file.
+
+README.md, ``docs/*.md`` and ``benchmarks/*.md`` hold the figures the benchmarks measured in
+*generated blocks*, one per table or sentence::
+
+    <!-- generated: NAME (coopmanip publish) -->
+    | a | table |
+    <!-- end generated -->
+
+or, inside a sentence, a bullet or a table cell, on one line::
+
+    text <!-- generated: NAME (coopmanip publish) -->12.3 N<!-- end generated --> text
+
+``coopmanip publish`` rewrites every block from the JSON files in ``benchmarks/results/``
+(``bench.json``, ``rl.json``, ``formation.json``, ``locomotion.json``, ``soak.json``,
+``ring_force.json``); ``coopmanip publish --check`` writes nothing, lists each block whose text
+differs from what its results file gives (and blocks that are missing, unknown or unclosed) and
+exits with 1 if there is any. Each block is a function of :data:`BLOCKS`: a table from the
+benchmark's own table function (``coopmanip.bench``, ``coopmanip.rl.format_table``), or a small
+template filled from the JSON. Text outside the blocks is typed: configuration (rates, limits,
+tolerances, model specs), bounds and targets, and prose without measured figures.
+
+The internal force, everywhere it is published, is the env's ``info["internal_force"]``: the
+env computes it, and its slip test, on every fifth physics step (two samples per 50 ms control
+step at the default rates); :data:`FORCE_SAMPLING` says so where the figures appear.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import math
+import re
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from coopmanip.errors import ConfigError
+
+#: the files whose generated blocks ``publish`` rewrites, relative to the repository root
+DOCS = ("README.md", "docs/*.md", "benchmarks/*.md")
+RESULTS = "benchmarks/results"
+START = re.compile(r"<!-- generated: ([A-Za-z0-9_.-]+) \(coopmanip publish\) -->")
+END = "<!-- end generated -->"
+#: how the published internal force and slip test are sampled (``CoopManipEnv.step``)
+FORCE_SAMPLING = ("sampled on every fifth physics step (two samples per 50 ms control step), "
+                  "as the env's slip test is")
+
+
+class Results:
+    """The JSON files of a results folder, each read once (``results('bench')``)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self._cache: dict[str, Any] = {}
+
+    def __call__(self, name: str) -> Any:
+        if name not in self._cache:
+            path = self.folder / f"{name}.json"
+            if not path.is_file():
+                raise ConfigError(f"results file {str(path)!r} does not exist (the benchmark "
+                                  "that writes it has not been run)")
+            self._cache[name] = json.loads(path.read_text())
+        return self._cache[name]
+
+
+Render = Callable[[Results], str]
+#: block name -> the function that writes its text from the results
+BLOCKS: dict[str, Render] = {}
+
+
+def _block(name: str) -> Callable[[Render], Render]:
+    def register(fn: Render) -> Render:
+        BLOCKS[name] = fn
+        return fn
+    return register
+
+
+def wrap(name: str, text: str) -> str:
+    """``text`` between the markers of block ``name`` (block form if it spans lines)."""
+    text = text.strip("\n")
+    start = f"<!-- generated: {name} (coopmanip publish) -->"
+    return f"{start}\n{text}\n{END}" if "\n" in text else f"{start}{text}{END}"
+
+
+# ------------------------------------------------------------------------------ helpers
+
+def _n(v: float) -> str:
+    """A whole number with thin grouping as the docs write it (244 362)."""
+    return f"{int(v):,}".replace(",", " ")
+
+
+def _wrap_prose(text: str, width: int = 96) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False,
+                                   break_long_words=False))
+
+
+def _speed(res: Results, scene: str, fidelity: str) -> dict[str, Any]:
+    return next(r for r in res("bench")["speed"]
+                if r["scene"] == scene and r["fidelity"] == fidelity)
+
+
+def _quality(res: Results, script: str) -> dict[str, Any]:
+    return next(q for q in res("bench")["quality"] if q["script"] == script)
+
+
+def _check(q: dict[str, Any], metric: str) -> dict[str, Any]:
+    """The first check of a quality row that bounds ``metric``: its ``metrics`` over its rows."""
+    c = next(c for c in q["checks"] if metric in c["values"])
+    return {**c["values"], **c.get("metrics", {})}
+
+
+def _group(q: dict[str, Any], g: int) -> dict[str, Any]:
+    return q["by_group"][str(g)]
+
+
+def _clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """The two-sided Clopper-Pearson interval for a rate of ``k`` in ``n``."""
+    a = (1.0 - level) / 2.0
+
+    def cdf(p: float, upto: int) -> float:  # P[X <= upto] for X ~ Bin(n, p)
+        return sum(math.comb(n, i) * p**i * (1 - p)**(n - i) for i in range(upto + 1))
+
+    def solve(f: Callable[[float], float]) -> float:  # f increasing in p, f(lo) < 0 < f(hi)
+        lo, hi = 0.0, 1.0
+        for _ in range(100):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+        return (lo + hi) / 2
+
+    lower = 0.0 if k == 0 else solve(lambda p: (1 - cdf(p, k - 1)) - a)
+    upper = 1.0 if k == n else solve(lambda p: a - cdf(p, k))
+    return lower, upper
+
+
+# ------------------------------------------------------------------------------ performance
+
+@_block("performance")
+def _performance(res: Results) -> str:
+    """docs/performance.md: ``coopmanip bench``'s own page (its text and tables)."""
+    from coopmanip.bench import performance_markdown
+
+    soak_path = res.folder / "soak.json"
+    return performance_markdown(res("bench"), res("soak") if soak_path.is_file() else None)
+
+
+@_block("performance-summary")
+def _performance_summary(res: Results) -> str:
+    from coopmanip.bench import _reruns
+
+    d = res("bench")
+    g, i = _speed(res, "paper-real", "gait"), _speed(res, "paper-real", "ideal")
+    step_ms = 1e3 / i["env_steps_per_s"]
+    physics_ms = i["physics_share"] * step_ms
+    rest_ms = step_ms - physics_ms - i["ik_ms_p50"]
+    gait_ok = g["env_rtf"] >= 10.0
+    ideal_ok = i["env_rtf"] >= 30.0
+    target = ("The `ideal` target of 30x is met:" if ideal_ok
+              else "**The `ideal` target of 30x is not met**:")
+    return _wrap_prose(f"""
+Figures from `coopmanip bench` on this project's {d['machine']['cpus']}-core machine, which
+other jobs shared (load average {d['load_start'][0]} at the start, {d['load_end'][0]} at the
+end{_reruns(d)}); the full tables, with what each column means, are in
+[docs/performance.md](docs/performance.md) and `benchmarks/results/bench.json`. `paper-real`
+with the gait, IK, tracker and object runs at **{g['env_rtf']:.1f}x real time** on one core
+(target 10x{'' if gait_ok else ', not met'}), next to {g['bare_rtf']:.0f}x for bare `mj_step`
+on the same model; at `ideal` fidelity at **{i['env_rtf']:.1f}x** (bare {i['bare_rtf']:.0f}x).
+{target} per 50 ms control step ({step_ms:.1f} ms of wall time) the physics takes about
+{physics_ms:.2f} ms and the arm IK {i['ik_ms_p50']:.2f} ms (p50), and the rest (arm servo at
+every physics step, tracker, estimate, coupling, grasp wrenches, observation) about
+{rest_ms:.1f} ms of Python; `python benchmarks/profile_step.py paper-real ideal` shows where
+the time goes. The physics step is {1e3 / i['physics_hz']:.0f} ms ({i['physics_hz']:.0f} Hz) and
+the gait updates at 100 Hz (Limits, below).""")
+
+
+@_block("speed-tables")
+def _speed_tables(res: Results) -> str:
+    from coopmanip.bench import speed_tables
+
+    return speed_tables(res("bench")["speed"])
+
+
+@_block("scaling-table")
+def _scaling_table(res: Results) -> str:
+    from coopmanip.bench import scaling_table
+
+    return scaling_table(res("bench")["scaling"])
+
+
+@_block("quality-table")
+def _quality_table(res: Results) -> str:
+    from coopmanip.bench import quality_table
+
+    return quality_table(res("bench")["quality"])
+
+
+@_block("peer-table")
+def _peer_table(res: Results) -> str:
+    from coopmanip.bench import peer_table
+
+    d = res("bench")
+    ours = next((r for r in d.get("speed", []) if r["scene"] == "fixed-pair"), None)
+    return peer_table(d["peer"], ours)
+
+
+# ------------------------------------------------------------------------------ experiments
+
+#: what each shipped experiment does (docs/operators.md's "what" column; not a measurement)
+_WHAT = {
+    "fig7_roll": ("`paper-sim`, ground truth", "bimanual roll up by 24 degrees and back"),
+    "fig8_yaw": ("`paper-sim`, ground truth",
+                 "bimanual yaw 26 degrees left, 52 degrees right, and back"),
+    "fig9_sequence": ("`paper-sim`, ground truth, free start",
+                      "every mode in the paper's order, then the modes the paper skips"),
+    "fig13_following": ("`paper-real`, gait, OptiTrack",
+                        "group 5: the leader walks 0.75 m forward, 0.3 m left and back; the "
+                        "follower follows"),
+}
+_ORDER = ("fig7_roll", "fig8_yaw", "fig9_sequence", "fig13_following")
+
+
+def _figures(res: Results, script: str, long: bool) -> str:
+    """The "our figures" cell of one shipped experiment."""
+    q = _quality(res, script)
+    if script in ("fig7_roll", "fig8_yaw"):
+        c = _check(q, "ee_tracking_rms_mm")
+        circle = _check(q, "circle_error_max_mm")["circle_error_max_mm"]
+        return (f"circle error max {circle:.2f} mm; tracking RMS {c['ee_tracking_rms_mm']:.2f} mm, "
+                f"max {c['ee_tracking_max_mm']:.2f} mm; internal force max "
+                f"{c['internal_force_max_N']:.1f} N")
+    if script == "fig9_sequence":
+        g4, g5 = _group(q, 4), _check(q, "formation_pos_rms_cm")
+        others = [_group(q, g)["internal_force_max_N"] for g in (2, 3, 6)]
+        o = q["overall"]
+        tail = ""
+        if long:
+            tail = ("; " + ("no slip" if not o["slips"] else f"{o['slips']} slip(s)") + ", "
+                    + ("no drop" if not o["drops"] else "dropped"))
+        return (("" if long else "every mode in order; ")
+                + f"group 4: tracking RMS {g4['ee_tracking_rms_mm']:.2f} mm, max "
+                f"{g4['ee_tracking_max_mm']:.2f} mm, internal force max "
+                f"{g4['internal_force_max_N']:.1f} N; group 5: formation RMS "
+                f"{g5['formation_pos_rms_cm']:.2f} cm / {g5['formation_yaw_rms_deg']:.2f} deg; "
+                f"groups 2, 3, 6: internal force max "
+                + " / ".join(f"{f:.0f}" for f in others) + " N" + tail)
+    c = _check(q, "formation_pos_rms_cm")
+    return (f"formation RMS {c['formation_pos_rms_cm']:.2f} cm / "
+            f"{c['formation_yaw_rms_deg']:.2f} deg, max {c['formation_pos_max_cm']:.1f} cm, "
+            "closed loop (the paper's open loop on real robots: 30-50 cm)")
+
+
+_EXPERIMENTS_NOTE = ("Figures from the quality section of `coopmanip bench` "
+                     "(`benchmarks/results/bench.json`), over each check's window: group 4 for "
+                     "`fig7` and `fig8`, group 5 for `fig13` (both after the 3 s settle), per "
+                     "mode group over the whole run for `fig9`. The internal force is "
+                     + FORCE_SAMPLING + ".")
+
+
+@_block("experiments")
+def _experiments(res: Results) -> str:
+    rows = [f"| `{s}` | {_WHAT[s][0].replace(', ground truth', '')} | "
+            f"{_figures(res, s, long=False)} |" for s in _ORDER]
+    return "\n".join(["| script | scene | our figures |", "|---|---|---|", *rows, "",
+                      _wrap_prose(_EXPERIMENTS_NOTE)])
+
+
+@_block("experiments-operators")
+def _experiments_operators(res: Results) -> str:
+    rows = [f"| `{s}` | {_WHAT[s][0]} | {_WHAT[s][1]} | {_figures(res, s, long=True)} |"
+            for s in _ORDER]
+    return "\n".join(["| script | scene | what | our figures |", "|---|---|---|---|", *rows, "",
+                      _wrap_prose(_EXPERIMENTS_NOTE)])
+
+
+@_block("experiments-wall")
+def _experiments_wall(res: Results) -> str:
+    d = res("bench")
+    run = (d.get("section_runs") or {}).get("quality", d)
+    text = _wrap_prose(f"""
+The quality section replays each script as `coopmanip replay NAME` does, without plots (the
+checks of `fig7`, `fig8` and `fig13` skip the first 3 s after reset, while the grasps settle).
+Simulated and wall time of those replays on the project's {run['machine']['cpus']}-core
+machine, shared with other jobs (load average {run['load_start'][0]} at the start,
+{run['load_end'][0]} at the end), in the run of {run['started'][:10]}:""")
+    rows = [f"| `{s}` | {_quality(res, s)['simulated_s']:.0f} s | "
+            f"{_quality(res, s)['wall_s']:.1f} s |" for s in _ORDER]
+    return "\n".join([text, "", "| script | simulated | wall |", "|---|---|---|", *rows])
+
+
+@_block("fig9-groups")
+def _fig9_groups(res: Results) -> str:
+    q = _quality(res, "fig9_sequence")
+    f = [_group(q, g)["internal_force_max_N"] for g in (2, 3, 6)]
+    track = max(_group(q, g)["ee_tracking_max_mm"] for g in (2, 3, 6))
+    slips = sum(_group(q, g)["slips"] for g in (2, 3, 6))
+    held = "no grasp slipped" if not slips else f"{slips} grasp(s) slipped"
+    return (f"in `fig9_sequence`, modes that move a base while both arms hold the object (groups "
+            f"2, 3 and 6) raise the internal force to {f[0]:.0f}, {f[1]:.0f} and {f[2]:.0f} N at "
+            f"most (group 4: {_group(q, 4)['internal_force_max_N']:.0f} N). Their EE tracking "
+            f"stays within {track:.1f} mm, and {held} at the script's 0.03 m/s base speed.")
+
+
+@_block("fig13-shake")
+def _fig13_shake(res: Results) -> str:
+    q = _quality(res, "fig13_following")
+    o = q["overall"]
+    # group 4's bounds, as the shipped scripts state them
+    lim = next(c["max"] for c in _quality(res, "fig7_roll")["checks"]
+               if "ee_tracking_rms_mm" in c["max"])
+    over = [name for name, key in (("the RMS", "ee_tracking_rms_mm"),
+                                   ("the max", "ee_tracking_max_mm"),
+                                   ("the force", "internal_force_max_N")) if o[key] > lim[key]]
+    listed = over[0] if len(over) == 1 else ", ".join(over[:-1]) + " and " + over[-1]
+    verdict = ("all within group 4's bounds" if not over else
+               f"{listed} {'is' if len(over) == 1 else 'are'} over group 4's bounds ({lim['ee_tracking_rms_mm']:g} mm RMS, "
+               f"{lim['ee_tracking_max_mm']:g} mm max, {lim['internal_force_max_N']:g} N)")
+    return (f"in `fig13_following`, the walking bases shake the arms. The EE tracking error is "
+            f"{o['ee_tracking_rms_mm']:.1f} mm RMS and {o['ee_tracking_max_mm']:.1f} mm at most, "
+            f"and the internal force reaches {o['internal_force_max_N']:.0f} N: {verdict}.")
+
+
+# ------------------------------------------------------------------------------ formation
+
+@_block("formation-loss")
+def _formation_loss(res: Results) -> str:
+    f = res("formation")
+    loss, walk = f["loss_0.5s_gait"], f["group5_gait"]
+    return (f"A 0.5 s loss of the walking follower in group 5 peaks at "
+            f"{100 * loss['true_pos_max_m']:.1f} cm of formation error (`benchmarks/formation.py`,"
+            f" which also measures the group-5 walk: {100 * walk['true_pos_rms_m']:.1f} cm RMS, "
+            f"{100 * walk['true_pos_max_m']:.1f} cm max at `gait` with OptiTrack, from ground "
+            "truth).")
+
+
+@_block("formation-loss-estimate")
+def _formation_loss_estimate(res: Results) -> str:
+    loss = res("formation")["loss_0.5s_gait"]
+    return (f"with the commanded twist the follower's formation error peaks at "
+            f"{100 * loss['true_pos_max_m']:.1f} cm (its estimate's at "
+            f"{100 * loss['est_pos_max_m']:.1f} cm), `benchmarks/formation.py`")
+
+
+# ------------------------------------------------------------------------------ limits
+
+@_block("ring-force")
+def _ring_force(res: Results) -> str:
+    d = res("ring_force")
+    rows = d["rows"]
+    words = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
+    parts = ", ".join(f"{words.get(r['robots'], r['robots'])} robots "
+                      f"{r['internal_force_first_step_N']:.0f} / {r['internal_force_max_N']:.0f} N"
+                      for r in rows)
+    slipped = [r for r in rows if r["slips"]]
+    limit = rows[0]["force_limit_N"]
+    if slipped:
+        def lost(r: dict[str, Any]) -> str:
+            k = len(r["slips"])
+            return (f"{words.get(r['robots'], r['robots'])} robots lost "
+                    + ("a grasp" if k == 1 else f"{k} grasps, the first") +
+                    f" at {r['first_slip_s']:.2f} s")
+
+        slip = f"; at the default {limit:.0f} N limit " + ", ".join(lost(r) for r in slipped)
+    else:
+        slip = f"; no grasp slipped at the default {limit:.0f} N limit"
+    return (f"in the grasped start, holding still (`ideal`, {d['seconds']:.0f} s, `benchmarks/ring_force.py`), the internal force at "
+            f"the first control step / its largest value are {parts}{slip}.")
+
+
+@_block("locomotion-random")
+def _locomotion_random(res: Results) -> str:
+    d = res("locomotion")
+    a, b = d["a1"]["random"], d["aliengo"]["random"]
+    same = a["episodes"] == b["episodes"] and a["seconds"] == b["seconds"]
+    if same:
+        return (f"{a['falls'] + b['falls']} falls in {a['episodes']} random "
+                f"{a['seconds']:.0f} s episodes each for the A1 and the Aliengo")
+    return (f"A1: {a['falls']} falls in {a['episodes']} random {a['seconds']:.0f} s episodes; "
+            f"Aliengo: {b['falls']} in {b['episodes']} of {b['seconds']:.0f} s")
+
+
+@_block("soak-force-limit")
+def _soak_force_limit(res: Results) -> str:
+    runs = [r for r in res("soak")["runs"] if r]
+    ended = sum(r["episodes"] - r["truncated"] for r in runs)
+    force = sum(r["terminations"]["force limit"] for r in runs)
+    return (f"in the soak (`benchmarks/soak.py`) {_n(force)} of the {_n(ended)} random-command "
+            "episodes that ended before their time limit ended this way")
+
+
+# ------------------------------------------------------------------------------ RL
+
+_RL_ORDER = (("ppo (trained on ideal)", "ideal"), ("ppo (trained on ideal)", "gait"),
+             ("scripted", "ideal"), ("scripted", "gait"), ("random", "ideal"), ("random", "gait"))
+
+
+def _rl_rows(section: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    return {(r["row"], r["base_fidelity"]): r for r in section["results"]}
+
+
+def _rl_table(section: dict[str, Any]) -> str:
+    from coopmanip.rl import EpisodeRecord, EvalResult, format_table
+
+    by = {(r["row"], r["base_fidelity"]): r for r in section["results"]}
+    results = []
+    for key in _RL_ORDER:
+        r = by[key]
+        recs = tuple(EpisodeRecord(**e) for e in section["records"][f"{key[0]} on {key[1]}"])
+        results.append(EvalResult(r["row"], r["task"], r["base_fidelity"], recs))
+    return format_table(results)
+
+
+def _reeval(res: Results) -> dict[str, Any]:
+    rl = res("rl")
+    if "reevaluation" not in rl:
+        raise ConfigError("rl.json has no 'reevaluation'; run python benchmarks/rl.py --phase "
+                          "reevaluate")
+    return rl["reevaluation"]
+
+
+def _same_success(res: Results) -> str:
+    old, new = _rl_rows(res("rl")), _rl_rows(_reeval(res))
+    changed = [f"{k[0].split(' ')[0]} on {k[1]} {100 * old[k]['success_rate']:.0f}% -> "
+               f"{100 * new[k]['success_rate']:.0f}%"
+               for k in _RL_ORDER if old[k]["success_rate"] != new[k]["success_rate"]]
+    return ("with the same success in every row as on the 2 ms step" if not changed else
+            "success changed from the 2 ms step: " + "; ".join(changed))
+
+
+@_block("rl-reevaluation")
+def _rl_reevaluation(res: Results) -> str:
+    return _rl_table(_reeval(res))
+
+
+@_block("rl-reevaluation-intro")
+def _rl_reevaluation_intro(res: Results) -> str:
+    rl, re_ = res("rl"), _reeval(res)
+    s = rl["train"]["settings"]
+    return _wrap_prose(f"""
+PPO on `Carry-v0`, `{s['base_fidelity']}` bases, {s['n_envs']} envs, {s['max_minutes']:.0f}
+minutes on this 2-core machine, evaluated on {re_['episodes_per_row']} episodes per row with the
+same goals ([benchmarks/rl.md](benchmarks/rl.md)); the policy never saw the `gait` bases. It was
+trained on the 2 ms physics step; the table is its re-evaluation on the current
+{1e3 * re_['physics']['timestep_s']:.0f} ms step (`python benchmarks/rl.py --phase reevaluate`:
+the same model and seeds, not retrained), {_same_success(res)}. The peak internal force is each
+episode's largest, {FORCE_SAMPLING}:""")
+
+
+@_block("rl-reevaluation-bench")
+def _rl_reevaluation_bench(res: Results) -> str:
+    re_ = _reeval(res)
+    return _wrap_prose(f"""
+The model above was trained and evaluated when the physics step was 2 ms. The physics step is
+now {1e3 * re_['physics']['timestep_s']:.0f} ms and the gait updates at
+{re_['physics']['gait_hz']:.0f} Hz. The same saved model, re-evaluated without retraining on the
+same {re_['episodes_per_row']} goals per row by `python benchmarks/rl.py --phase reevaluate`
+(each row is `coopmanip eval results/rl_carry_ppo.zip --episodes {re_['episodes_per_row']}
+[--base-fidelity gait]`, and the baselines likewise; one process), {_same_success(res)}. The
+rows are in `results/rl.json` under `reevaluation`, every episode included:""")
+
+
+@_block("rl-results")
+def _rl_results(res: Results) -> str:
+    return _rl_table(res("rl"))
+
+
+@_block("rl-headline")
+def _rl_headline(res: Results) -> str:
+    old, new = _rl_rows(res("rl")), _rl_rows(_reeval(res))
+    p = "ppo (trained on ideal)"
+
+    def k_of(r: dict[str, Any]) -> str:
+        return f"{round(r['success_rate'] * r['episodes'])} of {r['episodes']}"
+
+    pi, pg = old[(p, "ideal")], old[(p, "gait")]
+    si, sg = old[("scripted", "ideal")], old[("scripted", "gait")]
+    ri, rg = old[("random", "ideal")], old[("random", "gait")]
+    faster = sorted([pi["time_to_goal_s"] - si["time_to_goal_s"],
+                     pg["time_to_goal_s"] - sg["time_to_goal_s"]])
+    lo, hi = f"{faster[0]:.1f}", f"{faster[1]:.1f}"
+    span = lo if lo == hi else f"{lo}-{hi}"
+    speed = (f"is {span} s faster to the goal" if faster[0] > 0 else
+             f"differs in time to goal by {faster[0]:+.1f} to {faster[1]:+.1f} s")
+    rand = ("never succeeds" if ri["success_rate"] == 0 and rg["success_rate"] == 0 else
+            f"succeeds in {100 * ri['success_rate']:.0f}% (ideal) and "
+            f"{100 * rg['success_rate']:.0f}% (gait)")
+    return _wrap_prose(f"""
+**Result: the PPO policy reached the goal in {k_of(pi)} episodes
+({100 * pi['success_rate']:.0f}%, target >= 80%) on the `ideal` bases it was trained on, and in
+{k_of(pg)} on the walking `gait` bases it never saw.** The scripted baseline succeeds in
+{100 * si['success_rate']:.0f}% (ideal) and {100 * sg['success_rate']:.0f}% (gait) of episodes
+and {speed}; a random policy {rand}. Re-evaluated on the current
+{1e3 * _reeval(res)['physics']['timestep_s']:.0f} ms physics step (the last section), the policy
+reaches the goal in {k_of(new[(p, 'ideal')])} (ideal) and {k_of(new[(p, 'gait')])} (gait).""")
+
+
+
+@_block("rl-eval-minutes")
+def _rl_eval_minutes(res: Results) -> str:
+    rl = res("rl")
+    total = sum(r["wall_s"] for r in rl["results"])
+    return (f"about {rl['train']['wall_s'] / 60:.0f} min of training, then about "
+            f"{total / 2 / 60:.0f} min of evaluation on 2 cores")
+
+
+@_block("rl-transfer")
+def _rl_transfer(res: Results) -> str:
+    old = _rl_rows(res("rl"))
+    p = "ppo (trained on ideal)"
+    pi, pg = old[(p, "ideal")], old[(p, "gait")]
+    si, sg = old[("scripted", "ideal")], old[("scripted", "gait")]
+    rg = old[("random", "gait")]
+    same = pi["success_rate"] == pg["success_rate"]
+    keeps = (f"it keeps its {100 * pi['success_rate']:.0f}% success" if same else
+             f"its success goes from {100 * pi['success_rate']:.0f}% to "
+             f"{100 * pg['success_rate']:.0f}%")
+    dt = pg["time_to_goal_s"] - pi["time_to_goal_s"]
+    bad = [k for k in (p, "scripted") for f in ("ideal", "gait")
+           if old[(k, f)]["falls"] or old[(k, f)]["outcomes"].get("force limit")]
+    harm = ("No episode of either fell or tripped the grasps' force limit." if not bad else
+            "Some of their episodes fell or tripped the grasps' force limit (table).")
+    return _wrap_prose(f"""
+Sim-to-sim transfer: the policy never saw the `gait` bases in training. On them {keeps}, and its
+time to goal changes by {dt:+.1f} s. The gait raises the internal force (mean peak
+{pi['peak_force_mean_N']:.0f} -> {pg['peak_force_mean_N']:.0f} N, largest
+{pi['peak_force_max_N']:.0f} -> {pg['peak_force_max_N']:.0f} N); for the scripted baseline
+{si['peak_force_mean_N']:.0f} -> {sg['peak_force_mean_N']:.0f} N and
+{si['peak_force_max_N']:.0f} -> {sg['peak_force_max_N']:.0f} N. {harm} A random policy on the
+gait bases falls in {rg['falls']} of {rg['episodes']} episodes: the same commands, sent without
+purpose, are not safe.""")
+
+
+def _rolling_success(curve: dict[str, Any], upto: int, n: int = 100) -> tuple[float, int]:
+    """Training success over the last ``n`` episodes that ended by step ``upto``, and how many."""
+    idx = [k for k, s in enumerate(curve["timesteps"]) if s <= upto][-n:]
+    if not idx:
+        return math.nan, 0
+    return sum(curve["success"][k] for k in idx) / len(idx), len(idx)
+
+
+@_block("rl-curve")
+def _rl_curve(res: Results) -> str:
+    rl = res("rl")
+    curve = rl["curve"]
+    lines = ["| env steps | wall time [min] | training success (last 100 episodes) | "
+             "periodic eval (10 episodes) | eval time to goal [s] |", "|---|---|---|---|---|"]
+    for e in rl["periodic_evals"]:
+        ok, n = _rolling_success(curve, e["timesteps"])
+        train = "-" if not n else (f"{100 * ok:.0f}%" + ("" if n == 100 else f" ({n} episodes)"))
+        lines.append(f"| {_n(e['timesteps'])} | {e['wall_s'] / 60:.1f} | {train} | "
+                     f"{100 * e['success_rate']:.0f}% | {e['time_to_goal_s']:.1f} |")
+    return "\n".join(lines)
+
+
+@_block("rl-training")
+def _rl_training(res: Results) -> str:
+    rl = res("rl")
+    t, evals, s = rl["train"], rl["periodic_evals"], rl["train"]["settings"]
+    best = max(e["success_rate"] for e in evals)
+    first = next(k for k, e in enumerate(evals)
+                 if all(x["success_rate"] == best for x in evals[k:]))
+    e0, e1 = evals[first], evals[-1]
+    return _wrap_prose(f"""
+Training: {_n(t['timesteps'])} env steps in {t['wall_s'] / 60:.1f} min, or
+{t['steps_per_s']:.1f} steps/s with {s['n_envs']} envs. That includes the periodic evaluations,
+which run in the main process while the {s['n_envs']} env workers wait. There were
+{_n(len(rl['curve']['timesteps']))} training episodes. The periodic evaluation reached
+{100 * best:.0f}% at {_n(e0['timesteps'])} steps ({e0['wall_s'] / 60:.0f} min) and stayed there;
+after that the time to goal on the evaluation seeds went from {e0['time_to_goal_s']:.1f} s to
+{e1['time_to_goal_s']:.1f} s.""")
+
+
+@_block("rl-first-eval")
+def _rl_first_eval(res: Results) -> str:
+    e = res("rl")["periodic_evals"][0]
+    return (f"The final run, at {_n(e['timesteps'])} steps, succeeded in "
+            f"{round(e['success_rate'] * e['episodes'])} of {e['episodes']}.")
+
+
+@_block("rl-interval")
+def _rl_interval(res: Results) -> str:
+    r = _rl_rows(res("rl"))[("ppo (trained on ideal)", "ideal")]
+    k = round(r["success_rate"] * r["episodes"])
+    lo, hi = _clopper_pearson(k, r["episodes"])
+    return (f"The {100 * r['success_rate']:.0f}% is {k} of {r['episodes']} episodes: the "
+            f"two-sided 95% Clopper-Pearson interval for the true rate is "
+            f"{100 * lo:.1f}-{100 * hi:.1f}%.")
+
+
+@_block("rl-model-size")
+def _rl_model_size(res: Results) -> str:
+    size = (res.folder / "rl_carry_ppo.zip").stat().st_size
+    return f"{size / 1000:.0f} kB"
+
+
+@_block("rl-env-speed")
+def _rl_env_speed(res: Results) -> str:
+    i = _speed(res, "paper-real", "ideal")
+    return (f"`coopmanip bench` measures {i['env_steps_per_s']:.0f} env steps/s in one process "
+            f"(`paper-real`, `ideal`, on the current {1e3 / i['physics_hz']:.0f} ms physics "
+            "step; training ran on the 2 ms one, with more physics steps per control step)")
+
+
+# ------------------------------------------------------------------------------ rewrite
+
+def _spans(text: str) -> list[tuple[str, int, int, int]]:
+    """Every block of ``text``: (name, start of marker, start of content, end of content)."""
+    out = []
+    for m in START.finditer(text):
+        end = text.find(END, m.end())
+        nxt = START.search(text, m.end())
+        if end < 0 or (nxt is not None and nxt.start() < end):
+            line = text.count("\n", 0, m.start()) + 1
+            raise ConfigError(f"line {line}: block {m.group(1)!r} has no '{END}' before the "
+                              "next block")
+        out.append((m.group(1), m.start(), m.end(), end))
+    return out
+
+
+def rewrite(text: str, results: Results) -> tuple[str, list[tuple[str, int, str]]]:
+    """``text`` with every generated block rewritten, and the blocks that changed.
+
+    Returns:
+        The new text, and for each block whose text changed: its name, its line (1-based) and
+        a short unified diff of the old and the new text.
+
+    Raises:
+        ConfigError: an unknown block name, a block without its end marker, or a results file
+            a block needs that does not exist.
+    """
+    out, pos, changed = [], 0, []
+    for name, start, a, b in _spans(text):
+        if name not in BLOCKS:
+            raise ConfigError(f"unknown generated block {name!r}; known blocks: "
+                              f"{', '.join(sorted(BLOCKS))}")
+        new = BLOCKS[name](results).strip("\n")
+        old = text[a:b]
+        body = f"\n{new}\n" if "\n" in new else new
+        if old != body:
+            diff = "\n".join(difflib.unified_diff(old.strip("\n").splitlines(),
+                                                  new.splitlines(), "published", "from results",
+                                                  lineterm="", n=0))
+            changed.append((name, text.count("\n", 0, start) + 1, diff))
+        out += [text[pos:a], body]
+        pos = b
+    out.append(text[pos:])
+    return "".join(out), changed
+
+
+def doc_files(root: str | Path) -> list[Path]:
+    """The files :data:`DOCS` names under ``root`` that exist, sorted."""
+    root = Path(root)
+    return sorted({p for pattern in DOCS for p in root.glob(pattern) if p.is_file()})
+
+
+def publish(root: str | Path = ".", check: bool = False,
+            results: str | Path | None = None) -> list[str]:
+    """Rewrite (or, with ``check``, compare) every generated block under ``root``.
+
+    Args:
+        root: the repository root (README.md, docs/, benchmarks/).
+        check: write nothing; report what differs.
+        results: the results folder (default ``ROOT/benchmarks/results``).
+
+    Returns:
+        One line per problem: a block whose text differs from its results (with ``check``; else
+        the blocks rewritten), a registered block published nowhere.
+    """
+    root = Path(root)
+    res = Results(results if results is not None else root / RESULTS)
+    problems, seen = [], set()
+    for path in doc_files(root):
+        text = path.read_text()
+        new, changed = rewrite(text, res)
+        seen.update(name for name, *_ in _spans(text))
+        rel = path.relative_to(root)
+        for name, line, diff in changed:
+            verb = "differs from its results" if check else "rewritten"
+            problems.append(f"{rel}:{line}: block {name!r} {verb}\n{diff}")
+        if changed and not check:
+            path.write_text(new)
+    for name in sorted(set(BLOCKS) - seen):
+        problems.append(f"block {name!r} is published nowhere (no marker in "
+                        f"{', '.join(DOCS)})")
+    return problems
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    problems = publish(args.root, check=args.check)
+    for p in problems:
+        print(p)
+    if args.check:
+        if problems:
+            print(f"coopmanip publish --check: {len(problems)} block(s) disagree with "
+                  f"{RESULTS}/ (run coopmanip publish)")
+            return 1
+        print(f"coopmanip publish --check: every generated block agrees with {RESULTS}/")
+        return 0
+    missing = [p for p in problems if "published nowhere" in p]
+    print(f"coopmanip publish: {len(problems) - len(missing)} block(s) rewritten")
+    return 1 if missing else 0
+
+
+def add_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``publish`` sub-command on the ``coopmanip`` parser's sub-parsers."""
+    p = subparsers.add_parser(
+        "publish", help="rewrite the docs' generated figures from benchmarks/results/*.json",
+        description="Rewrite every generated block (<!-- generated: NAME (coopmanip publish) "
+                    "-->) in README.md, docs/*.md and benchmarks/*.md from the JSON files in "
+                    "benchmarks/results/. With --check, write nothing and exit 1 if any block "
+                    "differs.")
+    p.add_argument("--check", action="store_true",
+                   help="write nothing; list the blocks that differ and exit 1 if any")
+    p.add_argument("--root", default=".", help="the repository root (default: .)")
+    p.set_defaults(func=_cmd)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m coopmanip.publish [--check]``."""
+    import sys
+
+    parser = argparse.ArgumentParser(prog="coopmanip")
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["publish", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"coopmanip publish: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["BLOCKS", "DOCS", "FORCE_SAMPLING", "Results", "add_cli", "doc_files", "publish",
+           "rewrite", "wrap"]
