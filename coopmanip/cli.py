@@ -65,6 +65,9 @@ def _replay(args: argparse.Namespace) -> int:
     res = replay(args.script, args.out, scene=args.scene, base_fidelity=args.fidelity,
                  seed=args.seed, video=args.video, plots=not args.no_plots,
                  progress=None if not args.quiet else False)
+    if args.scene and res.script.scene and res.script.scene != args.scene:
+        print(f"scene {args.scene} from --scene (the script names {res.script.scene}; "
+              "--scene wins)")
     print(res.summary())
     for f in res.files:
         print(f"wrote {f}")
@@ -158,7 +161,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("script", help="a script file, or a shipped script's name (fig7_roll, "
                                   "fig8_yaw, fig9_sequence, fig13_following)")
     p.add_argument("--out", default=None, help="output folder (default: write nothing)")
-    p.add_argument("--scene", default=None, help="run in this preset instead of the script's")
+    p.add_argument("--scene", default=None,
+                   help="run in this preset: it wins over the script's 'scene' field, and "
+                        "supplies the scene of a script that has none")
     p.add_argument("--fidelity", default=None, choices=("gait", "ideal"),
                    help="legged base fidelity instead of the script's")
     p.add_argument("--seed", type=int, default=None, help="reset seed instead of the script's")

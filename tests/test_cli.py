@@ -114,3 +114,31 @@ def test_teleop_record_with_a_virtual_gamepad_then_replay_matches(tmp_path):
 def test_teleop_keyboard_needs_the_viewer(tmp_path):
     proc = _run("teleop", "--device", "keyboard", "--headless")
     assert proc.returncode == 2 and "viewer" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_replay_scene_flag_supplies_a_missing_scene_and_wins_over_the_scripts(tmp_path):
+    import json
+
+    # the README's form: a script without a scene field, the scene on the command line
+    script = tmp_path / "noscene.yaml"
+    script.write_text("localisation: ground-truth\nsteps:\n"
+                      "  - {duration: 0.5, mode: 1 arm r1, axes: {z: 1}, label: up}\n")
+    proc = _run("replay", str(script), "--scene", "fixed-pair", "--out", str(tmp_path / "a"),
+                "--quiet", "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((tmp_path / "a" / "noscene_metrics.json").read_text())
+    assert doc["scene"] == "fixed-pair" and doc["simulated_s"] == pytest.approx(0.5)
+    # without one anywhere: exit 2, naming both ways to give it, and nothing written
+    proc = _run("replay", str(script), "--out", str(tmp_path / "b"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "'scene'" in proc.stderr and "--scene" in proc.stderr
+    assert not (tmp_path / "b").exists()
+    # a script that names its scene: --scene overrides it, and says so
+    named = tmp_path / "named.yaml"
+    named.write_text("scene: paper-sim\n" + script.read_text())
+    proc = _run("replay", str(named), "--scene", "fixed-pair", "--out", str(tmp_path / "c"),
+                "--quiet", "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    assert "--scene wins" in proc.stdout and "paper-sim" in proc.stdout
+    assert json.loads((tmp_path / "c" / "named_metrics.json").read_text())["scene"] == \
+        "fixed-pair"

@@ -4,7 +4,7 @@ A script is a file like::
 
     name: fig7_roll
     description: Figure 7, bimanual roll of the held bar and back.
-    scene: fixed-pair            # a preset; `coopmanip replay --scene` overrides it
+    scene: fixed-pair            # a preset (optional if the replay names one: --scene wins)
     base_fidelity: ideal         # optional: gait | ideal (default: the scene's)
     localisation: ground-truth   # optional: optitrack (default) | ground-truth
     seed: 0                      # optional (default 0)
@@ -136,7 +136,8 @@ class Script:
     Attributes:
         name: the script's name (outputs are named after it).
         source: where it came from (a path or ``'<string>'``), for messages.
-        scene: a preset name.
+        scene: a preset name, or ``None`` when the file has none (then the replay must name
+            one: ``scene_config(scene)``, ``coopmanip replay --scene``).
         base_fidelity / localisation / start: env options (``None``: the env's default).
         seed: the reset seed.
         control_hz: the command rate [Hz].
@@ -150,7 +151,7 @@ class Script:
 
     name: str
     source: str
-    scene: str
+    scene: str | None
     steps: tuple[Step, ...]
     base_fidelity: str | None = None
     localisation: str = "optitrack"
@@ -166,11 +167,23 @@ class Script:
 
     def scene_config(self, scene: str | None = None, base_fidelity: str | None = None
                      ) -> SceneConfig:
-        """The scene this script runs in (``scene``/``base_fidelity`` override the file's)."""
+        """The scene this script runs in (``scene``/``base_fidelity`` override the file's: a
+        ``scene`` given here wins over the file's ``scene`` field, silently, as ``replay
+        --scene`` documents).
+
+        Raises:
+            ScriptError: no scene at all (the file has no ``scene`` field and none is given),
+                or an unknown preset.
+        """
         import dataclasses
 
+        name = scene or self.scene
+        if name is None:
+            raise ScriptError(f"{self.source}: field 'scene' is missing and no scene was given; "
+                              "name a preset in the script (e.g. 'scene: paper-real') or pass "
+                              "one (coopmanip replay --scene paper-real)")
         try:
-            cfg = scene_preset(scene or self.scene)
+            cfg = scene_preset(name)
         except CoopManipError as exc:
             raise ScriptError(f"{self.source}: field 'scene': {exc}") from None
         fid = base_fidelity or self.base_fidelity
@@ -356,11 +369,11 @@ def _parse_script(data: object, source: str, name: str | None) -> Script:
     if not isinstance(nm, str) or not nm.strip() or any(c in nm for c in "/\\ "):
         raise ScriptError(f"field 'name' must be a word without spaces or slashes, got {nm!r}")
     kw["name"] = nm.strip()
-    if "scene" not in data:
-        raise ScriptError("field 'scene' is missing; name a preset (e.g. 'paper-real')")
-    if not isinstance(data["scene"], str):
-        raise ScriptError(f"field 'scene' must be a preset name, got {data['scene']!r}")
-    kw["scene"] = data["scene"]
+    # optional: a replay can name the scene instead (Script.scene_config checks there is one)
+    scene = data.get("scene")
+    if scene is not None and not isinstance(scene, str):
+        raise ScriptError(f"field 'scene' must be a preset name, got {scene!r}")
+    kw["scene"] = scene
     for fname, valid in (("base_fidelity", BASE_FIDELITIES), ("localisation", LOCALISATIONS),
                          ("start", OBJECT_STARTS), ("plot", PLOTS)):
         if fname in data:
