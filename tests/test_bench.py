@@ -41,3 +41,28 @@ def test_bench_quick_writes_speed_scaling_quality_and_peer(tmp_path):
         assert row["env_rtf"] > 0 and row["bare_rtf"] > row["env_rtf"], row
         assert math.isfinite(row["ik_ms_p50"])
     assert (tmp_path / "bench.md").exists()
+
+
+def test_merge_keeps_the_sections_a_rerun_does_not_measure():
+    """``bench --only quality --merge``: the other sections stay, and each says which run it is."""
+    import pytest
+
+    from coopmanip.bench import _merged, _reruns
+    from coopmanip.errors import ConfigError
+
+    def run(started, **sections):
+        return {"quick": False, "started": started, "wall_s": 60.0, "load_start": [0.5],
+                "load_end": [0.7], "machine": {"cpus": 2}, "sections": list(sections),
+                **sections}
+
+    old = run("2026-01-01T00:00:00", speed=[1], quality=[2])
+    new = run("2026-02-01T00:00:00", quality=[3])
+    out = _merged(old, new)
+    assert out["speed"] == [1] and out["quality"] == [3] and out["sections"] == ["speed", "quality"]
+    assert out["started"] == old["started"]
+    assert out["section_runs"]["speed"]["started"] == old["started"]
+    assert out["section_runs"]["quality"]["started"] == new["started"]
+    assert "the quality section from a rerun of 2026-02-01" in _reruns(out)
+    assert "speed" not in _reruns(out)
+    with pytest.raises(ConfigError, match="one kind"):
+        _merged(old, {**new, "quick": True})
