@@ -30,9 +30,9 @@ already). It enters twice:
    sustained lateral force plus 15 N down at the end effector, 5 N steps): it stays up to
    35 N with both, to 20 N with the QP term alone and to 10 N with neither.
 
-No MPC: the issue allows upgrading this recipe to a convex MPC where it fails; with the
-wrench-aware footholds it meets every target of the issue with margin, so the MPC was not
-needed (see the benchmark's figures).
+No MPC: a convex MPC was the planned upgrade wherever this recipe fell short; with the
+wrench-aware footholds it meets every locomotion target of ``benchmarks/locomotion.py`` with
+margin, so the MPC was not needed (see the benchmark's figures).
 
 The ground is taken flat and level (its height from the stance feet), gravity along -z. The
 controller reads joint positions and velocities from ``data`` (encoders) and the mount wrench
@@ -137,7 +137,7 @@ class GaitConfig:
         duty: fraction of the cycle a foot is on the ground, in (0.5, 0.9).
         step_height: swing apex above the floor [m].
         control_dt: the controller's period [s] (default 10 ms, 100 Hz: what the env runs; the
-            benchmark's rate case shows 100 Hz walks and rejects the issue's disturbances as
+            benchmark's rate case shows 100 Hz walks and rejects the benchmark's pushes as
             well as updating at every 5 ms physics step). A call less than this after
             the last update (by ``data.time``) re-applies the last torques without computing
             (a zero-order hold), so calling at every 5 ms physics step with the default runs

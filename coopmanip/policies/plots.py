@@ -173,7 +173,7 @@ def plot_circle(res: ReplayResult, path: str | Path, title: str | None = None) -
         a1.text((sg.start + sg.stop) / 2 * tl.control_dt, 0.98, sg.label, rotation=90,
                 transform=a1.get_xaxis_transform(), ha="center", va="top", fontsize=7)
     a1.axhline(3, color="k", lw=0.8, ls="--")
-    a1.axhline(-3, color="k", lw=0.8, ls="--", label="issue 4 bound: 3 mm")
+    a1.axhline(-3, color="k", lw=0.8, ls="--", label="target (max): 3 mm")
     cmax = np.nanmax(s.circle[rows][:, idx]) * 1e3
     a1.set_title(f"distance to the circle: max {cmax:.2f} mm", fontsize=9)
     a1.set_xlabel("time [s]")
@@ -230,7 +230,7 @@ def plot_following(res: ReplayResult, path: str | Path, title: str | None = None
                 label="relative position error [cm] (ground truth, leader frame)")
     axs[2].plot(t, np.degrees(s.formation_yaw), color="#55a868",
                 label="relative heading error [deg]")
-    axs[2].axhline(3, color="k", lw=0.8, ls="--", label="issue 5 bounds (RMS): 3 cm, 2 deg")
+    axs[2].axhline(3, color="k", lw=0.8, ls="--", label="target (RMS): 3 cm, 2 deg")
     axs[2].axhline(2, color="k", lw=0.6, ls=":")
     # our figure over the commanded part (after the first stick command)
     moving = [sg.start for sg in tl.segments if any(v != 0 for v in sg.axes)]

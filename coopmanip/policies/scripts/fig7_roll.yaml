@@ -4,7 +4,7 @@ description: >
   back; each EE should stay on the circle whose diameter is the initial EE distance. The
   paper's simulated team (Husky + Kinova Gen3, Dingo-O + ViperX 300 s), bases standing still,
   ground-truth localisation as in the paper's simulation. The first 3 s let the grasps settle
-  after reset (as issue 4's arm harness does); the checks start after them.
+  after reset (as the arm tests' harness does); the checks start after them.
 scene: paper-sim
 localisation: ground-truth
 seed: 0
