@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import argparse
 import base64
+import dataclasses
 import json
 import math
 import pickle
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from team_harness import TruePoses
 
 pytest.importorskip("stable_baselines3")
 
+import coopmanip.rl  # noqa: E402
 from coopmanip.errors import ConfigError, CoopManipError  # noqa: E402
 from coopmanip.policies.agents import (  # noqa: E402
     SPEC_ENTRY,
@@ -35,12 +39,69 @@ from coopmanip.policies.baselines import (  # noqa: E402
 )
 from coopmanip.rl import add_cli, evaluate, make_env, run_episodes, train  # noqa: E402
 
+#: the PPO model README's RL table evaluates (100% on 50 Carry episodes, ideal and gait)
+SHIPPED = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "rl_carry_ppo.zip"
+
 
 @pytest.fixture(scope="module")
 def carry_env():
     env = make_env("carry", "ideal", max_episode_steps=400)
     yield env
     env.close()
+
+
+class _TrueEnd(gym.Wrapper):
+    """Records how each episode ended, on the ground truth: the object's planar pose read from
+    MjData against the episode's goal, beside what the env said."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.ends: list[dict] = []
+        u = env.unwrapped
+        self._body = u.layout.object_body
+        self._poses = TruePoses(u.model, [self._body])
+        self._goal = np.zeros(3)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._goal = np.array(obs["goal"], dtype=float)
+        return obs, info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        if term or trunc:
+            p = self._poses.planar(self.env.unwrapped.data)[self._body]
+            self.ends.append({"dist": float(np.hypot(*(p[:2] - self._goal[:2]))),
+                              "yaw": abs(math.remainder(p[2] - self._goal[2], 2 * math.pi)),
+                              "success": bool(info["is_success"]),
+                              "termination": info["termination"],
+                              "fidelity": info["fidelity"]})
+        return obs, r, term, trunc, info
+
+
+def _evaluate_with_truth(model, **kwargs):
+    """``coopmanip.rl.evaluate`` (what ``coopmanip eval MODEL`` runs: the model file's check,
+    its spec, ``load_model``, ``AgentOperator``, ``run_episodes``), with the env it makes
+    wrapped in :class:`_TrueEnd`. Returns the result and the episodes' true ends."""
+    made: list[_TrueEnd] = []
+    real = coopmanip.rl.make_env
+
+    def make_env_with_truth(*a, **k):
+        made.append(_TrueEnd(real(*a, **k)))
+        return made[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(coopmanip.rl, "make_env", make_env_with_truth)
+        res = evaluate(model, **kwargs)
+    assert len(made) == 1
+    return res, made[0].ends
+
+
+@pytest.fixture(scope="module")
+def shipped_ideal():
+    """The shipped PPO model on 5 seeded Carry episodes at ``ideal`` (the seeds README's table
+    starts with)."""
+    return _evaluate_with_truth(SHIPPED, episodes=5, base_fidelity="ideal", seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -208,21 +269,53 @@ def test_short_training_run_saves_a_model_that_loads_back(trained, carry_env):
 
 
 def test_a_trained_agent_plugs_in_as_an_operator(trained, carry_env):
+    from stable_baselines3 import PPO
+
     op = AgentOperator(trained.model, carry_env)
+    theirs = PPO.load(trained.model, device="cpu")
     obs, _ = carry_env.reset(seed=1)
     for _ in range(5):
         act = op.act(obs)
         assert carry_env.action_space.contains(act)
         assert act["mode"] == 9  # the formation mode
+        # the operator's command is the policy's action on this observation (SB3's own
+        # loader), through the spec's encoding and decoding
+        a, _ = theirs.predict(encode_observation(op.spec, obs), deterministic=True)
+        np.testing.assert_allclose(act["axes"], decode_action(op.spec, a, 9, obs)["axes"],
+                                   atol=1e-6)
         obs, *_ = carry_env.step(act)
-    res = run_episodes(carry_env, op, episodes=1, seed=2)
-    assert len(res.episodes) == 1 and res.episodes[0].steps >= 1
 
 
-def test_evaluate_a_model_on_the_other_base_fidelity(trained):
-    res = evaluate(trained.model, episodes=1, base_fidelity="gait", max_episode_steps=30)
-    assert res.base_fidelity == "gait" and res.task == "carry"
-    assert res.episodes[0].steps <= 30
+def test_the_shipped_model_carries_the_object_to_the_goal(shipped_ideal):
+    # README: 100% of 50 episodes at ideal; measured here 5 of 5 (seeds 0-4), 3.6-8.8 s each,
+    # peak internal force 11-21 N
+    res, ends = shipped_ideal
+    assert len(res.episodes) == len(ends) == 5
+    assert all(e["fidelity"] == "ideal" for e in ends)
+    reached = [e for e in ends if e["success"]]
+    assert len(reached) >= 4, res.terminations()
+    # the env's success is the world's: the object's true pose is within the task's
+    # tolerances of the goal (0.15 m, 0.2 rad; the task judges the tracker's estimate, so 5 mm
+    # for its noise and latency; measured 0.140-0.149 m, under 0.03 rad)
+    for e in reached:
+        assert e["dist"] < 0.155 and e["yaw"] < 0.2, e
+    assert res.falls == 0 and not any(e.termination for e in res.episodes), res.terminations()
+    assert all(e.time_s < 20.0 for e in res.episodes if e.success)
+    assert res.peak_force[1] < 40.0  # well below the grasps' 60 N slip limit
+
+
+def test_the_shipped_model_transfers_to_the_gait_bases(shipped_ideal):
+    # README: 100% at gait, the policy never saw it; seed 0 measured 3.85 s (3.75 s at ideal),
+    # peak internal force 34.5 N (15.1 N at ideal: the walking trunks sway)
+    res, ends = _evaluate_with_truth(SHIPPED, episodes=1, base_fidelity="gait", seed=0)
+    assert ends[0]["fidelity"] == "gait"
+    assert ends[0]["success"] and ends[0]["dist"] < 0.155 and ends[0]["yaw"] < 0.2, ends
+    assert res.falls == 0
+    ideal = shipped_ideal[0].episodes[0]
+    assert res.episodes[0].peak_force > 1.5 * ideal.peak_force, (res.episodes[0], ideal)
+
+
+def test_evaluate_refuses_a_model_on_another_task(trained):
     with pytest.raises(ConfigError, match="trained on task 'carry'"):
         evaluate(trained.model, task="reorient", episodes=1)
 
@@ -331,8 +424,12 @@ def test_cli_eval_prints_the_table_and_writes_json(tmp_path, capsys, trained):
     text = capsys.readouterr().out
     assert "| success |" in text and "model.zip | carry | ideal | 1 |" in text
     rec = json.loads(out.read_text())
-    assert rec["episodes"] == 1 and len(rec["records"]) == 1
-    assert rec["records"][0]["steps"] <= 20
+    # the CLI wrote what the evaluation measured: the same episode, evaluated again, gives
+    # the same record (seeded and deterministic), and the table shows its success rate
+    again = evaluate(trained.model, episodes=1, max_episode_steps=20)
+    assert rec["records"] == [dataclasses.asdict(e) for e in again.episodes]
+    assert rec["success_rate"] == again.success_rate
+    assert f"| {100 * again.success_rate:.0f}% |" in text
 
 
 def test_an_operator_drives_the_teleop_device_interface(carry_env):
