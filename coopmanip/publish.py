@@ -338,7 +338,7 @@ def _formation_loss(res: Results) -> str:
 @_block("formation-loss-estimate")
 def _formation_loss_estimate(res: Results) -> str:
     loss = res("formation")["loss_0.5s_gait"]
-    return (f"with the commanded twist the follower's formation error peaks at "
+    return (f"the follower's formation error peaks at "
             f"{100 * loss['true_pos_max_m']:.1f} cm (its estimate's at "
             f"{100 * loss['est_pos_max_m']:.1f} cm), `benchmarks/formation.py`")
 
@@ -575,8 +575,8 @@ after that the time to goal on the evaluation seeds went from {e0['time_to_goal_
 @_block("rl-first-eval")
 def _rl_first_eval(res: Results) -> str:
     e = res("rl")["periodic_evals"][0]
-    return (f"The final run, at {_n(e['timesteps'])} steps, succeeded in "
-            f"{round(e['success_rate'] * e['episodes'])} of {e['episodes']}.")
+    return (f"at {_n(e['timesteps'])} steps it succeeded in "
+            f"{round(e['success_rate'] * e['episodes'])} of {e['episodes']} episodes.")
 
 
 @_block("rl-interval")
@@ -638,6 +638,11 @@ def rewrite(text: str, results: Results) -> tuple[str, list[tuple[str, int, str]
         new = BLOCKS[name](results).strip("\n")
         old = text[a:b]
         body = f"\n{new}\n" if "\n" in new else new
+        line_start = text.rfind("\n", 0, start) + 1
+        if "\n" not in new and not text[line_start:start].strip():
+            # Markdown reads a line that opens with an HTML comment as a raw HTML block
+            raise ConfigError(f"line {text.count(chr(10), 0, start) + 1}: the one-line block "
+                              f"{name!r} opens its line; put text before its marker")
         if old != body:
             diff = "\n".join(difflib.unified_diff(old.strip("\n").splitlines(),
                                                   new.splitlines(), "published", "from results",

@@ -86,6 +86,10 @@ def test_unknown_and_unclosed_blocks_are_errors():
                         res)
     with pytest.raises(ConfigError, match="has no"):
         publish.rewrite("a <!-- generated: ring-force (coopmanip publish) --> b", res)
+    # Markdown would read a line that opens with the comment as raw HTML
+    with pytest.raises(ConfigError, match="opens its line"):
+        publish.rewrite("text\n  <!-- generated: ring-force (coopmanip publish) -->"
+                        "<!-- end generated --> more\n", res)
 
 
 def test_inline_and_block_forms(monkeypatch):
