@@ -652,7 +652,8 @@ a formation at half stick (2 to 6 robots: the env needs two manipulators, Equati
 *physics + low level*: `mj_step`, the base drivers (the gait) and the arm servos, holding still,
 without IK, tracker or env (1 to 6). Grasps in this section cannot slip
 (`GraspConfig(force_limit=1e4, torque_limit=1e4)`): it measures cost (with the default limits a
-large team's grasped start can slip; `benchmarks/ring_force.py` measures when).""", scaling_table(d["scaling"])]
+large team's grasped start can slip; `benchmarks/ring_force.py` measures when).""",
+                  scaling_table(d["scaling"])]
     if "quality" in d:
         failed = [q for q in d["quality"] if not q["passed"]]
         verdict = ("Every check of every script passed." if not failed else "Missed: " + "; ".join(

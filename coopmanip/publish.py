@@ -315,7 +315,8 @@ def _fig13_shake(res: Results) -> str:
                                    ("the force", "internal_force_max_N")) if o[key] > lim[key]]
     listed = over[0] if len(over) == 1 else ", ".join(over[:-1]) + " and " + over[-1]
     verdict = ("all within group 4's bounds" if not over else
-               f"{listed} {'is' if len(over) == 1 else 'are'} over group 4's bounds ({lim['ee_tracking_rms_mm']:g} mm RMS, "
+               f"{listed} {'is' if len(over) == 1 else 'are'} over group 4's bounds "
+               f"({lim['ee_tracking_rms_mm']:g} mm RMS, "
                f"{lim['ee_tracking_max_mm']:g} mm max, {lim['internal_force_max_N']:g} N)")
     return (f"in `fig13_following`, the walking bases shake the arms. The EE tracking error is "
             f"{o['ee_tracking_rms_mm']:.1f} mm RMS and {o['ee_tracking_max_mm']:.1f} mm at most, "
@@ -365,7 +366,8 @@ def _ring_force(res: Results) -> str:
         slip = f"; at the default {limit:.0f} N limit " + ", ".join(lost(r) for r in slipped)
     else:
         slip = f"; no grasp slipped at the default {limit:.0f} N limit"
-    return (f"in the grasped start, holding still (`ideal`, {d['seconds']:.0f} s, `benchmarks/ring_force.py`), the internal force at "
+    return (f"in the grasped start, holding still (`ideal`, {d['seconds']:.0f} s, "
+            "`benchmarks/ring_force.py`), the internal force at "
             f"the first control step / its largest value are {parts}{slip}.")
 
 
@@ -675,7 +677,8 @@ def publish(root: str | Path = ".", check: bool = False,
     """
     root = Path(root)
     res = Results(results if results is not None else root / RESULTS)
-    problems, seen = [], set()
+    problems: list[str] = []
+    seen: set[str] = set()
     for path in doc_files(root):
         text = path.read_text()
         new, changed = rewrite(text, res)

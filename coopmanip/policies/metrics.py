@@ -3,8 +3,8 @@
 All metrics come from ground truth (the :class:`~coopmanip.policies.trajectory.Trajectory`):
 
 - ``ee_tracking_rms_mm`` / ``ee_tracking_max_mm``: distance of each EE, after a control step,
-  to the world target its IK was given in that step (the figure the group-4 checks bound), over every arm with a
-  target; steps whose mode was refused have no target.
+  to the world target its IK was given in that step (the figure the group-4 checks bound),
+  over every arm with a target; steps whose mode was refused have no target.
 - ``circle_error_max_mm``, ``radial_error_max_mm`` (pure rotations in group 4 only, Figures 7
   and 8): each EE should move on the circle about the rotation axis through the grasp centre
   (the EEs' midpoint where the rotation started), of the EE's initial distance to that axis.
