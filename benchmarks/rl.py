@@ -28,6 +28,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from coopmanip.rl import json_safe  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 
@@ -68,7 +70,7 @@ def run_eval(run: Path, episodes: int, seed: int, jobs: int) -> list[dict]:
              ("scripted", "ideal"): 2, ("scripted", "gait"): 3, ("random", "ideal"): 4,
              ("random", "gait"): 5}
     out.sort(key=lambda d: order[(d["row"], d["base_fidelity"])])
-    (run / "evaluations.json").write_text(json.dumps(out, indent=1))
+    (run / "evaluations.json").write_text(json.dumps(json_safe(out), indent=1, allow_nan=False))
     return out
 
 
@@ -125,7 +127,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
         with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
             for (f, job), d in zip(todo, pool.map(_eval_job, [j for _, j in todo])):
                 d.update(physics=physics, seed=seed)
-                f.write_text(json.dumps(d, indent=1))
+                f.write_text(json.dumps(json_safe(d), indent=1, allow_nan=False))
                 done[f"{job[0]} on {job[2]}"] = d
     table = [done[f"{name} on {fid}"] for name, _, fid in ROWS]
     results = [EvalResult(r["row"], r["task"], r["base_fidelity"],
@@ -148,7 +150,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
         "records": {f"{r['row']} on {r['base_fidelity']}": r["records"] for r in table},
         "table_markdown": text,
     }
-    path.write_text(json.dumps(out, indent=1, default=float))
+    path.write_text(json.dumps(json_safe(out), indent=1, default=float, allow_nan=False))
     print(f"wrote {path} (reevaluation)")
     return out["reevaluation"]
 
@@ -248,7 +250,7 @@ def report(run: Path) -> dict:
     previous = RESULTS / "rl.json"
     if previous.exists() and "reevaluation" in (old := json.loads(previous.read_text())):
         out["reevaluation"] = old["reevaluation"]  # a later physics' rows stay until rerun
-    previous.write_text(json.dumps(out, indent=1, default=float))
+    previous.write_text(json.dumps(json_safe(out), indent=1, default=float, allow_nan=False))
     print(f"wrote {RESULTS / 'rl.json'} and {RESULTS / 'rl_curve.png'}")
     return out
 

@@ -185,7 +185,19 @@ class EvalResult:
                 "falls": self.falls, "outcomes": self.terminations()}
 
     def to_dict(self) -> dict[str, Any]:
-        return {**self.summary(), "records": [asdict(e) for e in self.episodes]}
+        """The summary and the records, as strict JSON allows (no success: time ``None``)."""
+        return json_safe({**self.summary(), "records": [asdict(e) for e in self.episodes]})
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None`` (strict JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 def _seconds(t: float) -> str:
@@ -393,7 +405,8 @@ def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
             s.update(timesteps=int(self.num_timesteps),
                      wall_s=round(time.monotonic() - self._t0, 1))
             self.evals.append(s)
-            (out / "evals.json").write_text(json.dumps(self.evals, indent=1))
+            (out / "evals.json").write_text(json.dumps(json_safe(self.evals), indent=1,
+                                                              allow_nan=False))
             self.logger.record("eval/success_rate", s["success_rate"])
             self.logger.record("eval/peak_force_N", s["peak_force_mean_N"])
             if s["success_rate"] > self.best:

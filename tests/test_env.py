@@ -26,7 +26,7 @@ def _action(env, mode=0, axes=None, grip=None):
 def test_gymnasium_env_checker_passes(env_id, fidelity):
     scene = "paper-real" if env_id.endswith("Teleop-v0") else "fixed-mobile"
     env = gym.make(env_id, scene=scene, base_fidelity=fidelity)
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)  # with its render check: headless too
     env.close()
 
 

@@ -68,14 +68,14 @@ def test_check_fails_when_one_published_number_is_edited(tmp_path, capsys):
 
 def test_check_fails_on_an_edited_inline_figure_and_a_removed_block(tmp_path):
     _copy_docs(tmp_path)
-    limits = tmp_path / "docs" / "limits.md"
-    text = limits.read_text()
+    readme = tmp_path / "README.md"
+    text = readme.read_text()
     a, b = _block_text(text, "ring-force")
-    limits.write_text(text[:a] + text[a:b].replace(" N", " kN", 1) + text[b:])
+    readme.write_text(text[:a] + text[a:b].replace(" N", " kN", 1) + text[b:])
     perf = tmp_path / "docs" / "performance.md"
     perf.write_text("## Performance\n\ntyped by hand: 99x real time\n")
     problems = publish.publish(tmp_path, check=True, results=RESULTS)
-    assert any(p.startswith("docs/limits.md:") and "'ring-force'" in p for p in problems)
+    assert any(p.startswith("README.md:") and "'ring-force'" in p for p in problems)
     assert any("'performance' is published nowhere" in p for p in problems)
 
 
@@ -144,3 +144,18 @@ def test_clopper_pearson():
     assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 50), abs=1e-9)
     lo, hi = publish._clopper_pearson(5, 10)
     assert lo == pytest.approx(0.187086, abs=1e-5) and hi == pytest.approx(0.812914, abs=1e-5)
+
+
+def test_results_files_are_strict_json():
+    """Results files load in strict JSON readers: no NaN or Infinity."""
+    import json as _json
+    from pathlib import Path as _Path
+
+    def refuse(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    results = _Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    files = sorted(results.glob("*.json"))
+    assert files
+    for f in files:
+        _json.loads(f.read_text(), parse_constant=refuse)
