@@ -31,7 +31,7 @@ from mink.limits.collision_avoidance_limit import (
 
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError, choices
 from coopmanip.models.config import SceneConfig
-from coopmanip.models.scene import OBJECT_BODY, SceneLayout, build_spec, scene_layout
+from coopmanip.models.scene import OBJECT_BODY, CompiledScene, SceneLayout, compile_scene
 
 
 @dataclass(frozen=True)
@@ -253,14 +253,17 @@ def _pose_values(name: str, T: np.ndarray) -> tuple[np.ndarray, list[float]]:
     return T, v
 
 
-def build_ik_model(cfg: SceneConfig | str) -> tuple[mujoco.MjModel, SceneLayout]:
+def build_ik_model(cfg: SceneConfig | str | CompiledScene) -> tuple[mujoco.MjModel, SceneLayout]:
     """The IK's kinematic model of a scene: bases and object become mocap bodies.
 
     Every joint that is not an arm joint is removed (free, planar, leg, wheel, finger joints),
-    as are actuators, sensors, equalities and keyframes: only the arms move.
+    as are actuators, sensors, equalities and keyframes: only the arms move. A
+    :class:`~coopmanip.models.scene.CompiledScene` lends a copy of its spec (nothing is built
+    again); a config or preset name is compiled first.
     """
-    layout = scene_layout(cfg)
-    spec = build_spec(cfg)
+    scene = compile_scene(cfg)
+    layout = scene.layout
+    spec = scene.spec.copy()
     arm_joints = {j for rl in layout.robots for j in rl.arm_joints}
     for elements in (spec.keys, spec.equalities, spec.actuators, spec.sensors, spec.tendons,
                      spec.excludes):
@@ -289,11 +292,13 @@ class ArmIK:
     """mink IK for every arm of a scene.
 
     Args:
-        cfg: the scene (a :class:`SceneConfig` or a preset name).
+        cfg: the scene: a :class:`~coopmanip.models.scene.CompiledScene` (its spec is
+            copied, not rebuilt), a :class:`SceneConfig` or a preset name.
         config: gains and limits.
     """
 
-    def __init__(self, cfg: SceneConfig | str, config: IKConfig | None = None) -> None:
+    def __init__(self, cfg: SceneConfig | str | CompiledScene,
+                 config: IKConfig | None = None) -> None:
         self.config = config or IKConfig()
         self.model, self.layout = build_ik_model(cfg)
         m = self.model

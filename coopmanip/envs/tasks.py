@@ -1,6 +1,8 @@
 """Tasks: what an episode asks for. Observation extras, reward terms, success and termination.
 
-A task never touches MuJoCo directly: it reads the :class:`StepView` the environment gives it.
+A task never touches MuJoCo directly: it reads the :class:`StepView` the environment gives it
+(the estimated state) and the :class:`~coopmanip.controllers.team.TeamStatus` the team reports
+(falls, the object's true height, slips); :meth:`Task.evaluate` judges each control step.
 Reward terms are reported in ``info['reward_terms']`` and sum exactly to the reward.
 """
 
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.controllers.team import TeamStatus
 from coopmanip.errors import ConfigError, UnknownNameError
 
 
@@ -41,6 +44,74 @@ class StepView:
     dt: float
 
 
+@dataclass(frozen=True)
+class Limits:
+    """Episode limits that end an episode, with the reason in ``info['termination']``.
+
+    Attributes:
+        drop_height: the object below this height [m] is dropped.
+        stop_on_slip: a grasp slipping over its force limit ends the episode.
+
+    A fall is not a field here: a legged base at ``gait`` fidelity has fallen when its trunk is
+    below half its standing height or tilted over 45 degrees (the gait controller's own test,
+    :meth:`~coopmanip.controllers.locomotion.LeggedController.is_fallen`); wheeled, planar and
+    ``ideal`` bases cannot fall.
+    """
+
+    drop_height: float = 0.15
+    stop_on_slip: bool = True
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A task's judgement of one control step.
+
+    Attributes:
+        reward_terms: the reward's terms; they sum to ``reward``.
+        termination: why the episode ends now (``''`` while it runs).
+        success: the task's goal is met.
+        terminated: the episode ends (a termination, or a success in a task that ends on it).
+    """
+
+    reward_terms: dict[str, float]
+    termination: str
+    success: bool
+    terminated: bool
+
+    @property
+    def reward(self) -> float:
+        return float(sum(self.reward_terms.values()))
+
+
+def _fell(s: TeamStatus, limits: Limits) -> str:
+    return f"fall: {', '.join(s.fallen)} fell" if s.fallen else ""
+
+
+def _dropped(s: TeamStatus, limits: Limits) -> str:
+    if s.object_height < limits.drop_height:
+        return (f"drop: the object fell to {s.object_height:.2f} m "
+                f"(below {limits.drop_height} m)")
+    return ""
+
+
+def _tracking_lost(s: TeamStatus, limits: Limits) -> str:
+    if s.tracking == "lost" and s.mobile:
+        return "tracking lost: a base was unseen longer than max_loss_s; bases stopped"
+    return ""
+
+
+def _force_limit(s: TeamStatus, limits: Limits) -> str:
+    return "force limit: " + s.slips[0].reason if s.slips and limits.stop_on_slip else ""
+
+
+def _diverged(s: TeamStatus, limits: Limits) -> str:
+    return "" if s.finite else "physics diverged (non-finite state)"
+
+
+#: the team's faults that end any episode, checked in this order (the first one is the reason)
+FAULTS = (_fell, _dropped, _tracking_lost, _force_limit, _diverged)
+
+
 #: a tracker capture volume, ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) [m]
 Volume = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
@@ -68,6 +139,8 @@ class Task:
 
     name = "teleop"
     tracker_volume: Volume | None = None
+    #: a success ends the episode (teleoperation goes on)
+    ends_on_success = False
 
     def observation_space(self) -> dict[str, gym.Space]:
         return {}
@@ -83,6 +156,23 @@ class Task:
 
     def success(self, view: StepView) -> bool:
         return False
+
+    def termination(self, status: TeamStatus, limits: Limits) -> str:
+        """Why the episode ends now (``''`` while it runs): the first of :data:`FAULTS`."""
+        for fault in FAULTS:
+            why = fault(status, limits)
+            if why:
+                return why
+        return ""
+
+    def evaluate(self, view: StepView, status: TeamStatus, limits: Limits) -> Evaluation:
+        """Judge a control step: reward terms, termination and success, in that order (the
+        reward terms may keep state from one step to the next)."""
+        terms = self.reward_terms(view)
+        termination = self.termination(status, limits)
+        success = bool(self.success(view))
+        return Evaluation(terms, termination, success,
+                          bool(termination) or (success and self.ends_on_success))
 
 
 @dataclass(frozen=True)
@@ -129,6 +219,7 @@ class Carry(Task):
 
     name = "carry"
     tracker_volume = CARRY_VOLUME
+    ends_on_success = True
 
     def __init__(self, params: CarryParams | None = None) -> None:
         self.params = params or CarryParams()
@@ -215,6 +306,7 @@ class Reorient(Task):
     """Rotate the held object to a goal orientation; moving the bases is penalised."""
 
     name = "reorient"
+    ends_on_success = True
 
     def __init__(self, params: ReorientParams | None = None) -> None:
         self.params = params or ReorientParams()

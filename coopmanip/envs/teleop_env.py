@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -26,21 +25,21 @@ import mujoco
 import numpy as np
 
 from coopmanip._gl import set_default_gl, window_problem
-from coopmanip.controllers.arm_ik import ArmIK, IKConfig
-from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
-from coopmanip.controllers.bases import check_drivable, make_driver
-from coopmanip.controllers.coupling import (
-    Captured,
-    RateLimits,
-    TeamState,
-    _pose_of_unit,
-    capture,
-    couple,
-)
-from coopmanip.controllers.formation import FormationController, FormationGains
-from coopmanip.controllers.grasp import GraspConfig, GraspManager
+from coopmanip.controllers.arm_ik import IKConfig
+from coopmanip.controllers.arm_servo import ServoConfig
+from coopmanip.controllers.bases import check_drivable
+from coopmanip.controllers.coupling import RateLimits, TeamState
+from coopmanip.controllers.formation import FormationGains
+from coopmanip.controllers.grasp import GraspConfig
 from coopmanip.controllers.modes import Mode, enumerate_modes
-from coopmanip.envs.tasks import StepView, Task, make_task
+from coopmanip.controllers.team import (
+    UNREACHED_M,
+    UNREACHED_RAD,
+    ControlStep,
+    TeamController,
+    _yaw_of,
+)
+from coopmanip.envs.tasks import Evaluation, Limits, StepView, Task, make_task
 from coopmanip.errors import (
     ConfigError,
     CoopManipError,
@@ -50,31 +49,16 @@ from coopmanip.errors import (
 )
 from coopmanip.localisation import TrackerConfig, make_localiser
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
-from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
+from coopmanip.models.scene import compile_scene, reset_to_start
+
+__all__ = ["CoopManipEnv", "INFO_KEYS", "Limits", "LOCALISATIONS", "UNREACHED_M",
+           "UNREACHED_RAD"]
 
 LOCALISATIONS = ("optitrack", "ground-truth")
 #: half-size of the world the observation spaces cover [m]; positions are clipped to it
 WORLD = 50.0
 #: the largest rate a RateLimits field may ask for [m/s or rad/s]
 MAX_RATE = 5.0
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Episode limits that end an episode, with the reason in ``info['termination']``.
-
-    Attributes:
-        drop_height: the object below this height [m] is dropped.
-        stop_on_slip: a grasp slipping over its force limit ends the episode.
-
-    A fall is not a field here: a legged base at ``gait`` fidelity has fallen when its trunk is
-    below half its standing height or tilted over 45 degrees (the gait controller's own test,
-    :meth:`~coopmanip.controllers.locomotion.LeggedController.is_fallen`); wheeled, planar and
-    ``ideal`` bases cannot fall.
-    """
-
-    drop_height: float = 0.15
-    stop_on_slip: bool = True
 
 
 #: the keys of ``info``, the same at reset and at every step (empty or neutral when there is
@@ -84,49 +68,6 @@ class Limits:
 INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_force",
              "formation_error", "tracking_residual", "ee_targets", "tracking_status",
              "reward_terms", "is_success", "termination", "fidelity", "localisation")
-
-#: an arm further than this from its IK target gets a note in ``info["notes"]`` saying why
-UNREACHED_M = 0.01
-UNREACHED_RAD = math.radians(5.0)
-
-
-def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    """4x4 pose from an estimate's position and quaternion (w x y z), without the checks of
-    :func:`~coopmanip.controllers.coupling.pose_from_pos_quat` (a lost pose is NaN). A
-    quaternion that is not unit (the estimates are) is normalised first."""
-    w, x, y, z = quat.tolist()
-    n = w * w + x * x + y * y + z * z
-    if abs(n - 1.0) > 1e-14:
-        s = 1.0 / math.sqrt(n)
-        w, x, y, z = w * s, x * s, y * s, z * s
-    return _pose_of_unit(pos.tolist(), w, x, y, z)
-
-
-def _yaw_of(T: np.ndarray) -> float:
-    return math.atan2(T[1, 0], T[0, 0])
-
-
-def _advance(T: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
-    """Pose ``T`` moved for ``h`` [s] by a planar body twist (vx, vy, yaw rate), exactly (SE(2)
-    exponential in the heading frame); roll and pitch are carried along."""
-    vx, vy, w = (float(v) for v in twist)
-    yaw = _yaw_of(T)
-    th = w * h
-    if abs(th) < 1e-9:
-        dx, dy = vx * h, vy * h
-    else:
-        s, c = math.sin(th), math.cos(th)
-        dx = (vx * s - vy * (1 - c)) / w
-        dy = (vx * (1 - c) + vy * s) / w
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    out = T.copy()
-    out[0, 3] += cy * dx - sy * dy
-    out[1, 3] += sy * dx + cy * dy
-    cr, sr = math.cos(th), math.sin(th)
-    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
-    out[:3, :3] = rz @ T[:3, :3]
-    return out
-
 
 class CoopManipEnv(gym.Env):
     """A team of manipulators holding one object, driven by mode-and-axes commands.
@@ -239,9 +180,10 @@ class CoopManipEnv(gym.Env):
         if not (control_hz > 0 and abs(n_sub - round(n_sub)) < 1e-6 and round(n_sub) >= 1):
             raise ConfigError(f"control_hz {control_hz!r} must divide the physics rate "
                               f"{physics_hz:g} Hz (e.g. 10, 20, 25, 50, 100)")
+        self.scene = compile_scene(cfg)
         self.cfg = cfg
-        self.layout = scene_layout(cfg)
-        self.model = build_scene(cfg)
+        self.layout = self.scene.layout
+        self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.n_sub = int(round(n_sub))
         self.control_dt = self.n_sub * cfg.timestep
@@ -253,32 +195,18 @@ class CoopManipEnv(gym.Env):
                              render_modes=modes)
         self.render_mode = render_mode
         self.modes: tuple[Mode, ...] = enumerate_modes(cfg)
-        self.rate_limits = rate_limits or RateLimits()
         self.limits = limits or Limits()
         self.max_episode_seconds = max_episode_seconds
         self._names = tuple(r.name for r in self.layout.robots)
         n = len(self._names)
-        self.ik = ArmIK(cfg, ik)
-        self.servo = ArmServo(self.model, self.layout, servo)
-        self.grasp = GraspManager(self.model, self.layout, grasp)
-        self.drivers = [make_driver(self.model, rl, rc.base if rc.custom is None else None)
-                        for rl, rc in zip(self.layout.robots, cfg.robots)]
-        self._formation_gains = formation or FormationGains()
-        self._formation: dict[str, FormationController] = {}
         self.localisation_kind = ("optitrack" if isinstance(localisation, TrackerConfig)
                                   else localisation)
         self._tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
-        self.localiser = make_localiser(localisation, self.model, self._tracked, 0)
+        localiser = make_localiser(localisation, self.model, self._tracked, 0)
+        self.team = TeamController(self.scene, localiser, self.modes, self.control_dt,
+                                   rate_limits=rate_limits, ik=ik, servo=servo, grasp=grasp,
+                                   formation=formation)
         self.task = task_obj
-        self._arm_qadr = {rl.name: np.array([self.model.joint(j).qposadr[0]
-                                             for j in rl.arm_joints]) for rl in self.layout.robots}
-        self._object_id = self.model.body(self.layout.object_body).id
-        self._arm_ranges = {
-            rl.name: ([float(self.model.joint(j).range[0]) for j in rl.arm_joints],
-                      [float(self.model.joint(j).range[1]) for j in rl.arm_joints],
-                      [j.rsplit("/", 1)[-1] for j in rl.arm_joints])
-            for rl in self.layout.robots}
-        self._ee_sites = [self.model.site(rl.ee_site).id for rl in self.layout.robots]
 
         T = len(self.modes)
         self.action_space = gym.spaces.Dict({
@@ -301,60 +229,39 @@ class CoopManipEnv(gym.Env):
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
         self._width, self._height = int(width), int(height)
-        self._mode_id = 0
-        self._captured: Captured | None = None
         self._reset_done = False
-        self._est_key: tuple | None = None
-        self._est_val: Any = None
 
     # ------------------------------------------------------------------ helpers
 
+    # the team's parts, for users and tests that look inside
     @property
     def mode(self) -> Mode:
-        return self.modes[self._mode_id]
+        """The mode in force."""
+        return self.team.mode
 
-    def _estimate(self) -> tuple[TeamState, dict[str, np.ndarray], str]:
-        """The team's estimated state, the estimates of base poses, and the worst status.
+    @property
+    def localiser(self) -> Any:
+        return self.team.localiser
 
-        The estimate made at the end of a step is reused at the start of the next one while the
-        simulation has not moved (same time, joint state and grasps); reset() clears it."""
-        d = self.data
-        key = (d.time, d.qpos.tobytes(), d.eq_active.tobytes())
-        if key == self._est_key:
-            return self._est_val
-        out = self._estimate_now()
-        self._est_key, self._est_val = key, out
-        return out
+    @property
+    def ik(self) -> Any:
+        return self.team.ik
 
-    def _estimate_now(self) -> tuple[TeamState, dict[str, np.ndarray], str]:
-        bases: dict[str, np.ndarray] = {}
-        worst = "tracked"
-        rank = {"tracked": 0, "bridged": 1, "lost": 2}
-        for rl in self.layout.robots:
-            est = self.localiser.estimate(rl.base_body)
-            bases[rl.name] = _pose(est.pos, est.quat)
-            if rank[est.status] > rank[worst]:
-                worst = est.status
-        q = self.data.qpos
-        arm_q = {n: q[a] for n, a in self._arm_qadr.items()}
-        ees = self.ik.forward(bases, arm_q)
-        obj = self.localiser.estimate(self.layout.object_body)
-        grasped = self.grasp.grasped(self.data)
-        # the poses come from our own estimator and kinematics: no need for the checks that
-        # TeamState applies to user input
-        state = TeamState._unchecked(bases, ees, _pose(obj.pos, obj.quat),
-                                     frozenset(n for n, g in zip(self._names, grasped) if g))
-        return state, bases, worst
+    @property
+    def servo(self) -> Any:
+        return self.team.servo
 
-    def _unreached_note(self, name: str, err: float, rot: float, q: np.ndarray) -> str:
-        """Why an arm does not reach its target: the joints at their limits, if any."""
-        lo, hi, joints = self._arm_ranges[name]
-        pinned = [j for j, v, a, b in zip(joints, np.asarray(q).tolist(), lo, hi)
-                  if v <= a + 0.01 or v >= b - 0.01]
-        why = (f"joints at their limits: {', '.join(pinned)}" if pinned
-               else "out of its reach or held back by a collision limit")
-        return (f"{name}: EE target not reached by {100 * err:.1f} cm / {math.degrees(rot):.0f} "
-                f"deg ({why}); the arm holds the closest pose it can")
+    @property
+    def grasp(self) -> Any:
+        return self.team.grasp
+
+    @property
+    def drivers(self) -> list:
+        return self.team.drivers
+
+    @property
+    def rate_limits(self) -> RateLimits:
+        return self.team.rate_limits
 
     def _view(self, state: TeamState, internal: float) -> StepView:
         T_o = state.object_pose
@@ -385,7 +292,7 @@ class CoopManipEnv(gym.Env):
             "object_pos": np.clip(view.object_pos, -WORLD, WORLD),
             "object_quat": view.object_quat.copy(),
             "grasped": self.grasp.grasped(self.data).astype(np.int8),
-            "mode": np.int64(self._mode_id),
+            "mode": np.int64(self.team.mode_id),
         }
         obs.update(self.task.observe(view))
         return obs
@@ -450,7 +357,6 @@ class CoopManipEnv(gym.Env):
         super().reset(seed=seed)
         options = dict(options or {})
         m, d = self.model, self.data
-        self._est_key = None
         reset_to_start(m, d)
         self.grasp.reset(d)
         self._randomise(options)
@@ -465,22 +371,11 @@ class CoopManipEnv(gym.Env):
                     f"{body!r} is not seen by the tracker at reset ({est.reason or 'unseen'}); "
                     f"start it inside the capture volume {vol} (TrackerConfig.volume) and "
                     "outside any dropout at t = 0")
-        for drv in self.drivers:
-            drv.reset(d)
-        self.servo.reset(d)
-        self.ik.sync(m, d)
-        holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
-        self.ik.set_holding(holding)
-        self.servo.set_holding(holding)
         mode = options.get("mode", 0)
         if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(self.modes)):
             raise ConfigError(f"options['mode'] must be a mode id in 0..{len(self.modes) - 1}")
-        self._mode_id = int(mode)
-        self._captured = None
-        self._formation = {}
-        self._grip = self.grasp.grasped(d).astype(np.int8)
-        state, bases, worst = self._estimate()
-        self.ik.set_bases(bases, state.object_pose)
+        est = self.team.reset(m, d, int(mode))
+        state, worst = est.state, est.tracking
         obj = state.object_pose
         assert obj is not None
         q = np.zeros(4)
@@ -541,155 +436,45 @@ class CoopManipEnv(gym.Env):
             raise CoopManipError("call reset() before step()")
         mode_i, axes, grip = self._check_action(action)
         m, d = self.model, self.data
-        info: dict[str, Any] = {"grasp_events": [], "notes": [], "mode_refused": ""}
-        # 2. grip
-        for i, name in enumerate(self._names):
-            if grip[i] and not self._grip[i]:
-                ev = self.grasp.close(d, name)
-                info["grasp_events"].append(ev)
-            elif not grip[i] and self._grip[i]:
-                ev = self.grasp.open(d, name)
-                if ev is not None:
-                    info["grasp_events"].append(ev)
-            elif grip[i] and self.grasp.held_site(d, name) is None:
-                # keep trying while the operator holds the button: attach once within reach
-                ev = self.grasp.close(d, name)
-                if ev.kind == "attached":
-                    info["grasp_events"].append(ev)
-        self._grip = grip.copy()
-        state, bases, worst = self._estimate()
-        # 3. mode
-        if mode_i != self._mode_id or self._captured is None \
-                or self._captured.grasping != state.grasping:
-            self._mode_id = mode_i
-            self._captured = None
-            self._formation = {}
-            self.ik.sync(m, d)
-        mode = self.mode
-        refused = ""
-        if self._captured is None:
-            try:
-                self._captured = capture(mode, state)
-            except CoopManipError as exc:
-                refused = str(exc)
-        # 5. coupling and formation
-        twists = {n: np.zeros(3) for n in self._names}
-        targets: dict[str, np.ndarray | None] = dict.fromkeys(self._names)
-        formation_err: dict[str, tuple[float, float]] = {}
-        lost = worst == "lost"
-        if lost:
-            refused = refused or "tracking lost: the bases are stopped"
-        if not refused and self._captured is not None:
-            out = couple(mode, axes, self.control_dt, state, self._captured, self.rate_limits)
-            self._captured = out.captured
-            twists = {n: np.asarray(v, dtype=float).copy() for n, v in out.base_twists.items()}
-            targets = dict(out.ee_targets)
-            for f, desired in out.follower_targets.items():
-                ctrl = self._formation.get(f)
-                if ctrl is None:
-                    holonomic = self.layout.robot(f).kind != "skid_steer"
-                    gains = self._formation_gains
-                    if not holonomic:
-                        gains = _replace(gains, holonomic=False)
-                    ctrl = self._formation[f] = FormationController(gains)
-                T_f = state.base_poses[f]
-                est = self.localiser.estimate(self.layout.robot(f).base_body)
-                res = ctrl.track(np.asarray(desired, dtype=float),
-                                 np.array([T_f[0, 3], T_f[1, 3], _yaw_of(T_f)]), twists[f],
-                                 self.control_dt, est.status)
-                twists[f] = res.twist
-                formation_err[f] = (res.pos_error_m, res.yaw_error_rad)
-        info["mode_refused"] = refused
-        # 6. IK and drivers
-        holding = dict(zip(self._names, self.grasp.grasped(d).tolist()))
-        self.ik.set_holding(holding)
-        self.servo.set_holding(holding)
-        # plan the arms for where the bases will be at the end of this control period (and
-        # make up the tracker's latency): joint targets held over a period in which the base
-        # moves would drag the EEs along with it and load the grasps
-        planned = {}
-        for n in self._names:
-            tw = twists[n]
-            if not np.any(tw):
-                planned[n] = bases[n]
-                continue
-            est = self.localiser.estimate(self.layout.robot(n).base_body)
-            # a tracked pose is the measurement of age_s ago; a bridged one is predicted to now
-            age = est.age_s if est.status == "tracked" else 0.0
-            planned[n] = _advance(bases[n], tw, self.control_dt + min(age, 0.1))
-        self.ik.set_bases(planned, state.object_pose)
-        ik_res = self.ik.solve(targets, self.control_dt)
-        self.servo.set_targets(ik_res.q, self.control_dt)
-        for n, err in ik_res.pos_error.items():
-            rot = ik_res.rot_error.get(n, 0.0)
-            if err > UNREACHED_M or rot > UNREACHED_RAD:
-                info["notes"].append(self._unreached_note(n, err, rot, ik_res.q[n]))
-        for drv in self.drivers:
-            drv.set_twist(twists[drv.robot])
-            if drv.note:
-                info["notes"].append(drv.note)
-            if drv.fidelity != "fixed":
-                # dead reckoning on the commanded twist bridges a tracking loss: a walking
-                # trunk sways, and a twist fitted to its last samples would extrapolate the sway
-                vx, vy, wz = drv.twist.tolist()
-                self.localiser.set_odometry(self.layout.robot(drv.robot).base_body,
-                                            np.array([vx, vy, 0.0, 0.0, 0.0, wz]))
-        # 7. physics
-        slip_events = []
-        internal_max = 0.0
+        control = self.team.command(m, d, mode_i, axes, grip)
         for k in range(self.n_sub):
-            self.servo.apply(d, m.opt.timestep)
-            for drv in self.drivers:
-                drv.apply(d)
+            self.team.before_substep(d)
             mujoco.mj_step(m, d)
-            self.localiser.update(d)
-            if k % 5 == 4 or k == self.n_sub - 1:
-                w = self.grasp.wrenches(d)
-                internal_max = max(internal_max, self.grasp.internal_force(w))
-                slip_events += self.grasp.check_slip(d, w, 5 * m.opt.timestep)
-        info["grasp_events"] += slip_events
+            self.team.after_substep(d, k, self.n_sub)
         self._steps += 1
-        # 8. task
-        state, _, worst = self._estimate()
-        view = self._view(state, internal_max)
-        terms = self.task.reward_terms(view)
-        reward = float(sum(terms.values()))
-        termination = ""
-        fallen = [drv.robot for drv in self.drivers if drv.is_fallen(d)]
-        if fallen:
-            termination = f"fall: {', '.join(fallen)} fell"
-        elif d.xpos[self._object_id][2] < self.limits.drop_height:
-            termination = (f"drop: the object fell to {d.xpos[self._object_id][2]:.2f} m "
-                           f"(below {self.limits.drop_height} m)")
-        elif worst == "lost" and any(drv.fidelity != "fixed" for drv in self.drivers):
-            termination = "tracking lost: a base was unseen longer than max_loss_s; bases stopped"
-        elif slip_events and self.limits.stop_on_slip:
-            termination = "force limit: " + slip_events[0].reason
-        elif not np.all(np.isfinite(d.qpos)):
-            termination = "physics diverged (non-finite state)"
-        success = self.task.success(view)
-        terminated = bool(termination) or (success and self.task.name != "teleop")
+        est = self.team.estimate(d)
+        status = self.team.status(d, est.tracking)
+        view = self._view(est.state, status.internal_force)
+        judged = self.task.evaluate(view, status, self.limits)
         truncated = (self.max_episode_seconds is not None
                      and self._steps * self.control_dt >= self.max_episode_seconds - 1e-9
-                     and not terminated)
-        info.update({
-            "mode_label": mode.label,
-            "internal_force": internal_max,
-            "formation_error": formation_err,
-            "tracking_residual": dict(ik_res.pos_error),
-            "ee_targets": {n: (None if T is None else np.asarray(T)[:3, 3].copy())
-                           for n, T in targets.items()},
-            "tracking_status": worst,
-            "reward_terms": terms,
-            "is_success": bool(success),
-            "termination": termination,
-            "fidelity": self.cfg.base_fidelity,
-            "localisation": self.localisation_kind,
-        })
-        obs = self._obs(state, view)
+                     and not judged.terminated)
+        info = self._info(control, status.slips, status.internal_force, est.tracking, judged)
+        obs = self._obs(est.state, view)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, terminated, bool(truncated), info
+        return obs, judged.reward, judged.terminated, bool(truncated), info
+
+    def _info(self, control: ControlStep, slips: tuple, internal_force: float, tracking: str,
+              judged: Evaluation) -> dict[str, Any]:
+        """A step's ``info``: the keys of :data:`INFO_KEYS`, in that order."""
+        return {
+            "grasp_events": control.grasp_events + list(slips),
+            "notes": control.notes,
+            "mode_refused": control.refused,
+            "mode_label": control.mode.label,
+            "internal_force": internal_force,
+            "formation_error": control.formation_error,
+            "tracking_residual": dict(control.ik.pos_error),
+            "ee_targets": {n: (None if T is None else np.asarray(T)[:3, 3].copy())
+                           for n, T in control.targets.items()},
+            "tracking_status": tracking,
+            "reward_terms": judged.reward_terms,
+            "is_success": judged.success,
+            "termination": judged.termination,
+            "fidelity": self.cfg.base_fidelity,
+            "localisation": self.localisation_kind,
+        }
 
     # ------------------------------------------------------------------ render
 

@@ -595,17 +595,43 @@ def _start_key(model: mujoco.MjModel, cfg: SceneConfig, layout: SceneLayout,
 # ----------------------------------------------------------------------------- public
 
 
+@dataclass(frozen=True)
+class CompiledScene:
+    """A scene resolved and compiled once: the one object every controller of a team receives.
+
+    Attributes:
+        config: the resolved :class:`SceneConfig`.
+        layout: every name the controllers use (:class:`SceneLayout`).
+        spec: the ``MjSpec`` the model was compiled from; copy it before editing
+            (``spec.copy()``), as the arm IK does for its kinematic model.
+        model: the compiled ``MjModel`` that the physics runs.
+    """
+
+    config: SceneConfig
+    layout: SceneLayout
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+
+
+def compile_scene(cfg: SceneConfig | str | CompiledScene = "paper-real") -> CompiledScene:
+    """Resolve and compile ``cfg`` (a :class:`SceneConfig` or a preset name) once; a
+    :class:`CompiledScene` is returned as it is."""
+    if isinstance(cfg, CompiledScene):
+        return cfg
+    return _build(_resolve(cfg))
+
+
 def build_spec(cfg: SceneConfig | str = "paper-real") -> mujoco.MjSpec:
     """The scene ``cfg`` as an uncompiled ``mujoco.MjSpec`` (for users who want to edit it)."""
-    return _build(_resolve(cfg))[0]
+    return _build(_resolve(cfg)).spec
 
 
 def build_scene(cfg: SceneConfig | str = "paper-real") -> mujoco.MjModel:
     """Compile the scene ``cfg`` (a :class:`SceneConfig` or a preset name) to an ``MjModel``."""
-    return _build(_resolve(cfg))[1]
+    return _build(_resolve(cfg)).model
 
 
-def _build(cfg: SceneConfig) -> tuple[mujoco.MjSpec, mujoco.MjModel]:
+def _build(cfg: SceneConfig) -> CompiledScene:
     layout = scene_layout(cfg)
     spec = mujoco.MjSpec()
     _add_world(spec, cfg)
@@ -636,13 +662,19 @@ def _build(cfg: SceneConfig) -> tuple[mujoco.MjSpec, mujoco.MjModel]:
                               solref=list(WELD_SOLREF),
                               data=_weld_data(model, rl, sites[k], site_yaws[k]))
     _exclude_palm_contacts(spec, model, layout)
+    # the start keyframe's values need the compiled scene (its arms solved onto the grasp
+    # sites): the key is declared before this compile and filled in the model and the spec after
+    key = spec.add_key(name=START_KEY)
     model = spec.compile()
     data = mujoco.MjData(model)
     _set_home(model, data, layout)
     qpos, ctrl = _start_key(model, cfg, layout, data.qpos.copy())
-    spec.add_key(name=START_KEY, qpos=qpos.tolist(), ctrl=ctrl.tolist())
-    model = spec.compile()
-    return spec, model
+    kid = model.key(START_KEY).id
+    model.key_qpos[kid] = qpos
+    model.key_ctrl[kid] = ctrl
+    key.qpos = qpos.tolist()
+    key.ctrl = ctrl.tolist()
+    return CompiledScene(cfg, layout, spec, model)
 
 
 def reset_to_start(model: mujoco.MjModel, data: mujoco.MjData) -> None:

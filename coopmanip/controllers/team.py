@@ -1,0 +1,442 @@
+"""The team's control pipeline: one operator command in, actuator set-points out.
+
+:class:`TeamController` owns every controller of a team and runs them in the order the data
+flows. Once per control step, :meth:`TeamController.command`:
+
+1. grips: close (attach within tolerance) or open each gripper;
+2. estimate: base poses from the localiser, EE poses from them and the arm encoders;
+3. mode: on a change, :func:`~coopmanip.controllers.coupling.capture` what the mode holds
+   fixed; a mode whose grasps do not exist, or any mode while a base is lost, is refused for
+   this step (the team holds still) and the reason is returned, never raised;
+4. coupling: base twists and EE targets (:func:`~coopmanip.controllers.coupling.couple`);
+5. formations: closed-loop follower twists in groups 5 and 6
+   (:class:`~coopmanip.controllers.formation.FormationController`);
+6. base-motion prediction: each moving base's pose at the end of the control period (plus the
+   tracker's latency), where the arm IK plans;
+7. IK (:class:`~coopmanip.controllers.arm_ik.ArmIK`) and the servo's targets;
+8. drivers get their twists, and the localiser gets them as odometry.
+
+At the physics rate, :meth:`TeamController.before_substep` writes the servo and driver
+set-points and :meth:`TeamController.after_substep` feeds the tracker and samples the grasp
+wrenches (internal force and slip). :meth:`TeamController.status` then reports what a task
+needs to judge the step (:class:`TeamStatus`). The environment owns the physics loop itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from coopmanip.controllers.arm_ik import ArmIK, IKConfig, IKResult
+from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
+from coopmanip.controllers.bases import make_driver
+from coopmanip.controllers.coupling import (
+    Captured,
+    RateLimits,
+    TeamState,
+    _pose_of_unit,
+    capture,
+    couple,
+)
+from coopmanip.controllers.formation import FormationController, FormationGains
+from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
+from coopmanip.controllers.modes import Mode
+from coopmanip.errors import CoopManipError
+from coopmanip.models.scene import CompiledScene
+
+#: an arm further than this from its IK target gets a note saying why [m], [rad]
+UNREACHED_M = 0.01
+UNREACHED_RAD = math.radians(5.0)
+#: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
+#: and at the last one of each control step
+FORCE_SAMPLE_EVERY = 5
+#: the longest tracker latency the arm plan makes up for [s]
+MAX_LEAD_S = 0.1
+_RANK = {"tracked": 0, "bridged": 1, "lost": 2}
+
+
+def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """4x4 pose from an estimate's position and quaternion (w x y z), without the checks of
+    :func:`~coopmanip.controllers.coupling.pose_from_pos_quat` (a lost pose is NaN). A
+    quaternion that is not unit (the estimates are) is normalised first."""
+    w, x, y, z = quat.tolist()
+    n = w * w + x * x + y * y + z * z
+    if abs(n - 1.0) > 1e-14:
+        s = 1.0 / math.sqrt(n)
+        w, x, y, z = w * s, x * s, y * s, z * s
+    return _pose_of_unit(pos.tolist(), w, x, y, z)
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+def _advance(T: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
+    """Pose ``T`` moved for ``h`` [s] by a planar body twist (vx, vy, yaw rate), exactly (SE(2)
+    exponential in the heading frame); roll and pitch are carried along."""
+    vx, vy, w = (float(v) for v in twist)
+    yaw = _yaw_of(T)
+    th = w * h
+    if abs(th) < 1e-9:
+        dx, dy = vx * h, vy * h
+    else:
+        s, c = math.sin(th), math.cos(th)
+        dx = (vx * s - vy * (1 - c)) / w
+        dy = (vx * (1 - c) + vy * s) / w
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out = T.copy()
+    out[0, 3] += cy * dx - sy * dy
+    out[1, 3] += sy * dx + cy * dy
+    cr, sr = math.cos(th), math.sin(th)
+    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    out[:3, :3] = rz @ T[:3, :3]
+    return out
+
+
+@dataclass
+class Estimate:
+    """The team's estimated state at one instant.
+
+    Attributes:
+        state: bases, EEs, object and grasps (:class:`~coopmanip.controllers.coupling.TeamState`).
+        bases: each base's estimated 4x4 pose (the same as ``state.base_poses``).
+        tracking: the worst tracker status over the bases: ``'tracked'``, ``'bridged'`` or
+            ``'lost'``.
+    """
+
+    state: TeamState
+    bases: dict[str, np.ndarray]
+    tracking: str
+
+
+@dataclass
+class ControlStep:
+    """What one :meth:`TeamController.command` decided.
+
+    Attributes:
+        mode: the mode in force.
+        refused: why the mode was refused for this step (``''``: not refused).
+        twists: each base's commanded planar twist (vx, vy, yaw rate) [m/s, rad/s], after
+            formation feedback.
+        targets: each arm's world EE target (4x4), ``None`` where the arm holds.
+        formation_error: follower -> (position [m], yaw [rad]) error as measured by the tracker.
+        ik: the IK's result (joint targets, residuals).
+        grasp_events: grips closed, opened or attached this step.
+        notes: why a command was changed (an arm held at its limits, a refused sideways speed).
+    """
+
+    mode: Mode
+    refused: str
+    twists: dict[str, np.ndarray]
+    targets: dict[str, np.ndarray | None]
+    formation_error: dict[str, tuple[float, float]]
+    ik: IKResult
+    grasp_events: list[GraspEvent] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TeamStatus:
+    """What a task needs to judge a control step; read from the physics where the claim is
+    about the world (a fall, the object's height), from the estimate where it is about what the
+    controllers know.
+
+    Attributes:
+        fallen: the robots that fell (legged bases at ``gait``).
+        object_height: the object's true height [m].
+        tracking: the worst tracker status over the bases.
+        mobile: the team has a base that moves (a lost base stops the team).
+        slips: the grasps that slipped during the step, in order.
+        finite: the physics state is finite.
+        internal_force: the largest internal force sampled in the step [N].
+    """
+
+    fallen: tuple[str, ...]
+    object_height: float
+    tracking: str
+    mobile: bool
+    slips: tuple[GraspEvent, ...]
+    finite: bool
+    internal_force: float
+
+
+class TeamController:
+    """The control pipeline of one team, from an operator command to actuator set-points.
+
+    Args:
+        scene: the compiled scene (every controller shares its model and layout).
+        localiser: where base and object poses come from
+            (:func:`~coopmanip.localisation.make_localiser`).
+        modes: the scene's modes (:func:`~coopmanip.controllers.modes.enumerate_modes`).
+        control_dt: the control period [s] (a whole number of physics steps).
+        rate_limits, ik, servo, grasp, formation: controller configs (``None``: defaults).
+    """
+
+    def __init__(self, scene: CompiledScene, localiser, modes: tuple[Mode, ...],
+                 control_dt: float, rate_limits: RateLimits | None = None,
+                 ik: IKConfig | None = None, servo: ServoConfig | None = None,
+                 grasp: GraspConfig | None = None,
+                 formation: FormationGains | None = None) -> None:
+        model, layout = scene.model, scene.layout
+        self.scene = scene
+        self.layout = layout
+        self.localiser = localiser
+        self.modes = modes
+        self.control_dt = float(control_dt)
+        self.rate_limits = rate_limits or RateLimits()
+        self.ik = ArmIK(scene, ik)
+        self.servo = ArmServo(model, layout, servo)
+        self.grasp = GraspManager(model, layout, grasp)
+        self.drivers = [make_driver(model, rl, rc.base if rc.custom is None else None)
+                        for rl, rc in zip(layout.robots, scene.config.robots)]
+        self.formation_gains = formation or FormationGains()
+        self.names = tuple(r.name for r in layout.robots)
+        self._timestep = float(model.opt.timestep)
+        self._base_bodies = {rl.name: rl.base_body for rl in layout.robots}
+        self._holonomic = {rl.name: rl.kind != "skid_steer" for rl in layout.robots}
+        self._arm_qadr = {rl.name: np.array([model.joint(j).qposadr[0] for j in rl.arm_joints])
+                          for rl in layout.robots}
+        self._arm_ranges = {
+            rl.name: ([float(model.joint(j).range[0]) for j in rl.arm_joints],
+                      [float(model.joint(j).range[1]) for j in rl.arm_joints],
+                      [j.rsplit("/", 1)[-1] for j in rl.arm_joints])
+            for rl in layout.robots}
+        self._object_id = model.body(layout.object_body).id
+        self.mode_id = 0
+        self._captured: Captured | None = None
+        self._formation: dict[str, FormationController] = {}
+        self._grip = np.zeros(len(self.names), np.int8)
+        self._est_key: tuple | None = None
+        self._est_val: Estimate | None = None
+        self._internal_max = 0.0
+        self._slips: list[GraspEvent] = []
+
+    @property
+    def mode(self) -> Mode:
+        return self.modes[self.mode_id]
+
+    # ------------------------------------------------------------------ episode
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int) -> Estimate:
+        """Start an episode from ``data`` (the localiser already reset): drivers, servo, IK and
+        the mode state; returns the first estimate."""
+        self._est_key = None
+        for drv in self.drivers:
+            drv.reset(data)
+        self.servo.reset(data)
+        self.ik.sync(model, data)
+        self._set_holding(data)
+        self.mode_id = int(mode_id)
+        self._captured = None
+        self._formation = {}
+        self._grip = self.grasp.grasped(data).astype(np.int8)
+        est = self.estimate(data)
+        self.ik.set_bases(est.bases, est.state.object_pose)
+        return est
+
+    # ------------------------------------------------------------------ estimate
+
+    def estimate(self, data: mujoco.MjData) -> Estimate:
+        """The team's estimated state now.
+
+        The estimate made at the end of a step is reused at the start of the next one while the
+        simulation has not moved (same time, joint state and grasps); :meth:`reset` clears it."""
+        key = (data.time, data.qpos.tobytes(), data.eq_active.tobytes())
+        if key == self._est_key and self._est_val is not None:
+            return self._est_val
+        bases: dict[str, np.ndarray] = {}
+        worst = "tracked"
+        for name, body in self._base_bodies.items():
+            est = self.localiser.estimate(body)
+            bases[name] = _pose(est.pos, est.quat)
+            if _RANK[est.status] > _RANK[worst]:
+                worst = est.status
+        q = data.qpos
+        ees = self.ik.forward(bases, {n: q[a] for n, a in self._arm_qadr.items()})
+        obj = self.localiser.estimate(self.layout.object_body)
+        grasped = self.grasp.grasped(data)
+        # the poses come from our own estimator and kinematics: no need for the checks that
+        # TeamState applies to user input
+        state = TeamState._unchecked(bases, ees, _pose(obj.pos, obj.quat),
+                                     frozenset(n for n, g in zip(self.names, grasped) if g))
+        out = Estimate(state, bases, worst)
+        self._est_key, self._est_val = key, out
+        return out
+
+    # ------------------------------------------------------------------ control step
+
+    def command(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
+                axes: np.ndarray, grip: np.ndarray) -> ControlStep:
+        """One control step's decisions for a checked command: ``mode_id`` (an index into
+        :attr:`modes`), ``axes`` (6,) in [-1, 1] and ``grip`` (n,) of 0/1."""
+        events = self._grips(data, grip)
+        est = self.estimate(data)
+        refused = self._enter(model, data, mode_id, est)
+        mode = self.mode
+        twists = {n: np.zeros(3) for n in self.names}
+        targets: dict[str, np.ndarray | None] = dict.fromkeys(self.names)
+        formation_err: dict[str, tuple[float, float]] = {}
+        if est.tracking == "lost":
+            refused = refused or "tracking lost: the bases are stopped"
+        if not refused and self._captured is not None:
+            out = couple(mode, axes, self.control_dt, est.state, self._captured,
+                         self.rate_limits)
+            self._captured = out.captured
+            twists = {n: np.asarray(v, dtype=float).copy() for n, v in out.base_twists.items()}
+            targets = dict(out.ee_targets)
+            formation_err = self._formations(out.follower_targets, est, twists)
+        self._set_holding(data)
+        ik_res = self._plan_arms(est, twists, targets)
+        notes = self._unreached_notes(ik_res)
+        notes += self._drive(twists)
+        return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
+
+    def _grips(self, data: mujoco.MjData, grip: np.ndarray) -> list[GraspEvent]:
+        events: list[GraspEvent] = []
+        for i, name in enumerate(self.names):
+            if grip[i] and not self._grip[i]:
+                events.append(self.grasp.close(data, name))
+            elif not grip[i] and self._grip[i]:
+                ev = self.grasp.open(data, name)
+                if ev is not None:
+                    events.append(ev)
+            elif grip[i] and self.grasp.held_site(data, name) is None:
+                # keep trying while the operator holds the button: attach once within reach
+                ev = self.grasp.close(data, name)
+                if ev.kind == "attached":
+                    events.append(ev)
+        self._grip = grip.copy()
+        return events
+
+    def _enter(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
+               est: Estimate) -> str:
+        """Enter ``mode_id`` if it changed (or the grasps did): capture what it holds fixed.
+        Returns why it is refused (``''``: it is not)."""
+        if mode_id != self.mode_id or self._captured is None \
+                or self._captured.grasping != est.state.grasping:
+            self.mode_id = int(mode_id)
+            self._captured = None
+            self._formation = {}
+            self.ik.sync(model, data)
+        if self._captured is None:
+            try:
+                self._captured = capture(self.mode, est.state)
+            except CoopManipError as exc:
+                return str(exc)
+        return ""
+
+    def _formations(self, follower_targets: dict, est: Estimate,
+                    twists: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+        """Closed-loop follower twists (written into ``twists``); their measured errors."""
+        errors: dict[str, tuple[float, float]] = {}
+        for f, desired in follower_targets.items():
+            ctrl = self._formation.get(f)
+            if ctrl is None:
+                gains = self.formation_gains
+                if not self._holonomic[f]:
+                    gains = dataclasses.replace(gains, holonomic=False)
+                ctrl = self._formation[f] = FormationController(gains)
+            T_f = est.state.base_poses[f]
+            status = self.localiser.estimate(self._base_bodies[f]).status
+            res = ctrl.track(np.asarray(desired, dtype=float),
+                             np.array([T_f[0, 3], T_f[1, 3], _yaw_of(T_f)]), twists[f],
+                             self.control_dt, status)
+            twists[f] = res.twist
+            errors[f] = (res.pos_error_m, res.yaw_error_rad)
+        return errors
+
+    def _set_holding(self, data: mujoco.MjData) -> None:
+        holding = dict(zip(self.names, self.grasp.grasped(data).tolist()))
+        self.ik.set_holding(holding)
+        self.servo.set_holding(holding)
+
+    def _plan_arms(self, est: Estimate, twists: dict[str, np.ndarray],
+                   targets: dict[str, np.ndarray | None]) -> IKResult:
+        """IK for where the bases will be at the end of this control period (and making up the
+        tracker's latency): joint targets held over a period in which the base moves would drag
+        the EEs along with it and load the grasps. Sets the servo's targets."""
+        planned = {}
+        for n in self.names:
+            tw = twists[n]
+            if not np.any(tw):
+                planned[n] = est.bases[n]
+                continue
+            e = self.localiser.estimate(self._base_bodies[n])
+            # a tracked pose is the measurement of age_s ago; a bridged one is predicted to now
+            age = e.age_s if e.status == "tracked" else 0.0
+            planned[n] = _advance(est.bases[n], tw, self.control_dt + min(age, MAX_LEAD_S))
+        self.ik.set_bases(planned, est.state.object_pose)
+        res = self.ik.solve(targets, self.control_dt)
+        self.servo.set_targets(res.q, self.control_dt)
+        return res
+
+    def _unreached_notes(self, res: IKResult) -> list[str]:
+        notes = []
+        for n, err in res.pos_error.items():
+            rot = res.rot_error.get(n, 0.0)
+            if err > UNREACHED_M or rot > UNREACHED_RAD:
+                notes.append(self._unreached_note(n, err, rot, res.q[n]))
+        return notes
+
+    def _unreached_note(self, name: str, err: float, rot: float, q: np.ndarray) -> str:
+        """Why an arm does not reach its target: the joints at their limits, if any."""
+        lo, hi, joints = self._arm_ranges[name]
+        pinned = [j for j, v, a, b in zip(joints, np.asarray(q).tolist(), lo, hi)
+                  if v <= a + 0.01 or v >= b - 0.01]
+        why = (f"joints at their limits: {', '.join(pinned)}" if pinned
+               else "out of its reach or held back by a collision limit")
+        return (f"{name}: EE target not reached by {100 * err:.1f} cm / {math.degrees(rot):.0f} "
+                f"deg ({why}); the arm holds the closest pose it can")
+
+    def _drive(self, twists: dict[str, np.ndarray]) -> list[str]:
+        """Give each driver its twist and the localiser the same twist as odometry."""
+        notes = []
+        for drv in self.drivers:
+            drv.set_twist(twists[drv.robot])
+            if drv.note:
+                notes.append(drv.note)
+            if drv.fidelity != "fixed":
+                # dead reckoning on the commanded twist bridges a tracking loss: a walking
+                # trunk sways, and a twist fitted to its last samples would extrapolate the sway
+                vx, vy, wz = drv.twist.tolist()
+                self.localiser.set_odometry(self._base_bodies[drv.robot],
+                                            np.array([vx, vy, 0.0, 0.0, 0.0, wz]))
+        return notes
+
+    # ------------------------------------------------------------------ physics rate
+
+    def before_substep(self, data: mujoco.MjData) -> None:
+        """Write the arm servos' and base drivers' set-points for the next physics step."""
+        self.servo.apply(data, self._timestep)
+        for drv in self.drivers:
+            drv.apply(data)
+
+    def after_substep(self, data: mujoco.MjData, k: int, n_sub: int) -> None:
+        """After physics step ``k`` of ``n_sub`` in this control step: tracker frames, and the
+        grasp wrenches every :data:`FORCE_SAMPLE_EVERY` steps and at the last one."""
+        if k == 0:
+            self._internal_max = 0.0
+            self._slips = []
+        self.localiser.update(data)
+        if (k + 1) % FORCE_SAMPLE_EVERY == 0 or k == n_sub - 1:
+            w = self.grasp.wrenches(data)
+            self._internal_max = max(self._internal_max, self.grasp.internal_force(w))
+            self._slips += self.grasp.check_slip(data, w, FORCE_SAMPLE_EVERY * self._timestep)
+
+    # ------------------------------------------------------------------ after the step
+
+    def status(self, data: mujoco.MjData, tracking: str) -> TeamStatus:
+        """What the step did to the team, for the task to judge (``tracking``: the worst
+        status of the end-of-step estimate)."""
+        return TeamStatus(
+            fallen=tuple(drv.robot for drv in self.drivers if drv.is_fallen(data)),
+            object_height=float(data.xpos[self._object_id][2]),
+            tracking=tracking,
+            mobile=any(drv.fidelity != "fixed" for drv in self.drivers),
+            slips=tuple(self._slips),
+            finite=bool(np.all(np.isfinite(data.qpos))),
+            internal_force=self._internal_max)
