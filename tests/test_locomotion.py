@@ -423,3 +423,43 @@ def test_a_replaced_config_takes_effect() -> None:
         mujoco.mj_step(m, d)
     changed = [bool(np.any(taus[k] != taus[k - 1])) for k in range(1, 12)]
     assert changed == [False, False, False, True] * 2 + [False, False, False]
+
+
+@pytest.mark.parametrize("base, estimate", [("a1", None), ("aliengo", "imu")])
+def test_fast_update_equals_its_plain_numpy_reference(base, estimate) -> None:
+    """compute's stages (Python floats, unrolled) against ``_compute_reference`` (the same
+    update in plain numpy, stance forces always by daqp), in lockstep on a walk that turns
+    under a sideways pull at the end effector: two controllers of the same robot see the same
+    states, the fast one drives the simulation. Every update must give the same gait state and
+    the same torques and ground forces to round-off. The A1 reads the mount sensor and the
+    free joint; the Aliengo gets an IMU estimate and the mount wrench as ``external_wrench``."""
+    w = World(base)
+    m, d, fast = w.model, w.data, w.ctrl
+    plain = LeggedController(m, "r1/", w.spec)
+    plain.reset(d)
+    cmd = (0.2, 0.05, 0.3) if base == "a1" else (0.25, -0.1, -0.2)
+    fast.set_command(*cmd)
+    plain.set_command(*cmd)
+    pull = np.array([0.0, 20.0 if base == "a1" else -20.0, -15.0])
+    stance_counts: collections.Counter = collections.Counter()
+    for _ in range(int(2.5 / m.opt.timestep)):
+        d.xfrc_applied[:] = 0.0
+        if d.time >= 0.5:
+            w.ee_force(pull)
+        bs = (BaseState.from_imu(m, d, "r1/", d.qpos[0:3], d.qpos[3:7]) if estimate == "imu"
+              else None)
+        wrench = fast.arm_wrench(d) if estimate == "imu" else None
+        due = fast.due(d.time)
+        assert plain.due(d.time) == due
+        if due:
+            ref = plain._compute_reference(d, bs, wrench)
+        tau = fast.compute(d, bs, wrench)
+        if due:
+            assert (fast._phase, fast.walking, fast._stance) == (
+                plain._phase, plain.walking, plain._stance)
+            np.testing.assert_allclose(tau, ref, rtol=0.0, atol=1e-8)
+            np.testing.assert_allclose(fast.last_forces, plain.last_forces, rtol=0.0, atol=1e-8)
+            stance_counts[sum(fast._stance)] += 1
+        mujoco.mj_step(m, d)
+        assert not fast.is_fallen(d)
+    assert stance_counts[2] > 50 and stance_counts[4] > 10  # swing legs and four-foot phases

@@ -34,6 +34,13 @@ No MPC: a convex MPC was the planned upgrade wherever this recipe fell short; wi
 wrench-aware footholds it meets every locomotion target of ``benchmarks/locomotion.py`` with
 margin, so the MPC was not needed (see the benchmark's figures).
 
+Code. An update (:meth:`LeggedController.compute`) is a chain of named stages: state
+estimate, leg states, arm load, reference tracking, contact schedule, desired wrench, stance
+forces, swing forces, joint torques. They run on Python floats, unrolled, because on 3-vectors
+a numpy call costs more than its arithmetic; ``LeggedController._compute_reference`` is the
+same update in plain numpy, stage by stage, and the tests hold the two equal to round-off on
+walking runs.
+
 The ground is taken flat and level (its height from the stance feet), gravity along -z. The
 controller reads joint positions and velocities from ``data`` (encoders) and the mount wrench
 from the simulated sensor; the base pose and velocity come from a :class:`BaseState` (an
@@ -573,23 +580,55 @@ class LeggedController:
                 reads the mount force/torque sensor (:meth:`arm_wrench`) if the config says to
                 compensate the arm, else zeros.
         """
-        # The hot path works on Python floats: on 3-vectors and 3x3 matrices a numpy call
-        # costs more than the arithmetic it does. Constants derived from the config and views
-        # of ``data``'s arrays are made once (again when either object changes).
+        # An update is the stages below, in this order. They work on Python floats and tuples:
+        # on 3-vectors and 3x3 matrices a numpy call costs more than the arithmetic it does.
+        # :meth:`_compute_reference` is the same update in plain numpy, stage by stage: the
+        # reference the tests hold these to. Constants derived from the config and views of
+        # ``data``'s arrays are made once (again when either object changes).
         c = self.config
         if c is not self._derived_from:
             self._derive(c)
         if data is not self._bound_data:
             self._bind(data)
         t = float(data.time)
-        if not self.due(t):  # between updates: hold the last torques
-            self._d_ctrl[:] = self._tau
-            return np.array(self._tau)
-        dt = 0.0 if self._fresh else t - self._t_last
-        self._fresh = False
-        if dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
-            dt = c.control_dt
+        if self._fresh:
+            dt = 0.0
+            self._fresh = False
+        else:
+            dt = t - self._t_last
+            if 0.0 <= dt < c.control_dt - 1e-9:  # not due (:meth:`due`): hold the last torques
+                self._d_ctrl[:] = self._tau
+                return np.array(self._tau)
+            if dt > 0.1 or dt < 0.0:  # the clock was reset or jumped: one nominal period
+                dt = c.control_dt
         self._t_last = t
+
+        pos, rot, vel, omega_b = self._state_estimate(base_state)
+        yaw = math.atan2(rot[3], rot[0])
+        kin = self._leg_states(self._d_q.tolist())
+        com, arm_force, arm_torque = self._arm_load(data, external_wrench, pos, rot, dt)
+        v_d, pos_err, yaw_err = self._track_reference(dt, pos, yaw)
+        stance, phases, idx, rel = self._contact_schedule(dt, kin, pos, rot, com, vel, v_d)
+        wrench = self._desired_wrench(pos, rot, vel, omega_b, v_d, pos_err, yaw_err,
+                                      arm_force, arm_torque)
+        forces_b = self._stance_forces(idx, rel, wrench, rot)
+        if len(idx) < 4:
+            shift = (self._cop_shift(com[2], arm_force + arm_torque[:2]) if c.foot_shift
+                     else (0.0, 0.0))
+            self._swing_forces(forces_b, stance, phases, pos, rot, vel, omega_b, kin,
+                               self._d_qd.tolist(), v_d, yaw, shift)
+        out = self._joint_torques(kin, forces_b, self._d_bias.tolist())
+        self._tau = out
+        tau = np.array(out)
+        self._d_ctrl[:] = tau
+        return tau
+
+    # ------------------------------------------------------------------ update stages
+
+    def _state_estimate(self, base_state: BaseState | None) -> tuple[tuple[float, ...], ...]:
+        """The trunk's position (world) [m], rotation (world from trunk, 9 entries row-major),
+        linear velocity (world) [m/s] and angular velocity (trunk frame) [rad/s]: from
+        ``base_state``, or from the trunk's free joint when it is ``None``."""
         if base_state is None:
             px, py, pz, qw, qx, qy, qz = self._d_root_q.tolist()
             vx, vy, vz, wbx, wby, wbz = self._d_root_v.tolist()
@@ -602,21 +641,18 @@ class LeggedController:
             qw, qx, qy, qz = base_state.quat.tolist()
             vx, vy, vz = base_state.lin_vel.tolist()
             wbx, wby, wbz = base_state.ang_vel.tolist()
-        # world-from-trunk rotation of the unit quaternion
-        r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-        r01 = 2.0 * (qx * qy - qw * qz)
-        r02 = 2.0 * (qx * qz + qw * qy)
-        r10 = 2.0 * (qx * qy + qw * qz)
-        r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-        r12 = 2.0 * (qy * qz - qw * qx)
-        r20 = 2.0 * (qx * qz - qw * qy)
-        r21 = 2.0 * (qy * qz + qw * qx)
-        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        rot = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
-        yaw = math.atan2(r10, r00)
+        # world from trunk, of the unit quaternion
+        rot = (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
+               2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
+               1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+               2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
+               1.0 - 2.0 * (qx * qx + qy * qy))
+        return (px, py, pz), rot, (vx, vy, vz), (wbx, wby, wbz)
 
-        # --- legs: foot centres (trunk frame) and Jacobians (as :meth:`_leg`)
-        q = self._d_q.tolist()
+    def _leg_states(self, q: list[float]) -> list[tuple]:
+        """Per leg: its foot centre in the trunk frame [m] and the foot's 3x3 Jacobian with
+        respect to the leg's joints (row-major), ``(x, y, z, J)``, for the 12 joint angles
+        ``q`` [rad]: :meth:`_leg` for the four legs, inlined."""
         sin, cos = math.sin, math.cos
         kin = []
         for (l1, l2, y0, hx, hy, hz), q1, q2, q3 in zip(self._leg_geom, q[0::3], q[1::3],
@@ -630,10 +666,16 @@ class LeggedController:
             z = y0 * s1 + z0 * c1
             dz3 = l2 * s23
             j2, j3, j4, j5, j6, j7, j8 = -l2 * c23, -z, s1 * x, -s1 * dz3, y, -c1 * x, c1 * dz3
-            bx, by, bz = hx + x, hy + y, hz + z
-            kin.append((bx, by, bz, (0.0, z0, j2, j3, j4, j5, j6, j7, j8)))
+            kin.append((hx + x, hy + y, hz + z, (0.0, z0, j2, j3, j4, j5, j6, j7, j8)))
+        return kin
 
-        # --- the arm's wrench at the mount (low-passed, world frame)
+    def _arm_load(self, data: mujoco.MjData, external_wrench: np.ndarray | None,
+                  pos: tuple[float, ...], rot: tuple[float, ...], dt: float
+                  ) -> tuple[tuple[float, ...], ...]:
+        """The robot's centre of mass (world) [m], and the arm's wrench on the trunk, low-passed
+        over ``dt`` [s]: its force (world) [N] and its torque about the centre of mass (world)
+        [N m]. The wrench is ``external_wrench`` (about the mount point) or, when it is
+        ``None``, the mount sensor's reading (:meth:`_sensed_wrench`)."""
         if external_wrench is None:
             w = self._sensed_wrench(data, rot)
         else:
@@ -648,27 +690,35 @@ class LeggedController:
             wf[:] = w
             self._wrench_init = True
         else:
-            a = dt / c.wrench_filter
+            a = dt / self.config.wrench_filter
             a = a if a < 1.0 else 1.0  # min(1, a) (a builtin call costs more)
             u0, u1, u2, u3, u4, u5 = wf
             wf[:] = (u0 + a * (w[0] - u0), u1 + a * (w[1] - u1), u2 + a * (w[2] - u2),
                      u3 + a * (w[3] - u3), u4 + a * (w[4] - u4), u5 + a * (w[5] - u5))
         fex, fey, fez, mex, mey, mez = wf
-        # the robot's centre of mass and the mount point, from the (estimated) trunk pose
+        px, py, pz = pos
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        # the centre of mass and the mount point, from the (estimated) trunk pose
         cbx, cby, cbz = self._com_b
         cx = px + r00 * cbx + r01 * cby + r02 * cbz
-        cy_ = py + r10 * cbx + r11 * cby + r12 * cbz
+        cy = py + r10 * cbx + r11 * cby + r12 * cbz
         cz = pz + r20 * cbx + r21 * cby + r22 * cbz
         mbx, mby, mbz = self._mount_b
         dox = r00 * (mbx - cbx) + r01 * (mby - cby) + r02 * (mbz - cbz)
         doy = r10 * (mbx - cbx) + r11 * (mby - cby) + r12 * (mbz - cbz)
         doz = r20 * (mbx - cbx) + r21 * (mby - cby) + r22 * (mbz - cbz)
         # the arm's torque about the centre of mass: M + (p_mount - c) x F
-        tex = mex + doy * fez - doz * fey
-        tey = mey + doz * fex - dox * fez
-        tez = mez + dox * fey - doy * fex
+        return ((cx, cy, cz), (fex, fey, fez),
+                (mex + doy * fez - doz * fey, mey + doz * fex - dox * fez,
+                 mez + dox * fey - doy * fex))
 
-        # --- reference: rate-limited command integrated into a desired pose
+    def _track_reference(self, dt: float, pos: tuple[float, ...], yaw: float
+                         ) -> tuple[tuple[float, float], tuple[float, float], float]:
+        """Advance the reference by ``dt`` [s]: the command, rate-limited, integrated into a
+        desired planar pose that runs at most ``max_pos_error`` / ``max_yaw_error`` ahead of
+        the trunk. Returns the desired velocity (world x, y) [m/s], the position error (world
+        x, y) [m] and the heading error [rad] to the trunk at ``pos``, ``yaw``."""
+        c = self.config
         ref = self._ref_cmd
         cmd = self._cmd
         lim_v, lim_w = c.max_acc * dt, c.max_yaw_acc * dt
@@ -678,9 +728,10 @@ class LeggedController:
         ref[1] += -lim_v if -lim_v > e1 else (lim_v if lim_v < e1 else e1)
         ref[2] += -lim_w if -lim_w > e2 else (lim_w if lim_w < e2 else e2)
         yaw_d = (self._yaw_d + ref[2] * dt + _PI) % _TWO_PI - _PI  # _wrap, inlined
-        cyd, syd = cos(yaw_d), sin(yaw_d)
+        cyd, syd = math.cos(yaw_d), math.sin(yaw_d)
         vdx = cyd * ref[0] - syd * ref[1]
         vdy = syd * ref[0] + cyd * ref[1]
+        px, py = pos[0], pos[1]
         pd = self._pos_d
         pd[0] += vdx * dt
         pd[1] += vdy * dt
@@ -696,17 +747,29 @@ class LeggedController:
             yaw_err = math.copysign(c.max_yaw_error, yaw_err)
             yaw_d = _wrap(yaw + yaw_err)
         self._yaw_d = yaw_d
+        return (vdx, vdy), (ex, ey), yaw_err
 
-        # --- gait schedule
-        self._update_gait(dt, kin, vx - vdx, vy - vdy, vx, vy)
+    def _contact_schedule(self, dt: float, kin: list, pos: tuple[float, ...],
+                          rot: tuple[float, ...], com: tuple[float, ...],
+                          vel: tuple[float, ...], v_d: tuple[float, float]
+                          ) -> tuple[list[bool], list[float], list[int], list[tuple]]:
+        """Advance the gait by ``dt`` [s] and say which feet are down: per leg whether it is in
+        stance and its gait phase in [0, 1), the stance legs' indices and their feet from the
+        centre of mass ``com`` (world) [m]. Records where each lifting foot leaves the ground
+        (the start of its swing) and the floor height under the stance feet."""
+        vx, vy = vel[0], vel[1]
+        self._update_gait(dt, kin, vx - v_d[0], vy - v_d[1], vx, vy)
         p = self._phase
         phases = [(p + o) % 1.0 for o in _TROT_OFFSETS]
-        duty = c.duty
+        duty = self.config.duty
         walking = self._walking
         was, start = self._stance, self._swing_start
+        px, py, pz = pos
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        cx, cy, cz = com
         stance = []
         idx = []
-        rel = []  # stance feet from the centre of mass
+        rel = []
         zs = 0.0
         for i in range(4):
             down = (not walking) or phases[i] < duty
@@ -718,45 +781,67 @@ class LeggedController:
                 z = pz + r20 * bx + r21 * by + r22 * bz
                 if down:
                     idx.append(i)
-                    rel.append((x - cx, y - cy_, z - cz))
+                    rel.append((x - cx, y - cy, z - cz))
                     zs += z
                 else:  # lifts off now
                     start[i] = (x, y, z)
         self._stance = stance
-
-        # --- desired wrench on the robot's centre of mass (world frame)
         if idx:
             self._z_floor = zs / len(idx) - self.foot_radius
-        ez = self._z_floor + self.spec.height - pz
+        return stance, phases, idx, rel
+
+    def _desired_wrench(self, pos: tuple[float, ...], rot: tuple[float, ...],
+                        vel: tuple[float, ...], omega_b: tuple[float, ...],
+                        v_d: tuple[float, float], pos_err: tuple[float, float], yaw_err: float,
+                        arm_force: tuple[float, ...], arm_torque: tuple[float, ...]
+                        ) -> tuple[float, ...]:
+        """The wrench the stance feet should put on the centre of mass (world frame): force [N]
+        then torque [N m]. PD on the pose error (height above the floor, level trunk, heading)
+        and the velocity error, times the mass and the inertia, plus gravity, minus the
+        arm's wrench."""
+        c = self.config
         kp, kd, m = c.kp_pos, c.kd_pos, self.mass
+        vx, vy, vz = vel
+        vdx, vdy = v_d
+        ex, ey = pos_err
+        fex, fey, fez = arm_force
+        ez = self._z_floor + self.spec.height - pos[2]
         fdx = m * (kp[0] * ex + kd[0] * (vdx - vx)) - fex
         fdy = m * (kp[1] * ey + kd[1] * (vdy - vy)) - fey
         fdz = m * (kp[2] * ez + kd[2] * (0.0 - vz) + _G) - fez
         # orientation error (world, small-angle): z_trunk x e_z levels the trunk; yaw to target
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        wbx, wby, wbz = omega_b
         wwx = r00 * wbx + r01 * wby + r02 * wbz
         wwy = r10 * wbx + r11 * wby + r12 * wbz
         wwz = r20 * wbx + r21 * wby + r22 * wbz
         kr, kw = c.kp_rot, c.kd_rot
         ax = kr[0] * r12 + kw[0] * (0.0 - wwx)
         ay = kr[1] * (-r02) + kw[1] * (0.0 - wwy)
-        az = kr[2] * yaw_err + kw[2] * (ref[2] - wwz)
+        az = kr[2] * yaw_err + kw[2] * (self._ref_cmd[2] - wwz)
         # torque = R I R^T alpha - arm torque
-        bx_ = r00 * ax + r10 * ay + r20 * az
-        by_ = r01 * ax + r11 * ay + r21 * az
-        bz_ = r02 * ax + r12 * ay + r22 * az
+        bx = r00 * ax + r10 * ay + r20 * az
+        by = r01 * ax + r11 * ay + r21 * az
+        bz = r02 * ax + r12 * ay + r22 * az
         (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._inertia_t
-        jx = i00 * bx_ + i01 * by_ + i02 * bz_
-        jy = i10 * bx_ + i11 * by_ + i12 * bz_
-        jz = i20 * bx_ + i21 * by_ + i22 * bz_
-        tdx = r00 * jx + r01 * jy + r02 * jz - tex
-        tdy = r10 * jx + r11 * jy + r12 * jz - tey
-        tdz = r20 * jx + r21 * jy + r22 * jz - tez
+        jx = i00 * bx + i01 * by + i02 * bz
+        jy = i10 * bx + i11 * by + i12 * bz
+        jz = i20 * bx + i21 * by + i22 * bz
+        tex, tey, tez = arm_torque
+        return (fdx, fdy, fdz, r00 * jx + r01 * jy + r02 * jz - tex,
+                r10 * jx + r11 * jy + r12 * jz - tey, r20 * jx + r21 * jy + r22 * jz - tez)
 
-        # --- forces at the feet, in the trunk frame: what each leg pushes on its foot with
+    def _stance_forces(self, idx: list[int], rel: list[tuple], wrench: tuple[float, ...],
+                       rot: tuple[float, ...]) -> list[tuple[float, float, float]]:
+        """Per leg, the force it pushes its foot with (trunk frame) [N]: for the stance legs
+        ``idx`` (feet at ``rel`` from the centre of mass), minus the ground forces of
+        :meth:`_solve_qp` for ``wrench``; zeros for the others. Records the ground forces
+        (:attr:`last_forces`)."""
         forces_b = [(0.0, 0.0, 0.0)] * 4
         last = [0.0] * 12
         if idx:
-            f = self._solve_qp(idx, rel, (fdx, fdy, fdz, tdx, tdy, tdz))
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+            f = self._solve_qp(idx, rel, wrench)
             for k, i in enumerate(idx):
                 gx, gy, gz = f[3 * k], f[3 * k + 1], f[3 * k + 2]
                 last[3 * i], last[3 * i + 1], last[3 * i + 2] = gx, gy, gz
@@ -765,15 +850,12 @@ class LeggedController:
                                -(r01 * gx + r11 * gy + r21 * gz),
                                -(r02 * gx + r12 * gy + r22 * gz))
         self._last_forces = last
-        if len(idx) < 4:
-            shift = (self._cop_shift(cz, (fex, fey, fez, tex, tey)) if c.foot_shift
-                     else (0.0, 0.0))
-            self._swing_forces(forces_b, stance, phases, (px, py, pz), rot, (vx, vy, vz),
-                               (wbx, wby, wbz), kin, self._d_qd.tolist(), (vdx, vdy), yaw,
-                               shift)
+        return forces_b
 
-        # --- joint torques: J^T F + gravity/Coriolis of the legs, clipped to the motors
-        bias = self._d_bias.tolist()
+    def _joint_torques(self, kin: list, forces_b: list[tuple[float, float, float]],
+                       bias: list[float]) -> list[float]:
+        """The 12 leg torques [N m]: ``J^T F`` per leg (``forces_b``, trunk frame) plus the legs'
+        gravity/Coriolis terms ``bias``, clipped to the motors' ranges."""
         raw: list[float] = []
         for (_, _, _, J), (fx, fy, fz), b0, b1, b2 in zip(
             kin, forces_b, bias[0::3], bias[1::3], bias[2::3]
@@ -782,12 +864,8 @@ class LeggedController:
                     J[1] * fx + J[4] * fy + J[7] * fz + b1,
                     J[2] * fx + J[5] * fy + J[8] * fz + b2)
         # min(max(v, lo), hi), spelt out
-        out = [lo if lo > v else (hi if hi < v else v)
-               for v, lo, hi in zip(raw, self._lo, self._hi)]
-        self._tau = out
-        tau = np.array(out)
-        self._d_ctrl[:] = tau
-        return tau
+        return [lo if lo > v else (hi if hi < v else v)
+                for v, lo, hi in zip(raw, self._lo, self._hi)]
 
     def is_fallen(self, data: mujoco.MjData) -> bool:
         """Whether this robot has fallen: trunk below half its standing height above the floor
@@ -1196,9 +1274,227 @@ class LeggedController:
         return (-lim if -lim > dx else (lim if lim < dx else dx),  # min(max(dx, -lim), lim)
                 -lim if -lim > dy else (lim if lim < dy else dy))
 
+    # ------------------------------------------------------------------ plain reference
+
+    def _compute_reference(
+        self,
+        data: mujoco.MjData,
+        base_state: BaseState | None = None,
+        external_wrench: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One update of :meth:`compute` (as if it were due), written plainly in numpy, stage
+        by stage: the reference the fast stages are held to (equal to round-off; the stance
+        forces always come from daqp here). It reads and advances the controller's state
+        exactly as :meth:`compute` does, writes ``data.ctrl`` and returns the torques, shape
+        (12,) [N m]."""
+        c = self.config
+        if c is not self._derived_from:
+            self._derive(c)
+        if data is not self._bound_data:
+            self._bind(data)
+        t = float(data.time)
+        dt = 0.0 if self._fresh else t - self._t_last
+        self._fresh = False
+        if dt > 0.1 or dt < 0.0:
+            dt = c.control_dt
+        self._t_last = t
+
+        p, R, v, omega_b = self._plain_state_estimate(data, base_state)
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        feet_b, J = self.leg_kinematics(data.qpos[self._q_idx])  # (4, 3), (4, 3, 3)
+        com, arm_force, arm_torque = self._plain_arm_load(data, external_wrench, p, R, dt)
+        v_d, pos_err, yaw_err = self._plain_track_reference(dt, p[:2], yaw)
+        stance, phases, feet_w = self._plain_contact_schedule(dt, feet_b, p, R, v, v_d)
+        wrench = self._plain_desired_wrench(p, R, v, omega_b, v_d, pos_err, yaw_err,
+                                            arm_force, arm_torque)
+        # stance forces: ground forces from the QP; the legs push with their opposite
+        idx = np.flatnonzero(stance)
+        ground = np.zeros((4, 3))
+        if idx.size:
+            ground[idx] = self._plain_stance_qp(idx, feet_w[idx] - com, wrench)
+        self._last_forces = ground.ravel().tolist()
+        forces_b = -ground @ R  # row i: -R^T f_i
+        if idx.size < 4:
+            shift = (np.array(self._cop_shift(com[2], (*arm_force, *arm_torque[:2])))
+                     if c.foot_shift else np.zeros(2))
+            qd = data.qvel[self._v_idx].reshape(4, 3)
+            for i in np.flatnonzero(~stance):
+                forces_b[i] = self._plain_swing_force(int(i), phases[i], p, R, v, omega_b,
+                                                      feet_b[i], J[i] @ qd[i], v_d, yaw, shift)
+        # joint torques: J^T F plus the legs' bias forces, clipped to the motors
+        tau = np.einsum("lji,lj->li", J, forces_b).ravel() + data.qfrc_bias[self._v_idx]
+        tau = np.clip(tau, self._lo, self._hi)
+        self._tau = tau.tolist()
+        data.ctrl[self._u_idx] = tau
+        return tau
+
+    def _plain_state_estimate(self, data: mujoco.MjData, base_state: BaseState | None
+                              ) -> tuple[np.ndarray, ...]:
+        """:meth:`_state_estimate`, plainly: position (3,), rotation (3, 3), linear velocity
+        (3,), angular velocity in the trunk frame (3,)."""
+        if base_state is None:
+            qa, va = self._root_q, self._root_v
+            p, quat = data.qpos[qa : qa + 3], data.qpos[qa + 3 : qa + 7]
+            v, omega_b = data.qvel[va : va + 3], data.qvel[va + 3 : va + 6]
+        else:
+            p, quat, v, omega_b = (base_state.pos, base_state.quat, base_state.lin_vel,
+                                   base_state.ang_vel)
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, quat)
+        return p, R.reshape(3, 3), v, omega_b
+
+    def _plain_arm_load(self, data: mujoco.MjData, external_wrench: np.ndarray | None,
+                        p: np.ndarray, R: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+        """:meth:`_arm_load`, plainly: the centre of mass (3,), the low-passed arm force (3,)
+        and its torque about the centre of mass (3,), world frame."""
+        if external_wrench is not None:
+            w = np.asarray(external_wrench, dtype=float)
+        elif self._use_arm:  # the sensor reads in the trunk frame; out with the estimate
+            R_est_sim = R @ data.xmat[self.trunk].reshape(3, 3).T
+            w = np.kron(np.eye(2), R_est_sim) @ self.arm_wrench(data)
+        else:
+            w = np.zeros(6)
+        if self._wrench_init:
+            w = np.array(self._wrench) + min(1.0, dt / self.config.wrench_filter) * (
+                w - self._wrench)
+        self._wrench[:] = w.tolist()
+        self._wrench_init = True
+        com_b = np.array(self._com_b)
+        lever = R @ (np.array(self._mount_b) - com_b)  # centre of mass to mount point
+        return p + R @ com_b, w[:3], w[3:] + np.cross(lever, w[:3])
+
+    def _plain_contact_schedule(self, dt: float, feet_b: np.ndarray, p: np.ndarray,
+                                R: np.ndarray, v: np.ndarray, v_d: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_contact_schedule`, plainly: stance flags (4,), gait phases (4,) and the feet
+        in the world (4, 3) [m]."""
+        ev = v[:2] - v_d
+        self._update_gait(dt, list(feet_b), ev[0], ev[1], v[0], v[1])
+        phases = np.array(self._phases())
+        stance = (phases < self.config.duty) | (not self._walking)
+        feet_w = p + feet_b @ R.T
+        for i in np.flatnonzero(np.array(self._stance) & ~stance):  # lifting off now
+            self._swing_start[i] = tuple(feet_w[i].tolist())
+        self._stance = stance.tolist()
+        if stance.any():
+            self._z_floor = float(feet_w[stance, 2].mean()) - self.foot_radius
+        return stance, phases, feet_w
+
+    def _plain_desired_wrench(self, p: np.ndarray, R: np.ndarray, v: np.ndarray,
+                              omega_b: np.ndarray, v_d: np.ndarray, pos_err: np.ndarray,
+                              yaw_err: float, arm_force: np.ndarray, arm_torque: np.ndarray
+                              ) -> np.ndarray:
+        """:meth:`_desired_wrench`, plainly: force then torque on the centre of mass (6,)."""
+        c = self.config
+        e = np.array([*pos_err, self._z_floor + self.spec.height - p[2]])
+        v_des = np.array([*v_d, 0.0])
+        force = self.mass * (np.array(c.kp_pos) * e + np.array(c.kd_pos) * (v_des - v)
+                             + [0.0, 0.0, _G]) - arm_force
+        rot_err = np.array([R[1, 2], -R[0, 2], yaw_err])  # z_trunk x e_z, heading
+        w_des = np.array([0.0, 0.0, self._ref_cmd[2]])
+        alpha = np.array(c.kp_rot) * rot_err + np.array(c.kd_rot) * (w_des - R @ omega_b)
+        torque = R @ self.inertia @ R.T @ alpha - arm_torque
+        return np.concatenate((force, torque))
+
+    def _plain_track_reference(self, dt: float, p_xy: np.ndarray, yaw: float
+                               ) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`_track_reference`, plainly: the desired velocity (world x, y) [m/s], the
+        position error [m] and the heading error [rad]."""
+        c = self.config
+        ref = np.array(self._ref_cmd)
+        lim = np.array([c.max_acc, c.max_acc, c.max_yaw_acc]) * dt
+        ref += np.clip(np.array(self._cmd) - ref, -lim, lim)
+        yaw_d = _wrap(self._yaw_d + ref[2] * dt)
+        v_d = _rot2(yaw_d) @ ref[:2]
+        pos_d = np.array(self._pos_d) + v_d * dt
+        err = pos_d - p_xy
+        n = float(np.linalg.norm(err))
+        if n > c.max_pos_error:  # runs at most max_pos_error ahead
+            pos_d = p_xy + err * (c.max_pos_error / n)
+            err = pos_d - p_xy
+        yaw_err = _wrap(yaw_d - yaw)
+        if abs(yaw_err) > c.max_yaw_error:
+            yaw_err = math.copysign(c.max_yaw_error, yaw_err)
+            yaw_d = _wrap(yaw + yaw_err)
+        self._ref_cmd[:] = ref.tolist()
+        self._pos_d[:] = pos_d.tolist()
+        self._yaw_d = yaw_d
+        return v_d, err, yaw_err
+
+    def _plain_stance_qp(self, idx: np.ndarray, rel: np.ndarray, wrench: np.ndarray
+                         ) -> np.ndarray:
+        """:meth:`_solve_qp`, plainly, always by daqp: ground forces (n, 3) [N] on the stance
+        feet ``idx`` at ``rel`` (n, 3) from the centre of mass, for ``wrench`` (6,)."""
+        c = self.config
+        n = idx.size
+        A = np.zeros((6, 3 * n))  # wrench on the centre of mass = A f
+        for k, r in enumerate(rel):
+            A[:3, 3 * k : 3 * k + 3] = np.eye(3)
+            A[3:, 3 * k : 3 * k + 3] = _skew(r)
+        S = np.diag(c.qp_weights)
+        f_prev = np.array(self._f_prev)[idx].ravel()
+        # min (A f - w)' S (A f - w) + reg |f|^2 + smooth |f - f_prev|^2
+        H = A.T @ S @ A + (c.qp_reg + c.qp_smooth) * np.eye(3 * n)
+        g = -(A.T @ S @ wrench + c.qp_smooth * f_prev)
+        C, bu, bl, sense = self._qp_const[n]  # friction pyramids, normal-force bounds
+        x, _, status, _ = daqp.solve(H, g, C, bu, bl, sense)
+        self.last_qp_status = int(status)
+        f = (x if status >= 0 else np.tile([0.0, 0.0, max(wrench[2], 0.0) / n], n)
+             ).reshape(n, 3)
+        self._f_prev[:] = _ZERO4
+        for k, i in enumerate(idx):
+            self._f_prev[i] = tuple(f[k].tolist())
+        return f
+
+    def _plain_swing_force(self, i: int, phase: float, p: np.ndarray, R: np.ndarray,
+                           v: np.ndarray, omega_b: np.ndarray, foot_b: np.ndarray,
+                           foot_vel_b: np.ndarray, v_d: np.ndarray, yaw: float,
+                           shift: np.ndarray) -> np.ndarray:
+        """:meth:`_swing_forces` for swing leg ``i``, plainly: the Cartesian PD force on its
+        foot (trunk frame) [N] toward its swing curve (``foot_vel_b``: the foot's velocity
+        relative to the trunk, ``J qd``)."""
+        c = self.config
+        s = (phase - c.duty) / (1.0 - c.duty)  # swing progress in [0, 1)
+        t_sw = self._t_sw
+        t_left = (1.0 - s) * t_sw  # to touchdown [s]
+        wz = self._ref_cmd[2]
+        # the hip at touchdown, and its velocity over the coming stance (turn included)
+        under_hip = _rot2(yaw + wz * t_left) @ self._nominal_t[i]
+        hip = p[:2] + v_d * t_left + under_hip
+        v_hip = v_d + wz * np.array([-under_hip[1], under_hip[0]])
+        # Raibert foothold: half a stance ahead, velocity feedback, the arm's shift, clipped
+        # around the hip in the heading frame
+        R_h = _rot2(yaw)
+        step = R_h.T @ (0.5 * self._t_st * v_hip + c.raibert_k * (v[:2] - v_d) + shift)
+        target = hip + R_h @ np.clip(step, -np.array(c.max_step), c.max_step)
+        end = np.array([*target, self._z_floor + self.foot_radius - 0.005])
+        start = np.array(self._swing_start[i])
+        # a smoothstep from lift-off to the foothold, plus a bump of step_height
+        blend, dblend = s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s) / t_sw
+        u = s * (1.0 - s)
+        bump = c.step_height * np.array([0.0, 0.0, 64.0 * u**3])
+        dbump = c.step_height * np.array([0.0, 0.0, 192.0 * u * u * (1.0 - 2.0 * s) / t_sw])
+        p_des = start + (end - start) * blend + bump
+        v_des = (end - start) * dblend + dbump
+        # relative to the trunk, in the trunk frame
+        b = R.T @ (p_des - p)
+        u_b = R.T @ (v_des - v) - np.cross(omega_b, b)
+        return c.swing_kp * (b - foot_b) + c.swing_kd * (u_b - foot_vel_b)
+
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _rot2(a: float) -> np.ndarray:
+    """The 2x2 rotation by ``a`` [rad]."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    """``[r]x``, the 3x3 matrix of ``r x .``."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
 
 
 def _inv_sym3(a: float, b: float, c: float, d: float, e: float,
