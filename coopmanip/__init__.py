@@ -73,10 +73,15 @@ _EXPORTS: dict[str, str] = {
     "ScriptedOperator": "coopmanip.policies.script",
     "GamepadOperator": "coopmanip.policies.devices",
     "KeyboardOperator": "coopmanip.policies.devices",
+    # registries: a new task or robot part is one class (or spec) and one call
+    "register_task": "coopmanip.envs.tasks",
+    "Task": "coopmanip.envs.tasks",
     "VirtualGamepad": "coopmanip.policies.devices",
 }
 
-#: Gymnasium ids -> (task, max episode steps at the default 20 Hz)
+#: Gymnasium ids of the built-in tasks -> (task, max episode steps at the default 20 Hz);
+#: registered here without importing the env (the tasks' own ``register_task`` says the same,
+#: and a test holds the two equal)
 ENV_IDS = {
     "coopmanip/Teleop-v0": ("teleop", None),
     "coopmanip/Carry-v0": ("carry", 1200),

@@ -125,6 +125,47 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+#: registered tasks: name -> Task subclass (:func:`register_task`)
+TASKS: dict[str, type[Task]] = {}
+
+
+def register_task(name: str, *, env_id: str | None = None,
+                  max_episode_steps: int | None = None):
+    """Class decorator: register a :class:`Task` subclass as ``name`` (``task=name`` in the
+    env) and, with ``env_id``, as a Gymnasium id (``gymnasium.make(env_id, ...)``).
+
+    A new task is one class and this decorator::
+
+        @register_task("lift", env_id="mylab/Lift-v0", max_episode_steps=600)
+        class Lift(Task): ...
+
+    Raises:
+        ConfigError: ``name`` (or ``env_id``) is already taken by another task.
+    """
+
+    def deco(cls: type[Task]) -> type[Task]:
+        if not (isinstance(cls, type) and issubclass(cls, Task)):
+            raise ConfigError(f"register_task({name!r}) decorates a Task subclass, got {cls!r}")
+        if name in TASKS and TASKS[name] is not cls:
+            raise ConfigError(f"task {name!r} is already registered ({TASKS[name].__name__}); "
+                              f"registered: {', '.join(sorted(TASKS))}")
+        cls.name = name
+        TASKS[name] = cls
+        if env_id is not None:
+            from gymnasium.envs.registration import register, registry
+
+            if env_id in registry:
+                if registry[env_id].kwargs.get("task") != name:
+                    raise ConfigError(f"Gymnasium id {env_id!r} is already registered for "
+                                      "another env")
+            else:
+                register(id=env_id, entry_point="coopmanip.envs.teleop_env:CoopManipEnv",
+                         kwargs={"task": name}, max_episode_steps=max_episode_steps)
+        return cls
+
+    return deco
+
+
 class Task:
     """The base task: no reward, never succeeds (teleoperation and replay).
 
@@ -138,6 +179,8 @@ class Task:
     """
 
     name = "teleop"
+    #: the dataclass of this task's ``task_params`` (``None``: the task takes none)
+    params_type: type | None = None
     tracker_volume: Volume | None = None
     #: a success ends the episode (teleoperation goes on)
     ends_on_success = False
@@ -213,11 +256,13 @@ class CarryParams:
 CARRY_VOLUME = ((-4.0, 4.0), (-4.0, 4.0), (0.0, 2.5))
 
 
+@register_task("carry", env_id="coopmanip/Carry-v0", max_episode_steps=1200)
 class Carry(Task):
     """Carry the held object to a goal position and yaw (the bases walk, the arms hold); tracked
     in :data:`CARRY_VOLUME`."""
 
     name = "carry"
+    params_type = CarryParams
     tracker_volume = CARRY_VOLUME
     ends_on_success = True
 
@@ -302,10 +347,12 @@ class ReorientParams:
     success_bonus: float = 10.0
 
 
+@register_task("reorient", env_id="coopmanip/Reorient-v0", max_episode_steps=400)
 class Reorient(Task):
     """Rotate the held object to a goal orientation; moving the bases is penalised."""
 
     name = "reorient"
+    params_type = ReorientParams
     ends_on_success = True
 
     def __init__(self, params: ReorientParams | None = None) -> None:
@@ -364,10 +411,12 @@ class Reorient(Task):
         return _quat_angle(view.object_quat, self.goal) <= self.params.tolerance
 
 
-TASKS = {"teleop": Task, "carry": Carry, "reorient": Reorient}
+register_task("teleop", env_id="coopmanip/Teleop-v0")(Task)
 
 
 def make_task(task: str | Task, params: object | None = None) -> Task:
+    """A task instance: ``task`` is a registered name (:data:`TASKS`) or a :class:`Task`;
+    ``params`` its ``params_type`` instance (``None``: defaults)."""
     if isinstance(task, Task):
         return task
     if not isinstance(task, str) or task not in TASKS:
@@ -375,8 +424,9 @@ def make_task(task: str | Task, params: object | None = None) -> Task:
     cls = TASKS[task]
     if params is None:
         return cls()
-    expected = {"carry": CarryParams, "reorient": ReorientParams}.get(task)
+    expected = cls.params_type
     if expected is None or not isinstance(params, expected):
-        allowed = expected.__name__ if expected else "none (the teleop task has no parameters)"
+        allowed = (expected.__name__ if expected
+                   else f"none (the {task} task has no parameters)")
         raise ConfigError(f"task_params for task {task!r} must be a {allowed}, got {params!r}")
     return cls(params)  # type: ignore[call-arg]
