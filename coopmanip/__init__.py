@@ -75,6 +75,10 @@ _EXPORTS: dict[str, str] = {
     "KeyboardOperator": "coopmanip.policies.devices",
     # registries: a new task or robot part is one class (or spec) and one call
     "register_task": "coopmanip.envs.tasks",
+    "register_base": "coopmanip.models.robots",
+    "register_arm": "coopmanip.models.robots",
+    "BaseSpec": "coopmanip.models.robots",
+    "ArmSpec": "coopmanip.models.robots",
     "Task": "coopmanip.envs.tasks",
     "VirtualGamepad": "coopmanip.policies.devices",
 }

@@ -64,3 +64,73 @@ def test_registering_twice_or_a_non_task_is_refused():
         register_task("nothing")(int)
     with pytest.raises(UnknownNameError, match="carry"):
         gym.make("coopmanip/Teleop-v0", task="no-such-task")
+
+
+def test_a_registered_part_builds_and_drives():
+    """A new arm part and a new base part are one spec and one call each."""
+    import dataclasses
+
+    from coopmanip import ArmSpec, BaseSpec, RobotConfig, SceneConfig, register_arm, register_base
+    from coopmanip.models.robots import ARMS, BASES
+
+    arm = register_arm(dataclasses.replace(ARMS["vx300s"], name="test-arm"))
+    base = register_base(dataclasses.replace(BASES["pedestal"], name="test-column"))
+    assert isinstance(arm, ArmSpec) and isinstance(base, BaseSpec)
+    scene = SceneConfig((RobotConfig("r1", base="test-column", arm="test-arm", pos=(-0.82, 0.0)),
+                         RobotConfig("r2", base="pedestal", arm="vx300s", pos=(0.82, 0.0),
+                                     yaw=3.14159)))
+    env = gym.make("coopmanip/Teleop-v0", scene=scene, localisation="ground-truth")
+    env.reset(seed=0)
+    m = env.unwrapped.model
+    assert m.body("r1/arm/base_link").id > 0
+    bimanual = next(md.id for md in env.unwrapped.modes if md.group == 4)
+    z0 = float(env.unwrapped.data.xpos[m.body(env.unwrapped.layout.object_body).id][2])
+    for _ in range(10):
+        env.step({"mode": bimanual, "axes": np.array([0, 0, 1, 0, 0, 0], np.float32),
+                  "grip": np.ones(2, np.int8)})
+    z1 = float(env.unwrapped.data.xpos[m.body(env.unwrapped.layout.object_body).id][2])
+    assert z1 - z0 > 0.03  # the new arm lifts the object with the other one
+    env.close()
+
+
+def test_parts_that_cannot_work_are_refused():
+    import dataclasses
+
+    from coopmanip import register_base
+    from coopmanip.models.robots import BASES
+
+    with pytest.raises(ConfigError, match="needs a tuned gait"):
+        register_base(dataclasses.replace(BASES["a1"], name="test-dog"))
+    with pytest.raises(ConfigError, match="has no driver"):
+        register_base(dataclasses.replace(BASES["pedestal"], name="test-x", kind="hover"))
+    with pytest.raises(ConfigError, match="already registered"):
+        register_base(dataclasses.replace(BASES["pedestal"], height=1.0))
+
+
+def test_a_registered_legged_part_walks_with_its_gait():
+    import dataclasses
+
+    from coopmanip import register_base, scene_preset
+    from coopmanip.controllers.locomotion import gait_config
+    from coopmanip.models.robots import BASES
+
+    register_base(dataclasses.replace(BASES["a1"], name="test-dog2"), gait=gait_config("a1"))
+    cfg = scene_preset("paper-real")
+    r1 = dataclasses.replace(cfg.robots[0], base="test-dog2")
+    scene = dataclasses.replace(cfg, robots=(r1, *cfg.robots[1:]), start="free")
+    env = gym.make("coopmanip/Teleop-v0", scene=scene, base_fidelity="gait",
+                   localisation="ground-truth")
+    env.reset(seed=0)
+    base = env.unwrapped
+    trunk = base.model.body("r1/trunk").id
+    x0 = float(base.data.xpos[trunk][0])
+    walk = next(m.id for m in base.modes if m.label == "1 base r1")
+    for _ in range(40):  # 2 s at half stick forward
+        _, _, term, _, info = env.step({"mode": walk, "axes": np.array([0.5, 0, 0, 0, 0, 0],
+                                                                      np.float32),
+                                        "grip": np.zeros(2, np.int8)})
+        assert not term, info["termination"]
+    heading = np.sign(np.cos(cfg.robots[0].yaw))
+    assert heading * (float(base.data.xpos[trunk][0]) - x0) > 0.15  # it walked forward
+    assert float(base.data.xpos[trunk][2]) > 0.2  # and stands
+    env.close()

@@ -233,11 +233,25 @@ _PRESETS: dict[str, GaitConfig] = {
 
 
 def gait_config(base: str) -> GaitConfig:
-    """The tuned :class:`GaitConfig` of the legged base ``base`` (``'a1'`` or ``'aliengo'``)."""
+    """The tuned :class:`GaitConfig` of the legged base ``base`` (``'a1'``, ``'aliengo'`` or
+    one given to :func:`register_gait`)."""
     try:
         return _PRESETS[base]
     except KeyError:
         raise UnknownNameError("legged base", base, _PRESETS) from None
+
+
+def register_gait(base: str, config: GaitConfig) -> GaitConfig:
+    """The tuned gait of a legged base part registered as ``base``
+    (:func:`~coopmanip.models.robots.register_base` refuses a legged part without one).
+
+    Raises:
+        ConfigError: ``config`` is not a :class:`GaitConfig`.
+    """
+    if not isinstance(config, GaitConfig):
+        raise ConfigError(f"register_gait({base!r}, ...) takes a GaitConfig, got {config!r}")
+    _PRESETS[base] = config
+    return config
 
 
 def is_fallen(model: mujoco.MjModel, data: mujoco.MjData, prefix: str, spec: BaseSpec) -> bool:

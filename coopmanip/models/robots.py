@@ -106,8 +106,68 @@ class ArmSpec:
 
 _SIX_DOF = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 
-BASES: dict[str, BaseSpec] = {
-    "a1": BaseSpec(
+#: registered base parts: name -> spec (:func:`register_base`)
+BASES: dict[str, BaseSpec] = {}
+#: registered arm parts: name -> spec (:func:`register_arm`)
+ARMS: dict[str, ArmSpec] = {}
+
+
+def register_base(spec: BaseSpec, gait=None) -> BaseSpec:  # noqa: ANN001
+    """Register a base part under ``spec.name`` (then ``RobotConfig(base=spec.name)`` builds
+    it). Its kind must be one a driver exists for (``'legged'``, ``'skid_steer'``, ``'omni'``,
+    ``'fixed'``); a legged part needs its tuned gait, ``gait`` (a
+    :class:`~coopmanip.controllers.locomotion.GaitConfig`), unless one is registered already.
+    Returns ``spec``.
+
+    Raises:
+        ConfigError: the name is taken by another spec, the kind is unknown, or a legged part
+            has no gait.
+    """
+    if isinstance(spec, BaseSpec) and spec.kind == "legged":
+        from coopmanip.controllers import locomotion
+        from coopmanip.errors import ConfigError
+
+        if gait is not None:
+            locomotion.register_gait(spec.name, gait)
+        try:
+            locomotion.gait_config(spec.name)
+        except UnknownNameError:
+            raise ConfigError(f"legged base {spec.name!r} needs a tuned gait: "
+                              "register_base(spec, gait=GaitConfig(...))") from None
+    return _register(BASES, "base", spec)
+
+
+def register_arm(spec: ArmSpec) -> ArmSpec:
+    """Register an arm part under ``spec.name`` (then ``RobotConfig(arm=spec.name)`` builds
+    it). Returns ``spec``.
+
+    Raises:
+        ConfigError: the name is taken by another spec.
+    """
+    return _register(ARMS, "arm", spec)
+
+
+BASE_KINDS = ("legged", "skid_steer", "omni", "fixed")
+
+
+def _register(table: dict, what: str, spec):  # noqa: ANN001, ANN202
+    from coopmanip.errors import ConfigError
+
+    if not isinstance(spec, BaseSpec if what == "base" else ArmSpec):
+        raise ConfigError(f"register_{what} takes a {'BaseSpec' if what == 'base' else 'ArmSpec'}"
+                          f", got {spec!r}")
+    if what == "base" and spec.kind not in BASE_KINDS:
+        raise ConfigError(f"base {spec.name!r}: kind {spec.kind!r} has no driver; kinds: "
+                          f"{', '.join(BASE_KINDS)}")
+    if spec.name in table and table[spec.name] != spec:
+        raise ConfigError(f"{what} {spec.name!r} is already registered; registered: "
+                          f"{', '.join(sorted(table))}")
+    table[spec.name] = spec
+    return spec
+
+
+for _spec in (
+    BaseSpec(
         name="a1",
         kind="legged",
         asset="quadrupeds/a1.xml",
@@ -120,7 +180,7 @@ BASES: dict[str, BaseSpec] = {
         source="Unitree A1 public description (SPECS.md)",
         feet=FOOT_GEOMS,
     ),
-    "aliengo": BaseSpec(
+    BaseSpec(
         name="aliengo",
         kind="legged",
         asset="quadrupeds/aliengo.xml",
@@ -133,7 +193,7 @@ BASES: dict[str, BaseSpec] = {
         source="Unitree Aliengo public description (SPECS.md)",
         feet=FOOT_GEOMS,
     ),
-    "husky": BaseSpec(
+    BaseSpec(
         name="husky",
         kind="skid_steer",
         asset="wheeled/husky.xml",
@@ -150,7 +210,7 @@ BASES: dict[str, BaseSpec] = {
         mass_range=(50.0, 50.0),
         source="Clearpath Husky A200 datasheet (SPECS.md)",
     ),
-    "dingo_o": BaseSpec(
+    BaseSpec(
         name="dingo_o",
         kind="omni",
         asset="wheeled/dingo_o.xml",
@@ -162,7 +222,7 @@ BASES: dict[str, BaseSpec] = {
         mass_range=(13.0, 16.0),
         source="Clearpath Dingo-O datasheet (SPECS.md); planar-joint model of a mecanum base",
     ),
-    "pedestal": BaseSpec(
+    BaseSpec(
         name="pedestal",
         kind="fixed",
         asset="fixed/pedestal.xml",
@@ -174,10 +234,11 @@ BASES: dict[str, BaseSpec] = {
         mass_range=(0.0, float("inf")),
         source="a rigid table-height pedestal",
     ),
-}
+):
+    register_base(_spec)
 
-ARMS: dict[str, ArmSpec] = {
-    "vx300s": ArmSpec(
+for _spec in (
+    ArmSpec(
         name="vx300s",
         asset="arms/vx300s.xml",
         joints=_SIX_DOF,
@@ -186,7 +247,7 @@ ARMS: dict[str, ArmSpec] = {
         mass_range=(3.6, 3.7),
         source="Trossen ViperX 300 s datasheet and public description (SPECS.md)",
     ),
-    "coop6": ArmSpec(
+    ArmSpec(
         name="coop6",
         asset="arms/coop6.xml",
         joints=_SIX_DOF,
@@ -195,7 +256,7 @@ ARMS: dict[str, ArmSpec] = {
         mass_range=(1.8, 2.2),
         source="our stand-in for the paper's unpublished bespoke 6-DoF arm on the A1",
     ),
-    "gen3": ArmSpec(
+    ArmSpec(
         name="gen3",
         asset="arms/gen3.xml",
         joints=tuple(f"joint_{i}" for i in range(1, 8)),
@@ -204,7 +265,8 @@ ARMS: dict[str, ArmSpec] = {
         mass_range=(7.8, 8.6),
         source="Kinova Gen3 7-DoF user guide and published kinematics (SPECS.md)",
     ),
-}
+):
+    register_arm(_spec)
 
 
 def base_spec(name: str) -> BaseSpec:
