@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import mujoco
 import numpy as np
@@ -228,19 +228,35 @@ def check_drivable(robots: Iterable[RobotConfig]) -> None:
             raise ConfigError(_custom_refusal(r.name, r.custom.kind))
 
 
+#: drivers by what they drive: ``'planar'`` (an omni base, or a legged base at ``ideal``
+#: fidelity: planar joints with velocity servos), or a base kind (``'legged'`` at ``gait``,
+#: ``'skid_steer'``, ``'fixed'``); each is built as ``cls(model, robot, base)``
+DRIVERS: dict[str, Callable[[mujoco.MjModel, RobotLayout, str | None], BaseDriver]] = {
+    "planar": lambda model, robot, base: PlanarDriver(model, robot),
+    "legged": lambda model, robot, base: LeggedDriver(model, robot, base or ""),
+    "skid_steer": lambda model, robot, base: SkidSteerDriver(model, robot),
+    "fixed": lambda model, robot, base: BaseDriver(model, robot),
+}
+
+
+def register_driver(kind: str, factory: Callable[[mujoco.MjModel, RobotLayout, str | None],
+                                                  BaseDriver]) -> None:
+    """Drive bases of ``kind`` (or ``'planar'``) with ``factory(model, robot_layout, base)``."""
+    DRIVERS[kind] = factory
+
+
 def make_driver(model: mujoco.MjModel, robot: RobotLayout, base: str | None) -> BaseDriver:
-    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom).
+    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom), from
+    :data:`DRIVERS`.
 
     Raises:
         ConfigError: a custom (``base=None``) robot whose kind is not ``'fixed'`` (see
-            :func:`check_drivable`).
+            :func:`check_drivable`), or a kind no driver is registered for.
     """
     if base is None and robot.kind != "fixed":
         raise ConfigError(_custom_refusal(robot.name, robot.kind))
-    if robot.planar:
-        return PlanarDriver(model, robot)
-    if robot.kind == "legged" and robot.leg_joints and base is not None:
-        return LeggedDriver(model, robot, base)
-    if robot.kind == "skid_steer" and robot.base_actuators:
-        return SkidSteerDriver(model, robot)
-    return BaseDriver(model, robot)
+    key = "planar" if robot.planar else robot.kind
+    if key not in DRIVERS:
+        raise ConfigError(f"robot {robot.name!r}: no driver for base kind {key!r}; drivers: "
+                          f"{', '.join(sorted(DRIVERS))}")
+    return DRIVERS[key](model, robot, base)

@@ -235,7 +235,8 @@ for _spec in (
         source="a rigid table-height pedestal",
     ),
 ):
-    register_base(_spec)
+    # the built-in legged parts' gaits are the gait module's own presets
+    _register(BASES, "base", _spec)
 
 for _spec in (
     ArmSpec(
