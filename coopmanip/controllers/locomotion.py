@@ -915,13 +915,13 @@ class LeggedController:
         my = -t1 + lz * fx - lx * fz
         mz = -t2 + lx * fy - ly * fx
         # into the trunk frame with the simulator's rotation, out with the estimate's
-        x = self._d_xmat.tolist()
-        fbx = x[0] * fx + x[3] * fy + x[6] * fz
-        fby = x[1] * fx + x[4] * fy + x[7] * fz
-        fbz = x[2] * fx + x[5] * fy + x[8] * fz
-        mbx = x[0] * mx + x[3] * my + x[6] * mz
-        mby = x[1] * mx + x[4] * my + x[7] * mz
-        mbz = x[2] * mx + x[5] * my + x[8] * mz
+        x0, x1, x2, x3, x4, x5, x6, x7, x8 = self._d_xmat.tolist()
+        fbx = x0 * fx + x3 * fy + x6 * fz
+        fby = x1 * fx + x4 * fy + x7 * fz
+        fbz = x2 * fx + x5 * fy + x8 * fz
+        mbx = x0 * mx + x3 * my + x6 * mz
+        mby = x1 * mx + x4 * my + x7 * mz
+        mbz = x2 * mx + x5 * my + x8 * mz
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         return (r00 * fbx + r01 * fby + r02 * fbz, r10 * fbx + r11 * fby + r12 * fbz,
                 r20 * fbx + r21 * fby + r22 * fbz, r00 * mbx + r01 * mby + r02 * mbz,
@@ -999,7 +999,7 @@ class LeggedController:
         if n == 2:
             f = self._qp_two_feet(rel, wrench, fp[idx[0]], fp[idx[1]])
         elif n > 2:
-            f = self._qp_many_feet(rel, wrench, [fp[i] for i in idx])
+            f = self._qp_many_feet(rel, wrench, fp if n == 4 else [fp[i] for i in idx])
         if f is None:
             f = self._qp_daqp(idx, rel, wrench)
         else:
@@ -1053,8 +1053,7 @@ class LeggedController:
         force bounds (the rows daqp gets, exactly; NaN fails)."""
         mu = self._mu
         lo, hi = self._fz_lim
-        for k in range(0, len(f), 3):
-            gx, gy, gz = f[k], f[k + 1], f[k + 2]
+        for gx, gy, gz in zip(f[0::3], f[1::3], f[2::3]):
             m = mu * gz
             if not (lo <= gz <= hi and gx - m <= 0.0 <= gx + m and gy - m <= 0.0 <= gy + m):
                 return False
