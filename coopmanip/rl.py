@@ -86,18 +86,14 @@ def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | N
         max_episode_steps: truncation [control steps] (default: the id's, 1200 / 400).
         render_mode: ``None`` or ``'rgb_array'``.
     """
-    import coopmanip  # noqa: F401  (registers the ids)
+    from coopmanip.envs.session import Session
 
     if task not in ENV_IDS:
         raise UnknownNameError("task", task, TASKS)
     if base_fidelity not in BASE_FIDELITIES:
         raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
-    kw: dict[str, Any] = {"base_fidelity": base_fidelity}
-    if max_episode_steps is not None:
-        kw["max_episode_steps"] = int(max_episode_steps)
-    if render_mode is not None:
-        kw["render_mode"] = render_mode
-    return gym.make(ENV_IDS[task], **kw)
+    return Session(task=task, base_fidelity=base_fidelity, max_episode_steps=max_episode_steps,
+                   render_mode=render_mode).make_env(wrap=True)
 
 
 # ---------------------------------------------------------------------------------- evaluation
@@ -228,7 +224,8 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
 
     Args:
         env: a coopmanip task env (unwrapped Dict spaces; a TimeLimit is fine).
-        operator: anything with ``reset(obs)`` and ``act(obs) -> action dict``.
+        operator: an :class:`~coopmanip.policies.operator.Operator` (``reset(obs, info)``,
+            ``act(obs) -> Command``).
         video: an ``.mp4`` path: the first episode is rendered into it (``env`` must have
             ``render_mode='rgb_array'``).
         progress: called with each finished episode's record.
@@ -240,14 +237,14 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
     records = []
     frames: list[np.ndarray] = []
     for i in range(episodes):
-        obs, _ = env.reset(seed=int(seed) + i)
-        operator.reset(obs)
+        obs, info = env.reset(seed=int(seed) + i)
+        operator.reset(obs, info)
         record_video = video is not None and i == 0
         if record_video:
             frames.append(env.render())
         ret, peak, steps, info = 0.0, 0.0, 0, {}
         while True:
-            obs, r, term, trunc, info = env.step(operator.act(obs))
+            obs, r, term, trunc, info = env.step(operator.act(obs).action)
             ret += float(r)
             steps += 1
             peak = max(peak, float(info.get("internal_force", 0.0)))

@@ -651,8 +651,8 @@ def test_a_compiled_script_plays_without_raising_or_nan(steps, opts):
     try:
         obs, _ = env.reset(seed=script.seed, options={"mode": timeline.initial_mode})
         operator = ScriptedOperator(timeline)
-        for k in range(min(len(operator), 60)):
-            obs, _, terminated, _, info = env.step(operator.act(k))
+        for _ in range(min(len(operator), 60)):
+            obs, _, terminated, _, info = env.step(operator.act(obs).action)
             _finite_obs(env, obs)
             _check_info(info)
             if terminated:

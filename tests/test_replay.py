@@ -67,11 +67,11 @@ end: 4.0
     ]
     assert tl.duration == pytest.approx(4.0) and tl.initial_mode == modes[1].id
     op = ScriptedOperator(tl)
-    a = op.act(45)
+    a = op.action_at(45)
     assert a["mode"] == 2 and a["axes"].dtype == np.float32 and a["axes"][2] == 1.0
     assert a["grip"].tolist() == [0, 1] and a["grip"].dtype == np.int8
     with pytest.raises(ScriptError, match="outside"):
-        op.act(80)
+        op.action_at(80)
 
 
 @pytest.mark.parametrize("body,where,field", [

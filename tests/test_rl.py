@@ -226,7 +226,7 @@ def test_scripted_reorient_turns_the_object_to_the_goal():
 
 def test_random_operator_sends_valid_actions_reproducibly(carry_env):
     obs, _ = carry_env.reset(seed=0)
-    a = [RandomOperator(carry_env, seed=7).act(obs) for _ in range(2)]
+    a = [RandomOperator(carry_env, seed=7).act(obs).action for _ in range(2)]
     assert carry_env.action_space.contains(a[0])
     assert np.array_equal(a[0]["axes"], a[1]["axes"])
     assert not np.allclose(a[0]["axes"][[0, 1, 5]], 0.0)
@@ -275,7 +275,7 @@ def test_a_trained_agent_plugs_in_as_an_operator(trained, carry_env):
     theirs = PPO.load(trained.model, device="cpu")
     obs, _ = carry_env.reset(seed=1)
     for _ in range(5):
-        act = op.act(obs)
+        act = op.act(obs).action
         assert carry_env.action_space.contains(act)
         assert act["mode"] == 9  # the formation mode
         # the operator's command is the policy's action on this observation (SB3's own
@@ -329,7 +329,7 @@ def test_sac_on_reorient_trains_and_loads(tmp_path):
     env = make_env("reorient", "ideal")
     try:
         obs, _ = env.reset(seed=0)
-        act = AgentOperator(model, env, spec=spec).act(obs)
+        act = AgentOperator(model, env, spec=spec).act(obs).action
     finally:
         env.close()
     assert env.action_space.contains(act) and np.allclose(act["axes"][:3], 0.0)
@@ -432,24 +432,34 @@ def test_cli_eval_prints_the_table_and_writes_json(tmp_path, capsys, trained):
     assert f"| {100 * again.success_rate:.0f}% |" in text
 
 
-def test_an_operator_drives_the_teleop_device_interface(carry_env):
-    from coopmanip.policies.agents import DeviceAdapter
-    from coopmanip.policies.devices import Command
+def test_a_scripted_policy_drives_the_teleop_loop_like_a_person():
+    """One operator interface: the teleop loop a gamepad uses runs a scripted policy as it is,
+    and the recorded session replays to the same trajectory."""
+    from coopmanip.envs.session import Session
+    from coopmanip.policies.operator import Command, Operator
+    from coopmanip.policies.teleop import run_teleop
 
-    dev = DeviceAdapter(ScriptedCarry(carry_env), carry_env)
-    obs, _ = carry_env.reset(seed=4)
-    dev.sync(obs["grasped"])
-    dev.observe(obs)
-    info = {}
-    for _ in range(400):
-        cmd = dev.act()
-        assert isinstance(cmd, Command)
-        obs, _, term, trunc, info = carry_env.step(cmd.action)
-        dev.observe(obs)
-        if term or trunc:
-            break
-    assert dev.mode.group == 5
-    assert info["is_success"]
+    session = Session(scene="paper-real", task="carry", base_fidelity="ideal", seed=4)
+    seen: list = []
+
+    def make(env):
+        op = ScriptedCarry(env)
+        assert isinstance(op, Operator)
+        act = op.act
+
+        def watched(obs=None):
+            cmd = act(obs)
+            assert isinstance(cmd, Command)
+            seen.append(cmd.action["mode"])
+            return cmd
+
+        op.act = watched
+        return op
+
+    res = run_teleop(session, make, duration=30.0, realtime=False)
+    assert set(seen) == {9}  # the formation mode, chosen by the policy
+    assert res.episodes >= 2  # the goal was reached: the episode ended and a new one began
+    assert len(res.trajectories[0].t) - 1 < 600  # well inside the 30 s
 
 
 def test_cli_eval_of_the_scripted_baseline_writes_a_video(tmp_path, capsys):

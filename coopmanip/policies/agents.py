@@ -33,12 +33,13 @@ import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError, choices
+from coopmanip.policies.operator import Operator, PolicyOperator
 
 TASKS = ("carry", "reorient")
 ALGOS = ("ppo", "sac")
@@ -52,16 +53,6 @@ SPEC_VERSION = 1
 _TRAINING_STATE = ("_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
                    "ep_success_buffer")
 _CARRY_SCALE = 2.0  # [m]: goal offsets are divided by it (goals lie 1-2 m away)
-
-
-class Operator(Protocol):
-    """What every operator offers: a fresh episode, then one action per control step."""
-
-    def reset(self, obs: dict[str, Any]) -> None:
-        """Start an episode whose first observation is ``obs``."""
-
-    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
-        """The action dict for observation ``obs``."""
 
 
 # ---------------------------------------------------------------------------------- the spec
@@ -551,8 +542,8 @@ def load_model(path: str | Path, device: str = "cpu") -> tuple[Any, PolicySpec]:
     return model, spec
 
 
-class AgentOperator:
-    """A trained policy as an operator: ``act(obs)`` is the action dict for a Dict observation.
+class AgentOperator(PolicyOperator):
+    """A trained policy as an operator: ``act(obs)`` is the command for a Dict observation.
 
     Args:
         model: a model zip path (loaded with :func:`load_model`) or an SB3 model in memory.
@@ -573,67 +564,11 @@ class AgentOperator:
         self.deterministic = bool(deterministic)
         self._mode = check_env(env, spec)
 
-    def reset(self, obs: dict[str, Any]) -> None:
-        """Nothing to reset: the policies are feed-forward."""
-
-    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+    def action(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The action dict for ``obs`` (the policies are feed-forward: nothing to reset)."""
         x = encode_observation(self.spec, obs)
         a, _ = self.model.predict(x, deterministic=self.deterministic)
         return decode_action(self.spec, a, self._mode, obs)
-
-
-class DeviceAdapter:
-    """An observation-driven operator (agent, scripted baseline) in the shape of a teleop device.
-
-    The teleop loop (:func:`coopmanip.policies.teleop.run_teleop`) calls a device's ``act()``
-    without an observation; this adapter keeps the latest one, handed to it by
-    :meth:`observe` after every ``reset`` and ``step``, and offers the device interface
-    (``mode``, ``grip``, ``sync``, ``act() -> Command``, ``close``).
-
-    Args:
-        operator: anything with ``reset(obs)`` and ``act(obs) -> action dict``.
-        env: the env it drives (for the modes and the robot count).
-    """
-
-    def __init__(self, operator: Operator, env: gym.Env) -> None:
-        base = env.unwrapped
-        self.operator = operator
-        self.modes = tuple(base.modes)
-        self._mode = self.modes[0]
-        self.grip = np.ones(int(base.action_space["grip"].n), np.int8)
-        self._obs: dict[str, Any] | None = None
-        self._fresh = True
-
-    @property
-    def mode(self) -> Any:
-        return self._mode
-
-    def observe(self, obs: dict[str, Any]) -> None:
-        """The observation the next :meth:`act` answers."""
-        self._obs = obs
-
-    def sync(self, grasped: Any) -> None:
-        """A new episode begins (the teleop loop calls this after each reset)."""
-        self.grip = np.asarray(grasped, dtype=np.int8).copy()
-        self._fresh = True
-
-    def act(self) -> Any:
-        from coopmanip.policies.devices import Command
-
-        if self._obs is None:
-            raise ConfigError("DeviceAdapter.act() before observe(): the loop must hand the "
-                              "adapter each observation")
-        if self._fresh:
-            self.operator.reset(self._obs)
-            self._fresh = False
-        action = self.operator.act(self._obs)
-        events = ("mode",) if int(action["mode"]) != self._mode.id else ()
-        self._mode = self.modes[int(action["mode"])]
-        self.grip = np.asarray(action["grip"], np.int8).copy()
-        return Command(action, events)
-
-    def close(self) -> None:
-        """Nothing to release."""
 
 
 __all__ = [
@@ -641,7 +576,6 @@ __all__ = [
     "ALGOS",
     "AgentOperator",
     "DEFAULT_ACTION",
-    "DeviceAdapter",
     "OBSERVATIONS",
     "Operator",
     "PolicySpec",

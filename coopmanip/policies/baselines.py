@@ -35,6 +35,7 @@ from coopmanip.policies.agents import (
     make_spec,
     rotation_error,
 )
+from coopmanip.policies.operator import PolicyOperator
 
 
 def _wrap(a: float) -> float:
@@ -59,7 +60,7 @@ def _scaled(axes: np.ndarray) -> np.ndarray:
     return (axes / peak if peak > 1.0 else axes).astype(np.float32)
 
 
-class ScriptedCarry:
+class ScriptedCarry(PolicyOperator):
     """Carry the object with the formation: straight to the goal, turning on the way.
 
     Args:
@@ -79,10 +80,8 @@ class ScriptedCarry:
         self.n = int(base.action_space["grip"].n)
         self.gain, self.yaw_gain = float(gain), float(yaw_gain)
 
-    def reset(self, obs: dict[str, Any]) -> None:
-        """Nothing to reset: the rule reads everything from the observation."""
-
-    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+    def action(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The rule reads everything from the observation (nothing to reset)."""
         obj = np.asarray(obs["object_pos"], dtype=float)[:2]
         goal = np.asarray(obs["goal"], dtype=float)
         yaw_o = _yaw(np.asarray(obs["object_quat"], dtype=float))
@@ -105,7 +104,7 @@ def _rx(a: float) -> np.ndarray:
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-class ScriptedReorient:
+class ScriptedReorient(PolicyOperator):
     """Turn the held object to the goal orientation with the bimanual mode.
 
     The mode commands the rates of Euler angles (yaw, roll, pitch) in its grasp frame G (see
@@ -132,7 +131,7 @@ class ScriptedReorient:
         self._R_WG: np.ndarray | None = None
         self._ang = np.zeros(3)
 
-    def reset(self, obs: dict[str, Any]) -> None:
+    def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
         self._R_WG = None
 
     def _enter(self, obs: dict[str, Any]) -> None:
@@ -146,7 +145,7 @@ class ScriptedReorient:
         self._R_WG = np.column_stack([np.cross(yg, zg), yg, zg])
         self._ang = np.array([0.0, math.atan2(u[2], horiz), 0.0])  # yaw, roll, pitch
 
-    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+    def action(self, obs: dict[str, Any]) -> dict[str, Any]:
         if self._R_WG is None or int(obs["mode"]) != self.mode.id:
             self._enter(obs)
         assert self._R_WG is not None
@@ -164,7 +163,7 @@ class ScriptedReorient:
         return {"mode": self.mode.id, "axes": axes, "grip": np.ones(self.n, np.int8)}
 
 
-class RandomOperator:
+class RandomOperator(PolicyOperator):
     """Uniform random actions in the action space of a policy spec (a learner's start).
 
     Args:
@@ -180,10 +179,7 @@ class RandomOperator:
         self.space = self.spec.action_space()
         self.space.seed(int(seed))
 
-    def reset(self, obs: dict[str, Any]) -> None:
-        """Nothing to reset."""
-
-    def act(self, obs: dict[str, Any]) -> dict[str, Any]:
+    def action(self, obs: dict[str, Any]) -> dict[str, Any]:
         return decode_action(self.spec, self.space.sample(), self._mode, obs)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from coopmanip.controllers.coupling import AXES
 from coopmanip.controllers.modes import GROUP_NAMES, Mode, ModeEvent, next_mode
 from coopmanip.errors import ConfigError, UnknownNameError, choices
+from coopmanip.policies.operator import Command
 
 #: analogue inputs of an SDL2 game controller (sticks in [-1, 1], triggers in [0, 1])
 ANALOG_INPUTS: tuple[str, ...] = ("leftx", "lefty", "rightx", "righty", "lefttrigger",
@@ -396,20 +397,6 @@ def load_virtual_input(path: str | Path, control_dt: float) -> tuple[VirtualGame
 # ------------------------------------------------------------------------------ operators
 
 
-@dataclass(frozen=True)
-class Command:
-    """One control step's output of a human operator.
-
-    Attributes:
-        action: the env action.
-        events: what happened this step besides the action: ``'reset'``, ``'quit'``,
-            ``'mode'`` (the mode changed), ``'grip'`` (the grip changed).
-    """
-
-    action: dict[str, Any]
-    events: tuple[str, ...] = ()
-
-
 class _ModeGripState:
     """The mode state machine and the grip shared by both operators."""
 
@@ -446,7 +433,9 @@ class _ModeGripState:
 
 
 class _DeviceOperator:
-    """What the gamepad and keyboard operators share: the mode and grip they hold."""
+    """What the gamepad and keyboard operators share: the mode and grip they hold, and the
+    :class:`~coopmanip.policies.operator.Operator` interface (the observation is not read: a
+    person looks at the scene)."""
 
     state: _ModeGripState
 
@@ -457,6 +446,13 @@ class _DeviceOperator:
     @property
     def grip(self) -> np.ndarray:
         return self.state.grip
+
+    def reset(self, obs: Mapping[str, Any], info: Mapping[str, Any] | None = None) -> None:
+        """A new episode: take the grip from the observation's ``grasped``."""
+        self.sync(obs["grasped"])
+
+    def sync(self, grasped: Sequence[int]) -> None:
+        self.state.sync(grasped)
 
 
 class GamepadOperator(_DeviceOperator):
@@ -479,9 +475,6 @@ class GamepadOperator(_DeviceOperator):
         self._down: set[str] = set()
         self.axes = np.zeros(6)
 
-    def sync(self, grasped: Sequence[int]) -> None:
-        self.state.sync(grasped)
-
     def _value(self, values: Mapping[str, float], name: str) -> float:
         v = float(values.get(name, 0.0))
         if name in ANALOG_INPUTS:
@@ -490,7 +483,7 @@ class GamepadOperator(_DeviceOperator):
             v = 0.0 if mag < dz else math.copysign((mag - dz) / (1.0 - dz), v)
         return v
 
-    def act(self) -> Command:
+    def act(self, obs: Mapping[str, Any] | None = None) -> Command:
         values = self.backend.poll()
         axes = np.zeros(6)
         for a, terms in self.mapping.axes.items():
@@ -539,7 +532,7 @@ class KeyboardOperator(_DeviceOperator):
     def on_key(self, keycode: int) -> None:
         self._keys.append(int(keycode))
 
-    def act(self) -> Command:
+    def act(self, obs: Mapping[str, Any] | None = None) -> Command:
         events = []
         while self._keys:
             code = self._keys.popleft()

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from coopmanip.envs.session import Session
 from coopmanip.errors import ConfigError, ScriptError
 from coopmanip.policies.metrics import CheckResult, evaluate
 from coopmanip.policies.script import (
@@ -132,15 +133,18 @@ class ReplayResult:
 
 def make_env(script: Script, scene: str | None = None, base_fidelity: str | None = None,
              render: bool = False) -> Any:
-    """The env a script runs in (an unwrapped ``CoopManipEnv``)."""
-    from coopmanip.controllers.coupling import RateLimits
-    from coopmanip.envs.teleop_env import CoopManipEnv
+    """The env a script runs in (an unwrapped ``CoopManipEnv``), from its :class:`Session`."""
+    return session_of(script, scene, base_fidelity, render).make_env()
 
-    cfg = script.scene_config(scene, base_fidelity)
-    return CoopManipEnv(scene=cfg, localisation=script.localisation,
-                        control_hz=script.control_hz,
-                        rate_limits=RateLimits(**dict(script.rate_limits)),
-                        render_mode="rgb_array" if render else None, width=640, height=480)
+
+def session_of(script: Script, scene: str | None = None, base_fidelity: str | None = None,
+               render: bool = False) -> Session:
+    """The :class:`~coopmanip.envs.session.Session` a script states (scene, fidelity,
+    localisation, rates, seed), with ``scene`` / ``base_fidelity`` overriding the script's."""
+    return Session(scene=script.scene_config(scene, base_fidelity),
+                   localisation=script.localisation, control_hz=script.control_hz,
+                   rate_limits=dict(script.rate_limits), seed=script.seed,
+                   render_mode="rgb_array" if render else None)
 
 
 def run_timeline(env: Any, timeline: Timeline, seed: int,
@@ -149,14 +153,15 @@ def run_timeline(env: Any, timeline: Timeline, seed: int,
     """Reset ``env`` with ``seed`` and play ``timeline``; stops early if the episode ends."""
     operator = ScriptedOperator(timeline)
     seg = timeline.segment_index()
-    _, info = env.reset(seed=seed, options={"mode": timeline.initial_mode})
+    obs, info = env.reset(seed=seed, options={"mode": timeline.initial_mode})
+    operator.reset(obs, info)
     log = TrajectoryLogger(env)
     log.reset(info)
     if frames is not None:
         frames.append(env.render())
     for k in range(len(operator)):
-        action = operator.act(k)
-        _, _, terminated, truncated, info = env.step(action)
+        action = operator.act(obs).action
+        obs, _, terminated, truncated, info = env.step(action)
         log.step(action, info, int(seg[k]))
         if frames is not None:
             frames.append(env.render())

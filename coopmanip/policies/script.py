@@ -52,6 +52,7 @@ from coopmanip.controllers.coupling import AXES
 from coopmanip.controllers.modes import Mode, enumerate_modes, mode_groups
 from coopmanip.errors import CoopManipError, ScriptError, choices
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
+from coopmanip.policies.operator import Command
 
 LOCALISATIONS = ("optitrack", "ground-truth")
 PLOTS = ("sequence", "circle", "following")
@@ -669,10 +670,12 @@ def _resolve_grip(grip: Mapping[str, int] | tuple[int, ...], names: tuple[str, .
 
 
 class ScriptedOperator:
-    """An operator that plays a :class:`Timeline`: ``act(k)`` is the action of control step k.
+    """An operator that plays a :class:`Timeline`, one control step per :meth:`act` (the
+    observation is not read); :meth:`reset` starts it again from its first step.
 
-    The same action dict as every other operator: ``{"mode": int, "axes": float32 (6,),
-    "grip": int8 (n,)}``.
+    The same command as every other operator (:class:`~coopmanip.policies.operator.Command`):
+    ``{"mode": int, "axes": float32 (6,), "grip": int8 (n,)}``, with the event ``'mode'`` on a
+    step whose mode differs from the one before.
     """
 
     def __init__(self, timeline: Timeline) -> None:
@@ -683,17 +686,37 @@ class ScriptedOperator:
              "grip": np.asarray(s.grip, dtype=np.int8)}
             for s in timeline.segments
         ]
+        self.k = 0
 
     def __len__(self) -> int:
         return self.timeline.n_steps
 
-    def act(self, k: int) -> dict[str, Any]:
+    def reset(self, obs: Mapping[str, Any] | None = None,
+              info: Mapping[str, Any] | None = None) -> None:
+        """Back to the first control step."""
+        self.k = 0
+
+    def act(self, obs: Mapping[str, Any] | None = None) -> Command:
+        """The next control step's command.
+
+        Raises:
+            ScriptError: the timeline has no steps left.
+        """
+        a = self.action_at(self.k)
+        prev = self._actions[self._index[self.k - 1]]["mode"] if self.k > 0 else None
+        self.k += 1
+        return Command(a, ("mode",) if prev is not None and prev != a["mode"] else ())
+
+    def action_at(self, k: int) -> dict[str, Any]:
         """The action of control step ``k`` (0-based), a fresh dict each call."""
         if not 0 <= k < len(self._index):
             raise ScriptError(f"control step {k} is outside the timeline "
                               f"(0..{len(self._index) - 1})")
         a = self._actions[self._index[k]]
         return {"mode": a["mode"], "axes": a["axes"].copy(), "grip": a["grip"].copy()}
+
+    def close(self) -> None:
+        """Nothing to release."""
 
 
 def dump_script(script_fields: Mapping[str, Any]) -> str:

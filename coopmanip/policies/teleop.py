@@ -23,37 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from coopmanip.controllers.coupling import AXES, RateLimits
+from coopmanip.controllers.coupling import AXES
+from coopmanip.envs.session import Session
 from coopmanip.errors import ConfigError
-from coopmanip.policies.devices import Command, hud_text
+from coopmanip.policies.devices import hud_text
+from coopmanip.policies.operator import Command
 from coopmanip.policies.script import dump_script
 from coopmanip.policies.trajectory import Trajectory, TrajectoryLogger
-
-
-@dataclass(frozen=True)
-class Session:
-    """The env settings of a session (what a recorded script must state to replay it).
-
-    Attributes:
-        scene: a preset name.
-        base_fidelity: ``'gait'`` or ``'ideal'``, or ``None`` (the scene's).
-        localisation: ``'optitrack'`` or ``'ground-truth'``.
-        seed: the reset seed.
-        control_hz: [Hz].
-    """
-
-    scene: str = "paper-real"
-    base_fidelity: str | None = None
-    localisation: str = "optitrack"
-    seed: int = 0
-    control_hz: float = 20.0
-
-    def make_env(self) -> Any:
-        from coopmanip.envs.teleop_env import CoopManipEnv
-
-        return CoopManipEnv(scene=self.scene, base_fidelity=self.base_fidelity,
-                            localisation=self.localisation, control_hz=self.control_hz,
-                            rate_limits=RateLimits())
 
 
 @dataclass
@@ -147,14 +123,16 @@ def _episode_path(record: Path, episode: int) -> Path:
 def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                record: str | Path | None = None, duration: float | None = None,
                viewer: Any = None, realtime: bool = True,
-               status: Callable[[str], None] | None = None) -> TeleopResult:
+               status: Callable[[str], None] | None = None,
+               initial_mode: int = 0) -> TeleopResult:
     """Drive the env with an operator until ``duration`` [s], the viewer closes or the operator
     quits.
 
     Args:
         session: the env settings.
-        make_operator: ``env -> operator`` (a :class:`~coopmanip.policies.devices.
-            GamepadOperator` or ``KeyboardOperator``); built once the env exists.
+        make_operator: ``env -> operator``, any :class:`~coopmanip.policies.operator.Operator`
+            (a gamepad, the keyboard, a script, a trained or scripted policy); built once the
+            env exists.
         record: write the session as a script (and its trajectory) to this ``.yaml`` file.
         duration: stop after this much simulated time [s], all episodes together (``None``:
             until quit).
@@ -162,6 +140,8 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
             it); ``None`` runs headless.
         realtime: pace the loop to the control rate (off: as fast as it runs).
         status: called with one line on every episode end (default: nothing).
+        initial_mode: the mode id the first episode starts in (later ones start in the mode
+            of the last command).
     """
     record_path = Path(record) if record is not None else None
     if record_path is not None and record_path.suffix not in (".yaml", ".yml"):
@@ -178,18 +158,18 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
     result = TeleopResult()
     logger = TrajectoryLogger(env)
 
-    # operators that look at the state (a trained agent behind DeviceAdapter) get every
-    # observation; devices and scripts do not need one
-    observe = getattr(operator, "observe", None)
+    # an episode starts in the mode the operator was last in (a device keeps its mode across
+    # a reset); the first one in ``initial_mode``
+    mode_id = int(initial_mode)
+    obs: dict[str, Any] = {}
 
     def start_episode() -> Recorder:
-        obs, info = env.reset(seed=session.seed, options={"mode": operator.mode.id})
-        if observe is not None:
-            observe(obs)
-        operator.sync(env.grasp.grasped(env.data).astype(np.int8))
+        nonlocal obs
+        obs, info = env.reset(seed=session.seed, options={"mode": mode_id})
+        operator.reset(obs, info)
         logger.reset(info)
         result.episodes += 1
-        return Recorder(session, env.modes, robots, initial_mode=operator.mode.id)
+        return Recorder(session, env.modes, robots, initial_mode=mode_id)
 
     def end_episode(rec: Recorder, why: str) -> None:
         if not rec.actions:
@@ -212,7 +192,8 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
             if handle is not None and not handle.is_running():
                 result.reason = "viewer closed"
                 break
-            cmd: Command = operator.act()
+            cmd: Command = operator.act(obs)
+            mode_id = int(cmd.action["mode"])
             if "quit" in cmd.events:
                 result.reason = "operator quit"
                 break
@@ -225,8 +206,6 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                     obs, _, term, trunc, info = env.step(cmd.action)
             else:
                 obs, _, term, trunc, info = env.step(cmd.action)
-            if observe is not None:
-                observe(obs)
             rec.add(cmd.action)
             logger.step(cmd.action, info)
             result.steps += 1
@@ -239,8 +218,8 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                     extra["recording"] = str(record_path)
                 if info.get("mode_refused"):
                     extra["refused"] = info["mode_refused"][:80]
-                left, right = hud_text(operator.mode, cmd.action["axes"], operator.grip, robots,
-                                       extra)
+                left, right = hud_text(env.modes[mode_id], cmd.action["axes"],
+                                       cmd.action["grip"], robots, extra)
                 handle.set_texts((None, None, left, right))
                 handle.sync()
             if realtime:
