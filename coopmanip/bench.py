@@ -461,53 +461,9 @@ def quality_table(rows: Sequence[dict[str, Any]]) -> str:
 # ------------------------------------------------------------------------------ peer
 
 #: run by the robosuite interpreter: argv = steps, warmup; prints one JSON line
-_PEER_SCRIPT = r"""
-import json, sys, time, warnings
-warnings.filterwarnings("ignore")
-import logging
-logging.disable(logging.WARNING)
-import numpy as np
-import mujoco
-import robosuite as suite
-
-steps, warmup = int(sys.argv[1]), int(sys.argv[2])
-t0 = time.perf_counter()
-env = suite.make("TwoArmLift", robots=["Panda", "Panda"], has_renderer=False,
-                 has_offscreen_renderer=False, use_camera_obs=False, control_freq=20)
-build_s = time.perf_counter() - t0
-env.reset()
-lo, hi = env.action_spec
-rng = np.random.default_rng(0)
-times, resets = [], 0
-for k in range(warmup + steps):
-    a = rng.uniform(lo, hi)
-    t = time.perf_counter()
-    _, _, done, _ = env.step(a)
-    if k >= warmup:
-        times.append(time.perf_counter() - t)
-    if done:
-        env.reset()
-        resets += 1
-mean = sum(times) / len(times)
-model, data = env.sim.model._model, env.sim.data._data
-n = 1000
-t = time.perf_counter()
-for _ in range(n):
-    mujoco.mj_step(model, data)
-mj = (time.perf_counter() - t) / n
-ctrl = env.robots[0].composite_controller
-parts = getattr(ctrl, "part_controllers", {})
-print(json.dumps({
-    "robosuite": suite.__version__, "mujoco": mujoco.__version__,
-    "env": "TwoArmLift", "robots": ["Panda", "Panda"],
-    "controller": type(ctrl).__name__ + ": " + ", ".join(
-        f"{k}={type(v).__name__}" for k, v in parts.items()),
-    "control_hz": float(env.control_freq), "physics_hz": 1.0 / float(model.opt.timestep),
-    "build_s": build_s, "steps": steps, "resets": resets,
-    "env_steps_per_s": 1.0 / mean, "env_rtf": float(env.control_timestep) / mean,
-    "mj_step_us": 1e6 * mj, "bare_rtf": float(model.opt.timestep) / mj,
-}))
-"""
+#: the peer's measurement, a standalone script run by the peer's own interpreter (robosuite
+#: lives in its own virtual environment, without coopmanip)
+PEER_SCRIPT = Path(__file__).resolve().parent / "peers" / "robosuite_twoarmlift.py"
 
 
 def _peer_python(explicit: str | None) -> tuple[str | None, str]:
@@ -538,10 +494,12 @@ def peer(quick: bool, python: str | None = None, timeout_s: float = 300.0) -> di
                                           f"--robosuite-python or ${ROBOSUITE_ENV_VAR})")
         return row
     steps, warmup = (30, 10) if quick else (400, 20)
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MUJOCO_GL=os.environ.get("MUJOCO_GL",
-                                                                               "egl"))
+    from coopmanip._gl import set_default_gl
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    set_default_gl(env)  # EGL on a headless Linux machine, the platform's default elsewhere
     try:
-        out = subprocess.run([py, "-c", _PEER_SCRIPT, str(steps), str(warmup)], env=env,
+        out = subprocess.run([py, str(PEER_SCRIPT), str(steps), str(warmup)], env=env,
                              capture_output=True, text=True, timeout=timeout_s, check=False)
     except (OSError, subprocess.TimeoutExpired) as exc:
         row.update(measured=False, python=py, reason=f"not measured ({type(exc).__name__}: "

@@ -66,3 +66,17 @@ def test_merge_keeps_the_sections_a_rerun_does_not_measure():
     assert "speed" not in _reruns(out)
     with pytest.raises(ConfigError, match="one kind"):
         _merged(old, {**new, "quick": True})
+
+
+def test_the_peer_script_is_a_file_run_by_the_peer_interpreter():
+    """The robosuite measurement is its own file, run by the given interpreter (here one
+    without robosuite: the run fails and the row says why, naming robosuite)."""
+    import sys
+
+    from coopmanip import bench
+
+    assert bench.PEER_SCRIPT.is_file()
+    assert "import coopmanip" not in bench.PEER_SCRIPT.read_text()
+    row = bench.peer(quick=True, python=sys.executable)
+    assert row["measured"] is False
+    assert "robosuite" in row["reason"] and "ModuleNotFoundError" in row["reason"]
