@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 from itertools import combinations
 
@@ -15,11 +16,11 @@ from coopmanip.controllers.coupling import (
     AXES,
     Captured,
     RateLimits,
+    Reference,
     TeamState,
+    _couple_reference,
     capture,
-    compose_planar,
     couple,
-    follower_twist,
     inverse_pose,
     make_pose,
     planar_pose,
@@ -607,71 +608,57 @@ def _bits(a, b, where):
     assert a.shape == b.shape and a.tobytes() == b.tobytes(), (where, a, b)  # -0.0 too
 
 
-@settings(max_examples=150, deadline=None)
-@given(st.integers(1, 6).flatmap(teams), st.data(), st.one_of(st.none(), limits_st))
-def test_couple_gives_the_plain_per_robot_formulas_bit_for_bit(team, data, limits):
-    """couple() batches its per-robot products; each result must be, to the last bit, the
-    plain formula for that robot (one 4x4 product each, ``inverse_pose``, the SE(2) helpers),
-    and every array it returns must be read-only."""
-    mode, state = team
-    lim = RateLimits() if limits is None else limits
+def _same_record(a, b, where):
+    """Two records of coupling's frozen classes: every field, arrays to the bit."""
+    assert type(a) is type(b), where
+    for k, va in a.__dict__.items():
+        vb = b.__dict__[k]
+        if isinstance(va, np.ndarray) or isinstance(vb, np.ndarray):
+            assert va is not None and vb is not None, (where, k)
+            _bits(va, vb, f"{where}.{k}")
+        elif isinstance(va, Mapping):
+            assert list(va) == list(vb), (where, k)
+            for name in va:
+                _bits(va[name], vb[name], f"{where}.{k}[{name!r}]")
+        elif isinstance(va, Reference):
+            _same_record(va, vb, f"{where}.{k}")
+        else:
+            assert va == vb, (where, k, va, vb)
+
+
+@pytest.mark.parametrize("group", [1, 2, 3, 4, 5, 6])
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), limits=st.one_of(st.none(), limits_st))
+def test_couple_equals_its_plain_reference_bit_for_bit(group, data, limits):
+    """couple() inlines the SE(2)/SE(3) helpers and batches its per-robot products;
+    ``_couple_reference`` is the same map written with the helpers, one 4x4 product per robot.
+    In every mode group, over a few steps with new base and EE poses each, every output (twists,
+    EE targets in the world and in the base frames, the object and follower targets, the
+    integrated reference) must be the reference's to the last bit, and read-only."""
+    mode, state = data.draw(teams(group))
     cap = capture(mode, state)
     for _ in range(data.draw(st.integers(1, 3))):
         axes, dt = data.draw(axes_st), data.draw(dts)
         bases = {r: data.draw(base_poses()) for r in state.robots}
         state = replace(state, base_poses=bases, ee_poses=_noisy_ees(data, state.robots))
-        ref = cap.reference
         out = couple(mode, axes, dt, state, cap, limits)
-        T_WB, g = state.base_poses, mode.group
-        T_WO = out.object_target
-        if g in (2, 6):
-            _bits(T_WO, cap.object_pose, "object fixed in the world")
-        elif g in (3, 5):
-            anchor = pose_from_planar(planar_pose(T_WB[mode.bases[0]]))
-            _bits(T_WO, anchor @ cap.object_in_anchor, "object in the ground frame")
-        elif g == 4:
-            R_WG = cap.command_frame
-            pos = ref.object_position + R_WG @ (lim.object_linear * axes[:3]) * dt
-            ang = ref.object_angles + lim.object_angular * np.array([axes[5], axes[3],
-                                                                     axes[4]]) * dt
-            R_WS = R_WG @ _rz(ang[0]) @ _rx(ang[1]) @ _ry(ang[2])
-            _bits(T_WO, make_pose(R_WS @ cap.sphere_to_object, pos), "commanded object")
-            _bits(out.captured.reference.object_position, pos, "object position")
-            _bits(out.captured.reference.object_angles, ang, "object angles")
-        else:
-            assert T_WO is None
-        for r in state.robots:
-            if T_WO is not None and r in cap.grasps:
-                want = T_WO @ cap.grasps[r]
-            elif g == 1 and mode.arms and r == mode.arms[0]:
-                target = np.array(ref.arm_target)
-                target[:3, 3] += lim.ee_linear * axes[:3] * dt
-                _bits(out.captured.reference.arm_target, target, "arm target")
-                want = T_WB[r] @ target
-            else:
-                want = T_WB[r] @ cap.ee_in_base[r]
-            _bits(out.ee_targets[r], want, f"ee target {r}")
-            _bits(out.ee_targets_base[r], inverse_pose(T_WB[r]) @ want, f"ee in base {r}")
-        lead_twist = lim.base_twist(axes)
-        for r in state.robots:
-            if mode.bases and r == mode.bases[0] and g != 4:
-                want = lead_twist
-            elif r in mode.followers:
-                want = follower_twist(lead_twist, cap.relative_bases[r])
-            else:
-                want = np.zeros(3)
-            _bits(out.base_twists[r], want, f"twist {r}")
+        ref = _couple_reference(mode, axes, dt, state, cap, limits)
+        for name in ("base_twists", "ee_targets", "ee_targets_base", "follower_targets"):
+            got, want = getattr(out, name), getattr(ref, name)
+            assert list(got) == list(want), name
+            for r in want:
+                _bits(got[r], want[r], f"{name}[{r!r}]")
+        assert (out.object_target is None) == (group == 1)
+        if out.object_target is not None:
+            _bits(out.object_target, ref.object_target, "object target")
         assert list(out.follower_targets) == list(mode.followers)
-        for f in mode.followers:
-            lead_now = planar_pose(T_WB[mode.bases[0]])
-            _bits(out.follower_targets[f], compose_planar(lead_now, cap.relative_bases[f]),
-                  f"follower target {f}")
-        arrays = [T_WO, *out.ee_targets.values(), *out.ee_targets_base.values(),
+        _same_record(out.captured, ref.captured, "captured")
+        arrays = [out.object_target, *out.ee_targets.values(), *out.ee_targets_base.values(),
                   *out.base_twists.values(), *out.follower_targets.values(),
                   out.captured.reference.arm_target, out.captured.reference.object_position,
                   out.captured.reference.object_angles]
         for a in arrays:
             if a is not None:
                 assert a.dtype == np.float64 and not a.flags.writeable
-        assert out.captured.reference.elapsed == ref.elapsed + dt
+        assert out.captured.reference.elapsed == cap.reference.elapsed + dt
         cap = out.captured

@@ -657,8 +657,52 @@ def couple(
             captured (capture again).
         InvalidState: a malformed state, or one whose robots differ from those at entry.
     """
-    ax, ay, az, aroll, apitch, ayaw = _axes(axes)
+    a = _axes(axes)
     dt = _check_dt(dt)
+    limits = _check_couple_inputs(mode, state, captured, limits)
+    # The stages below inline the module's helpers on Python floats, and batch the per-robot
+    # 4x4 products: :func:`_couple_reference` is the same map written with the helpers, one
+    # product per robot, and the tests hold the two equal bit for bit. Every array is computed
+    # here and made read-only in place (no defensive copies).
+    T_WB = state.base_poses
+    ref = captured.reference
+    g = mode.group
+    bases = mode.bases
+    twists: dict[str, tuple[float, float, float]] = {}
+    lead_twist = _ZERO_TWIST
+    if bases and g != 4:  # the driven base (the leader in groups 5, 6)
+        twists[bases[0]] = lead_twist = (a[0] * limits.base_vx, a[1] * limits.base_vy,
+                                         a[5] * limits.base_yaw_rate)
+    ground = _ground_frame(T_WB[bases[0]]) if g == 3 or g == 5 or g == 6 else None
+    T_WO: np.ndarray | None = None
+    if g == 1:
+        if mode.arms:
+            ref = _evolve(ref, {"arm_target": _integrated_arm_target(ref, a, dt, limits)})
+    elif g == 2 or g == 6:  # Eqs. (15), (19): the object fixed in the world
+        if captured.object_pose is not None:
+            T_WO = _frozen(captured.object_pose.copy())
+    elif g == 3 or g == 5:  # Eq. (16); group 5: fixed in the leader's ground frame
+        assert ground is not None and captured.object_in_anchor is not None
+        T_WO = _object_in_ground_frame(ground, captured.object_in_anchor)
+    else:  # group 4: the commanded object
+        T_WO, ref = _commanded_object(a, dt, captured, ref, limits)
+    follower_rows: list[tuple[float, float, float]] = []
+    if mode.followers:
+        assert ground is not None
+        follower_rows = _formation(mode.followers, captured.relative_bases, lead_twist, ground,
+                                   twists)
+    ee_all, ee_base_all = _ee_targets(mode, state, captured, ref, T_WO)
+    ref = _evolve(ref, {"elapsed": ref.elapsed + dt})
+    return _output(state.robots, mode.followers, twists, follower_rows, ee_all, ee_base_all,
+                   T_WO, _evolve(captured, {"reference": ref}))
+
+
+# the stages of couple
+
+
+def _check_couple_inputs(mode: Mode, state: TeamState, captured: Captured,
+                         limits: RateLimits | None) -> RateLimits:
+    """The rate limits to use, after the checks of :func:`couple` (its Raises)."""
     if limits is None:
         limits = _DEFAULT_LIMITS
     elif not isinstance(limits, RateLimits):
@@ -677,86 +721,98 @@ def couple(
     if state.grasping is not captured.grasping and state.grasping != captured.grasping:
         raise ModeError(f"the grasping arms changed from {sorted(captured.grasping)} to "
                         f"{sorted(state.grasping)} since capture; call capture() again")
+    return limits
 
-    # Every array below is computed here and made read-only in place (no defensive copies);
-    # the arithmetic is that of the plain formulas in the comments, operation for operation,
-    # with the same numpy (BLAS) products for the 4x4 and 3x3 matrices: bit for bit the
-    # results of those formulas. Per-robot arrays are rows of one array per output.
+
+def _ground_frame(T_WB: np.ndarray) -> tuple[float, float, float, float, float]:
+    """:func:`planar_pose` of ``T_WB`` as floats ``(x, y, yaw)``, with ``cos``, ``sin`` of
+    the yaw."""
+    (r00, _, _, x), (r10, _, _, y) = T_WB[:2].tolist()
+    yaw = math.atan2(r10, r00)
+    return x, y, yaw, math.cos(yaw), math.sin(yaw)
+
+
+def _integrated_arm_target(ref: Reference, a: list[float], dt: float,
+                           limits: RateLimits) -> np.ndarray:
+    """Eq. (2), group 1: the driven arm's target in its base frame, its translation moved by
+    ``ee_linear * a[:3] * dt`` [m]."""
+    target = np.array(ref.arm_target)
+    el = limits.ee_linear
+    tx, ty, tz = target[:3, 3].tolist()
+    target[:3, 3] = (tx + el * a[0] * dt, ty + el * a[1] * dt, tz + el * a[2] * dt)
+    return _frozen(target)
+
+
+def _object_in_ground_frame(ground: tuple[float, ...], object_in_anchor: np.ndarray
+                            ) -> np.ndarray:
+    """``pose_from_planar(ground) @ object_in_anchor``: the object held fixed in a base's
+    ground frame ``ground`` (from :func:`_ground_frame`)."""
+    x, y, _, c, s = ground
+    anchor = np.array([c, -s, 0.0, x, s, c, 0.0, y,
+                       0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
+    return _frozen(anchor @ object_in_anchor)
+
+
+def _commanded_object(a: list[float], dt: float, captured: Captured, ref: Reference,
+                      limits: RateLimits) -> tuple[np.ndarray, Reference]:
+    """Group 4 (Eqs. 4-14): the object's target pose ``T_WO``, and the reference with the
+    integrated position (Eq. 9: along the grasp frame's axes) and Euler angles ``(yaw, roll,
+    pitch)`` of the sphere in the grasp frame G."""
+    R_WG = captured.command_frame
+    assert R_WG is not None and captured.sphere_to_object is not None
+    assert ref.object_position is not None and ref.object_angles is not None
+    ol, oa = limits.object_linear, limits.object_angular
+    # object_position + R_WG @ (object_linear * a[:3]) * dt
+    pos = ref.object_position + R_WG @ np.array([ol * a[0], ol * a[1], ol * a[2]]) * dt
+    # object_angles + (object_angular * (a[5], a[3], a[4])) * dt
+    y0, r0, p0 = ref.object_angles.tolist()
+    yaw, roll, pitch = y0 + oa * a[5] * dt, r0 + oa * a[3] * dt, p0 + oa * a[4] * dt
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    R3 = np.array([  # _rot_z(yaw), _rot_x(roll), _rot_y(pitch)
+        cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0,
+        1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr,
+        cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp,
+    ]).reshape(3, 3, 3)
+    R_WS = R_WG @ R3[0] @ R3[1] @ R3[2]
+    T_WO = _frozen(make_pose(R_WS @ captured.sphere_to_object, pos))
+    ang = _frozen(np.array([yaw, roll, pitch]))
+    return T_WO, _evolve(ref, {"object_position": _frozen(pos), "object_angles": ang})
+
+
+def _formation(followers: tuple[str, ...], relative: Mapping[str, np.ndarray],
+               lead_twist: tuple[float, float, float], ground: tuple[float, ...],
+               twists: dict[str, tuple[float, float, float]]
+               ) -> list[tuple[float, float, float]]:
+    """Groups 5, 6 (Eqs. 17-18): each follower's feed-forward twist
+    (:func:`follower_twist`), into ``twists``; returns their desired ground-frame poses
+    (:func:`compose_planar` of the leader's ground frame ``ground`` and their relative pose),
+    in ``followers`` order."""
+    vx, vy, w = lead_twist
+    lx, ly, lyaw, lc, ls = ground
+    rows = []
+    for f in followers:
+        x, y, yaw = relative[f].tolist()
+        ux, uy = vx - w * y, vy + w * x
+        c, s = math.cos(yaw), math.sin(yaw)
+        twists[f] = (c * ux + s * uy, -s * ux + c * uy, w)
+        rows.append((lx + lc * x - ls * y, ly + ls * x + lc * y, _wrap(lyaw + yaw)))
+    return rows
+
+
+def _ee_targets(mode: Mode, state: TeamState, captured: Captured, ref: Reference,
+                T_WO: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Every robot's EE target, world and in its base frame, shape (n, 4, 4) each, in robot
+    order: ``T_WO @ T_OE`` for the arms that hold the object, ``T_WB @ T_BE`` for the others
+    (the group 1 arm's ``T_BE`` its integrated target), then ``inverse_pose(T_WB) @ T_WE``.
+    One batched product each, laid out so that every robot's result is its own product's, to
+    the bit."""
+    robots = state.robots
     T_WB = state.base_poses
-    twists: dict[str, tuple[float, float, float]] = {}
-    followers: list[tuple[float, float, float]] = []
-    ref = captured.reference
-    g = mode.group
-    bases = mode.bases
-    T_WO: np.ndarray | None = None
-    object_target: np.ndarray | None = None
-
-    if bases and g != 4:
-        # the driven base (the leader in groups 5, 6): limits.base_twist(a)
-        vx, vy, w = ax * limits.base_vx, ay * limits.base_vy, ayaw * limits.base_yaw_rate
-        twists[bases[0]] = (vx, vy, w)
-        if g != 1 and g != 2:
-            # planar_pose(T_WB[bases[0]]), its ground frame (group 3) or the leader's
-            (r00, _, _, lx), (r10, _, _, ly) = T_WB[bases[0]][:2].tolist()
-            lyaw = math.atan2(r10, r00)
-            lc, ls = math.cos(lyaw), math.sin(lyaw)
-    if g == 1 and mode.arms:
-        target = np.array(ref.arm_target)
-        # Eq. (2), in the arm's base frame: target[:3, 3] += ee_linear * a[:3] * dt
-        el = limits.ee_linear
-        tx, ty, tz = target[:3, 3].tolist()
-        target[:3, 3] = (tx + el * ax * dt, ty + el * ay * dt, tz + el * az * dt)
-        ref = _evolve(ref, {"arm_target": _frozen(target)})
-    elif g == 2 or g == 6:
-        T_WO = captured.object_pose  # Eqs. (15), (19): fixed in the world
-        if T_WO is not None:
-            object_target = _frozen(T_WO.copy())
-    elif g == 3 or g == 5:
-        # Eq. (16); in group 5 the object is fixed in the leader's ground frame:
-        # T_WO = pose_from_planar(planar_pose(T_WB[bases[0]])) @ object_in_anchor
-        anchor = np.array([lc, -ls, 0.0, lx, ls, lc, 0.0, ly,
-                           0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
-        T_WO = object_target = anchor @ captured.object_in_anchor
-        T_WO.setflags(write=False)
-    elif g == 4:
-        R_WG = captured.command_frame
-        assert R_WG is not None and captured.sphere_to_object is not None
-        assert ref.object_position is not None and ref.object_angles is not None
-        ol, oa = limits.object_linear, limits.object_angular
-        # Eq. (9): object_position + R_WG @ (object_linear * a[:3]) * dt
-        pos = ref.object_position + R_WG @ np.array([ol * ax, ol * ay, ol * az]) * dt
-        # ang = object_angles + (object_angular * (a[5], a[3], a[4])) * dt: yaw, roll, pitch
-        y0, r0, p0 = ref.object_angles.tolist()
-        yaw, roll, pitch = y0 + oa * ayaw * dt, r0 + oa * aroll * dt, p0 + oa * apitch * dt
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        R3 = np.array([  # _rot_z(yaw), _rot_x(roll), _rot_y(pitch)
-            cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0,
-            1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr,
-            cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp,
-        ]).reshape(3, 3, 3)
-        R_WS = R_WG @ R3[0] @ R3[1] @ R3[2]
-        T_WO = object_target = _frozen(make_pose(R_WS @ captured.sphere_to_object, pos))
-        ang = _frozen(np.array([yaw, roll, pitch]))
-        ref = _evolve(ref, {"object_position": _frozen(pos), "object_angles": ang})
-    follower_names = mode.followers
-    if follower_names:
-        relative = captured.relative_bases
-        for f in follower_names:
-            x, y, yaw = relative[f].tolist()
-            # follower_twist(lead twist, rel): Eqs. (17)-(18), feed-forward
-            ux, uy = vx - w * y, vy + w * x
-            c, s = math.cos(yaw), math.sin(yaw)
-            twists[f] = (c * ux + s * uy, -s * ux + c * uy, w)
-            # compose_planar(planar_pose(T_WB[leader]), rel)
-            followers.append((lx + lc * x - ls * y, ly + ls * x + lc * y, _wrap(lyaw + yaw)))
-
-    # EE targets: T_WO @ T_OE for the arms that hold the object, else T_WB @ T_BE
     held = captured.grasps if T_WO is not None else _NO_GRASPS
     ee_in_base = captured.ee_in_base
-    driven_arm = mode.arms[0] if g == 1 and mode.arms else None
-    n = len(robots)
+    driven_arm = mode.arms[0] if mode.group == 1 and mode.arms else None
     base_list = [T_WB[r] for r in robots]
     T_WB_all = np.array(base_list)  # (n, 4, 4)
     rights: list[np.ndarray] = []
@@ -769,7 +825,7 @@ def couple(
             rights.append(cast(np.ndarray, ref.arm_target))
         else:
             rights.append(ee_in_base[r])
-    if n_held == n:
+    if n_held == len(robots):
         lefts = T_WO
     elif n_held == 0:
         lefts = T_WB_all
@@ -784,12 +840,23 @@ def couple(
     T_BW[:, :3, 3:] = -Rt_all[:, :3, :3] @ T_WB_all[:, :3, 3:]
     T_BW[:, 3] = _LAST_ROW
     ee_base_all = T_BW @ ee_all
-    rows = [twists.get(r, _ZERO_TWIST) for r in robots]
-    rows += followers
-    planar_all = np.array(rows)  # the twists, then the follower targets
     ee_all.setflags(write=False)  # its rows (views) are read-only, and cannot be unlocked
     ee_base_all.setflags(write=False)
+    return ee_all, ee_base_all
+
+
+def _output(robots: tuple[str, ...], followers: tuple[str, ...],
+            twists: dict[str, tuple[float, float, float]],
+            follower_rows: list[tuple[float, float, float]], ee_all: np.ndarray,
+            ee_base_all: np.ndarray, object_target: np.ndarray | None,
+            captured: Captured) -> CouplingOutput:
+    """The :class:`CouplingOutput` of per-robot rows: the twists (zeros for the robots without
+    one) and follower targets as rows of one read-only array."""
+    rows = [twists.get(r, _ZERO_TWIST) for r in robots]
+    rows += follower_rows
+    planar_all = np.array(rows)  # the twists, then the follower targets
     planar_all.setflags(write=False)
+    n = len(robots)
     ee: dict[str, np.ndarray] = {}
     ee_base: dict[str, np.ndarray] = {}
     base_twists: dict[str, np.ndarray] = {}
@@ -797,16 +864,74 @@ def couple(
         ee[r] = ee_all[i]
         ee_base[r] = ee_base_all[i]
         base_twists[r] = planar_all[i]
-    follower_targets = {f: planar_all[i] for i, f in enumerate(follower_names, n)}
-    ref = _evolve(ref, {"elapsed": ref.elapsed + dt})
     return _build(CouplingOutput, {
         "base_twists": MappingProxyType(base_twists),
         "ee_targets": MappingProxyType(ee),
         "ee_targets_base": MappingProxyType(ee_base),
         "object_target": object_target,
-        "follower_targets": MappingProxyType(follower_targets),
-        "captured": _evolve(captured, {"reference": ref}),
+        "follower_targets": MappingProxyType(
+            {f: planar_all[i] for i, f in enumerate(followers, n)}),
+        "captured": captured,
     })
+
+
+def _couple_reference(
+    mode: Mode,
+    axes: np.ndarray,
+    dt: float,
+    state: TeamState,
+    captured: Captured,
+    limits: RateLimits | None = None,
+) -> CouplingOutput:
+    """:func:`couple` written plainly with this module's helpers, one formula per result and
+    one 4x4 product per robot: the reference that :func:`couple`'s inlined, batched stages
+    are held to, bit for bit. Same arguments, checks and result."""
+    a = check_axes(axes)
+    dt = _check_dt(dt)
+    limits = _check_couple_inputs(mode, state, captured, limits)
+    T_WB, g, ref = state.base_poses, mode.group, captured.reference
+    driven = mode.bases[0] if mode.bases and g != 4 else None
+    lead_twist = limits.base_twist(a)
+    T_WO = None
+    if g == 1 and mode.arms:  # Eq. (2), in the arm's base frame
+        target = np.array(ref.arm_target)
+        target[:3, 3] += limits.ee_linear * a[:3] * dt
+        ref = _evolve(ref, {"arm_target": _ro(target)})
+    elif g in (2, 6):  # Eqs. (15), (19)
+        T_WO = captured.object_pose
+    elif g in (3, 5):  # Eq. (16), and the leader's ground frame in group 5
+        T_WO = pose_from_planar(planar_pose(T_WB[mode.bases[0]])) @ captured.object_in_anchor
+    elif g == 4:  # Eqs. (4)-(14)
+        R_WG = captured.command_frame
+        assert R_WG is not None and ref.object_position is not None
+        assert ref.object_angles is not None
+        pos = ref.object_position + R_WG @ (limits.object_linear * a[:3]) * dt
+        ang = ref.object_angles + limits.object_angular * a[[5, 3, 4]] * dt  # yaw, roll, pitch
+        R_WS = R_WG @ _rot_z(ang[0]) @ _rot_x(ang[1]) @ _rot_y(ang[2])
+        T_WO = make_pose(R_WS @ captured.sphere_to_object, pos)
+        ref = _evolve(ref, {"object_position": _ro(pos), "object_angles": _ro(ang)})
+    twists = {r: _ro(lead_twist if r == driven else np.zeros(3)) for r in state.robots}
+    followers = {}
+    for f in mode.followers:  # Eqs. (17)-(18)
+        rel = captured.relative_bases[f]
+        twists[f] = _ro(follower_twist(lead_twist, rel))
+        followers[f] = _ro(compose_planar(planar_pose(T_WB[mode.bases[0]]), rel))
+    ee, ee_base = {}, {}
+    for r in state.robots:
+        if T_WO is not None and r in captured.grasps:
+            T_WE = T_WO @ captured.grasps[r]
+        elif g == 1 and mode.arms and r == mode.arms[0]:
+            T_WE = T_WB[r] @ ref.arm_target
+        else:
+            T_WE = T_WB[r] @ captured.ee_in_base[r]
+        ee[r], ee_base[r] = _ro(T_WE), _ro(inverse_pose(T_WB[r]) @ T_WE)
+    ref = _evolve(ref, {"elapsed": ref.elapsed + dt})
+    return CouplingOutput(
+        base_twists=MappingProxyType(twists), ee_targets=MappingProxyType(ee),
+        ee_targets_base=MappingProxyType(ee_base),
+        object_target=None if T_WO is None else _ro(T_WO),
+        follower_targets=MappingProxyType(followers),
+        captured=_evolve(captured, {"reference": ref}))
 
 
 __all__ = [
