@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coopmanip.controllers.coupling import relative_planar
+from coopmanip.geometry import se2_relative, wrap_angle, yaw_of_mat
 from coopmanip.localisation import Dropout, TrackerConfig
 
 HERE = Path(__file__).resolve().parent
@@ -45,8 +45,7 @@ OUT = HERE / "results" / "formation.json"
 
 def _planar_truth(u, body: str) -> np.ndarray:
     b = u.model.body(body).id
-    m = u.data.xmat[b]
-    return np.array([u.data.xpos[b, 0], u.data.xpos[b, 1], math.atan2(m[3], m[0])])
+    return np.array([u.data.xpos[b, 0], u.data.xpos[b, 1], yaw_of_mat(u.data.xmat[b])])
 
 
 def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerConfig,
@@ -57,13 +56,13 @@ def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerC
 
     def each_step(u) -> None:
         bodies = [r.base_body for r in u.layout.robots]
-        rel = relative_planar(_planar_truth(u, bodies[0]), _planar_truth(u, bodies[1]))
+        rel = se2_relative(_planar_truth(u, bodies[0]), _planar_truth(u, bodies[1]))
         if not rel0:  # after the reset: the formation held from mode entry on
             rel0.append(rel)
             return
         d = rel - rel0[0]
         truth.append((float(np.hypot(d[0], d[1])),
-                      abs(math.atan2(math.sin(d[2]), math.cos(d[2])))))
+                      abs(wrap_angle(d[2]))))
         sim[0] = float(u.data.time)
 
     t0 = time.perf_counter()

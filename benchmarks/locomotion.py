@@ -44,6 +44,7 @@ import mujoco
 import numpy as np
 
 from coopmanip.controllers.locomotion import GaitConfig, LeggedController, gait_config
+from coopmanip.geometry import yaw_of_mat
 from coopmanip.models.config import RobotConfig, SceneConfig, scene_preset
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import SceneLayout, build_scene, reset_to_start, scene_layout
@@ -151,8 +152,7 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
         ts[k] = t2 - t1
         if update:
             tc[k] = t1 - t0
-        xm = d.xmat[w.trunk]
-        log[k] = (d.time, d.xpos[w.trunk, 0], d.xpos[w.trunk, 1], math.atan2(xm[3], xm[0]),
+        log[k] = (d.time, d.xpos[w.trunk, 0], d.xpos[w.trunk, 1], yaw_of_mat(d.xmat[w.trunk]),
                   d.xpos[w.trunk, 2])
         if c.is_fallen(d):
             fell = float(d.time)

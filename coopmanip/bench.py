@@ -155,6 +155,7 @@ def ring_scene(n: int, fidelity: str) -> Any:
     A1); three or more stand on a circle around a disc (three: the ``trio`` preset's layout;
     four to six: a 0.8 m disc so that the robots do not touch).
     """
+    from coopmanip.geometry import wrap_angle
     from coopmanip.models.config import ObjectConfig, RobotConfig, SceneConfig
 
     if n <= 2:
@@ -166,9 +167,9 @@ def ring_scene(n: int, fidelity: str) -> Any:
     robots = []
     for i in range(n):
         ang = 2 * math.pi * i / n + math.pi
-        yaw = math.atan2(math.sin(ang + math.pi), math.cos(ang + math.pi))
         robots.append(RobotConfig(f"r{i + 1}", "a1", "coop6",
-                                  pos=(radius * math.cos(ang), radius * math.sin(ang)), yaw=yaw))
+                                  pos=(radius * math.cos(ang), radius * math.sin(ang)),
+                                  yaw=wrap_angle(ang + math.pi)))
     return SceneConfig(tuple(robots), object=ObjectConfig(shape="disc", length=diameter,
                                                           height=0.03),
                        base_fidelity=fidelity, name=f"a1-ring-{n}")

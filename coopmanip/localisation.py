@@ -40,6 +40,16 @@ import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError, InvalidState, TrackingLost, UnknownNameError, choices
+from coopmanip.geometry import (
+    quat_conj,
+    quat_exp,
+    quat_log,
+    quat_mul,
+    quat_right_matrix,
+    quat_to_mat,
+    se3_integrate,
+    yaw_of_quat,
+)
 
 KINDS = ("ground-truth", "optitrack")
 STATUSES = ("tracked", "bridged", "lost")
@@ -206,7 +216,7 @@ def _make_estimate(pos: np.ndarray, quat: np.ndarray, time_s: float, age_s: floa
     q = np.array(quat, dtype=float)
     p.setflags(write=False)
     q.setflags(write=False)
-    return PoseEstimate(p, q, _yaw(q), float(time_s), float(age_s), status, reason)
+    return PoseEstimate(p, q, yaw_of_quat(q), float(time_s), float(age_s), status, reason)
 
 
 @runtime_checkable
@@ -230,76 +240,6 @@ class Localiser(Protocol):
 
     def set_odometry(self, name: str, twist: np.ndarray | None) -> None:
         """Body twist to bridge losses with, or ``None`` to fit one from the samples."""
-
-
-# ------------------------------------------------------------------------------------------
-# quaternion and SE(3) helpers (wxyz), vectorised over leading axes
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def _qconj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _qexp(rotvec: np.ndarray) -> np.ndarray:
-    """Rotation vector [rad] (..., 3) -> unit quaternion (..., 4)."""
-    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(a/2)/a -> 1/2 as a -> 0
-    k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    return np.concatenate([np.cos(half), k * rotvec], axis=-1)
-
-
-def _qlog(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion (..., 4) -> rotation vector [rad] (..., 3), angle in [0, pi]."""
-    q = np.where(q[..., :1] < 0.0, -q, q)  # shortest rotation
-    v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., :1])
-    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return k * v
-
-
-def _qmat(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion (4,) -> rotation matrix (3, 3)."""
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, np.ascontiguousarray(q, dtype=float))
-    return out.reshape(3, 3)
-
-
-def _yaw(q: np.ndarray) -> float:
-    w, x, y, z = q.tolist()
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _hat(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def _se3_step(pos: np.ndarray, quat: np.ndarray, v_body: np.ndarray, w_body: np.ndarray,
-              tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Move pose (pos, quat) by a constant body twist for ``tau`` seconds (exact SE(3) exp)."""
-    phi = w_body * tau
-    theta = float(np.linalg.norm(phi))
-    rho = v_body * tau
-    if theta < 1e-9:
-        trans = rho + 0.5 * np.cross(phi, rho)
-    else:
-        a = (1.0 - math.cos(theta)) / theta**2
-        b = (theta - math.sin(theta)) / theta**3
-        h = _hat(phi)
-        trans = rho + a * (h @ rho) + b * (h @ (h @ rho))
-    new_pos = pos + _qmat(quat) @ trans
-    new_quat = _qmul(quat, _qexp(phi))
-    return new_pos, new_quat / np.linalg.norm(new_quat)
 
 
 # ------------------------------------------------------------------------------------------
@@ -577,8 +517,7 @@ class _Sample:
             # frozen from now on: the views are shared by every estimate made from this frame
             pos.setflags(write=False)
             quat.setflags(write=False)
-            yaws = [math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-                    for w, x, y, z in quat.tolist()]
+            yaws = [yaw_of_quat(q) for q in quat.tolist()]
             views = self._views = list(zip(pos, quat, yaws))
         return views
 
@@ -593,13 +532,6 @@ _setattr = object.__setattr__
 # noise is drawn for this many frames at a time: one numpy call per frame costs more than the
 # rest of a frame's work
 _NOISE_BATCH = 128
-
-# M(dq) with q (x) dq = M(dq) q, for dq = (w, x, y, z): M[r, c] = _RMUL_SIGN[r, c] *
-# dq[_RMUL_IDX[r, c]] (exact: a product with +-1 only copies or negates)
-_RMUL_IDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_RMUL_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0],
-                       [1.0, 1.0, -1.0, 1.0]])
-
 
 class OptiTrack:
     """A simulated optical tracker with a gap-bridging estimator.
@@ -832,8 +764,7 @@ class OptiTrack:
         angle = self._rng.normal(0.0, self._rot_sigma, (b, n, 1))
         # q (x) dq = M(dq) q, so a frame's rotation noise is one batched matmul (of C-ordered
         # matrices, as numpy's matmul computes them through BLAS)
-        self._nrot = np.multiply(_qexp(axis * angle)[..., _RMUL_IDX], _RMUL_SIGN,
-                                 out=np.empty((b, n, 4, 4)))
+        self._nrot = quat_right_matrix(quat_exp(axis * angle), out=np.empty((b, n, 4, 4)))
         self._noise_k = 0
 
     def _sample(self, data: mujoco.MjData, t: float) -> None:
@@ -908,7 +839,7 @@ class OptiTrack:
             ps = np.array([p[i] for p, _ in meas])
             qs = np.array([q[i] for _, q in meas])
             # orientations relative to the newest sample, as body-frame rotation vectors
-            rs = _qlog(_qmul(_qconj(q_last)[None, :], qs))
+            rs = quat_log(quat_mul(quat_conj(q_last)[None, :], qs))
             tm = ts.mean()
             dt = ts - tm
             denom = float(dt @ dt)
@@ -918,12 +849,12 @@ class OptiTrack:
                 # the fitted lines evaluated at t_last smooth the anchor pose
                 br.pos = ps.mean(axis=0) - v_world * tm
                 r0 = rs.mean(axis=0) - w_body * tm
-                quat = _qmul(q_last, _qexp(r0))
+                quat = quat_mul(q_last, quat_exp(r0))
                 br.quat = quat / np.linalg.norm(quat)
                 # the slope is the velocity at the window's mid-time tm < 0, where the body
                 # frame was R_mid = R_last exp(w tm): v_body = exp(-w tm) R_last^T v_world, so
                 # that arcs are predicted as arcs
-                br.v_body = _qmat(_qexp(-w_body * tm)) @ (_qmat(br.quat).T @ v_world)
+                br.v_body = quat_to_mat(quat_exp(-w_body * tm)) @ (quat_to_mat(br.quat).T @ v_world)
                 br.w_body = w_body
         self._bridge[i] = br
 
@@ -934,7 +865,7 @@ class OptiTrack:
         if tau > 0.0:
             odo = self._odometry[i]
             v, w = (br.v_body, br.w_body) if odo is None else (odo[:3], odo[3:])
-            br.pos, br.quat = _se3_step(br.pos, br.quat, v, w, tau)
+            br.pos, br.quat = se3_integrate(br.pos, br.quat, v, w, tau)
             br.t = t
         return br
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from coopmanip.controllers.locomotion import BaseState, GaitConfig, LeggedController, gait_config
 from coopmanip.errors import ConfigError, InvalidState
+from coopmanip.geometry import yaw_of_mat, yaw_of_quat
 from coopmanip.models.config import RobotConfig
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import RobotLayout
@@ -82,8 +83,7 @@ class BaseDriver:
         """Ground-truth body twist (vx, vy, yaw rate) in the heading frame, for metrics."""
         v = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self._root, v, 0)
-        mat = data.xmat[self._root].reshape(3, 3)
-        yaw = math.atan2(mat[1, 0], mat[0, 0])
+        yaw = yaw_of_mat(data.xmat[self._root])
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([c * v[3] + s * v[4], -s * v[3] + c * v[4], v[2]])
 
@@ -104,8 +104,7 @@ class PlanarDriver(BaseDriver):
 
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
         if state is not None:
-            q = state.quat
-            yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+            yaw = yaw_of_quat(state.quat)
         else:
             yaw = data.qpos[self._yaw_q]
         c, s = math.cos(yaw), math.sin(yaw)

@@ -31,33 +31,17 @@ import numpy as np
 
 from coopmanip.controllers.coupling import follower_twist
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
+from coopmanip.geometry import Pose2, se2_compose, se2_relative, wrap_angle
 
 STATUSES = ("tracked", "bridged", "lost")  # as coopmanip.localisation.STATUSES
-Pose2 = Sequence[float] | np.ndarray  # planar pose or twist, 3 numbers
 _RANK = {s: i for i, s in enumerate(STATUSES)}
 
 
 # ------------------------------------------------------------------------------------------
-# planar SE(2) helpers
+# planar SE(2) helpers: coopmanip.geometry's, under the names this module has always exported
 
-
-def wrap_angle(a: float) -> float:
-    """Angle wrapped into [-pi, pi) [rad]."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def compose(a: Pose2, b: Pose2) -> np.ndarray:
-    """Planar pose composition ``a ∘ b`` (b expressed in a's frame), shape (3,)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1],
-                     wrap_angle(a[2] + b[2])])
-
-
-def relative(a: Pose2, b: Pose2) -> np.ndarray:
-    """Pose of ``b`` in ``a``'s frame, ``a⁻¹ ∘ b``, shape (3,)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[2] - a[2])])
+compose = se2_compose
+relative = se2_relative
 
 
 def feedforward_twist(leader_twist: Pose2, desired_rel: Pose2) -> np.ndarray:

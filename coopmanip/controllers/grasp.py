@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.geometry import mat_to_quat, rotation_angle
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import OBJECT_BODY, SceneLayout, scene_layout
 
@@ -81,10 +82,6 @@ class Wrench:
 
     force: np.ndarray
     torque: np.ndarray
-
-
-def _rot_angle(r: np.ndarray) -> float:
-    return math.acos(max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0)))
 
 
 class GraspManager:
@@ -313,7 +310,7 @@ class GraspManager:
             d = float(np.linalg.norm(data.site_xpos[sid] - p_e))
             if d < best_d:
                 best, best_d = k, d
-                best_a = math.degrees(_rot_angle(r_e.T @ data.site_xmat[sid].reshape(3, 3)))
+                best_a = math.degrees(rotation_angle(r_e.T @ data.site_xmat[sid].reshape(3, 3)))
         assert best is not None
         site = self.layout.grasp_sites[best]
         if best in taken:
@@ -352,11 +349,9 @@ class GraspManager:
         r_h = data.xmat[hand].reshape(3, 3)
         rel_p = r_h.T @ (data.xpos[obj] - data.xpos[hand])
         rel_r = r_h.T @ data.xmat[obj].reshape(3, 3)
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, rel_r.ravel())
         self.model.eq_data[eq, 0:3] = 0.0
         self.model.eq_data[eq, 3:6] = rel_p
-        self.model.eq_data[eq, 6:10] = q
+        self.model.eq_data[eq, 6:10] = mat_to_quat(rel_r)
 
     # ------------------------------------------------------------------ wrenches
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from coopmanip.controllers.team import TeamStatus
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.geometry import quat_angle, quat_from_axis_angle, quat_mul, se2_relative, wrap_angle
 
 
 @dataclass
@@ -114,15 +115,6 @@ FAULTS = (_fell, _dropped, _tracking_lost, _force_limit, _diverged)
 
 #: a tracker capture volume, ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) [m]
 Volume = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
-
-
-def _quat_angle(a: np.ndarray, b: np.ndarray) -> float:
-    d = abs(float(np.dot(a, b)))
-    return 2.0 * math.acos(min(1.0, d))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 #: registered tasks: name -> Task subclass (:func:`register_task`)
@@ -291,19 +283,17 @@ class Carry(Task):
             ang = rng.uniform(-math.pi, math.pi)
             self.goal = np.array([view.object_start_pos[0] + d * math.cos(ang),
                                   view.object_start_pos[1] + d * math.sin(ang),
-                                  _wrap(view.object_yaw + rng.uniform(*p.goal_yaw))])
+                                  wrap_angle(view.object_yaw + rng.uniform(*p.goal_yaw))])
         self._prev_dist, self._prev_yaw_err = self._errors(view)
 
     def _errors(self, view: StepView) -> tuple[float, float]:
         dist = float(np.linalg.norm(view.object_pos[:2] - self.goal[:2]))
-        yaw_err = abs(_wrap(view.object_yaw - self.goal[2]))
+        yaw_err = abs(wrap_angle(view.object_yaw - self.goal[2]))
         return dist, yaw_err
 
     def _delta(self, view: StepView) -> np.ndarray:
         # goal relative to the object, in the object's heading frame
-        c, s = math.cos(view.object_yaw), math.sin(view.object_yaw)
-        dx, dy = self.goal[0] - view.object_pos[0], self.goal[1] - view.object_pos[1]
-        return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(self.goal[2] - view.object_yaw)])
+        return se2_relative((view.object_pos[0], view.object_pos[1], view.object_yaw), self.goal)
 
     def observe(self, view: StepView) -> dict[str, np.ndarray]:
         return {"goal": self.goal.copy(), "goal_delta": self._delta(view)}
@@ -375,26 +365,18 @@ class Reorient(Task):
             axis = rng.normal(size=3)
             axis /= np.linalg.norm(axis)
             ang = rng.uniform(*self.params.goal_angle)
-            dq = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * axis)])
-            q0 = view.object_start_quat
-            # goal = dq * q0 (a world-frame rotation of the start orientation)
-            w0, x0, y0, z0 = q0
-            w1, x1, y1, z1 = dq
-            self.goal = np.array([
-                w1 * w0 - x1 * x0 - y1 * y0 - z1 * z0,
-                w1 * x0 + x1 * w0 + y1 * z0 - z1 * y0,
-                w1 * y0 - x1 * z0 + y1 * w0 + z1 * x0,
-                w1 * z0 + x1 * y0 - y1 * x0 + z1 * w0,
-            ])
-        self._prev = _quat_angle(view.object_quat, self.goal)
+            dq = quat_from_axis_angle(axis, ang)
+            # a world-frame rotation of the start orientation
+            self.goal = quat_mul(dq, view.object_start_quat)
+        self._prev = quat_angle(view.object_quat, self.goal)
 
     def observe(self, view: StepView) -> dict[str, np.ndarray]:
         return {"goal_quat": self.goal.copy(),
-                "angle_to_goal": np.array([_quat_angle(view.object_quat, self.goal)])}
+                "angle_to_goal": np.array([quat_angle(view.object_quat, self.goal)])}
 
     def reward_terms(self, view: StepView) -> dict[str, float]:
         p = self.params
-        ang = _quat_angle(view.object_quat, self.goal)
+        ang = quat_angle(view.object_quat, self.goal)
         base_move = float(np.linalg.norm(view.base_planar[:, :2] - view.base_start_planar[:, :2],
                                          axis=1).sum())
         terms = {
@@ -408,7 +390,7 @@ class Reorient(Task):
         return terms
 
     def success(self, view: StepView) -> bool:
-        return _quat_angle(view.object_quat, self.goal) <= self.params.tolerance
+        return quat_angle(view.object_quat, self.goal) <= self.params.tolerance
 
 
 register_task("teleop", env_id="coopmanip/Teleop-v0")(Task)

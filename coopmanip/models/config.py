@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from coopmanip.errors import ConfigError, UnknownNameError, choices
+from coopmanip.geometry import wrap_angle
 from coopmanip.models.robots import ARMS, BASES, base_spec
 
 BASE_FIDELITIES = ("gait", "ideal")
@@ -256,10 +257,6 @@ def _facing_pair(base1: str, arm1: str, gap1: float, base2: str, arm2: str,
     )
 
 
-def _wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def _trio() -> tuple[RobotConfig, ...]:
     # three A1s on a circle around the object, each facing the centre
     out = []
@@ -271,7 +268,7 @@ def _trio() -> tuple[RobotConfig, ...]:
                 "a1",
                 "coop6",
                 pos=(0.57 * math.cos(ang), 0.57 * math.sin(ang)),
-                yaw=_wrap_angle(ang + math.pi),
+                yaw=wrap_angle(ang + math.pi),
             )
         )
     return tuple(out)

@@ -20,6 +20,15 @@ import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.geometry import (
+    mat_to_quat,
+    quat_conj,
+    quat_from_axis_angle,
+    quat_from_yaw,
+    quat_mul,
+    quat_to_mat,
+    wrap_angle,
+)
 from coopmanip.models.config import (
     PRESETS,
     CustomRobot,
@@ -37,14 +46,6 @@ START_KEY = "start"
 _STAND_GAP = 0.0005
 # grasp welds: time constant and damping ratio (stiff, but >= 2 physics steps)
 WELD_SOLREF = (0.01, 1.0)
-
-
-def _yaw_quat(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -243,11 +244,9 @@ def _bake_joint_angle(body: mujoco.MjsBody, joint: mujoco.MjsJoint, angle: float
     """Fold a hinge's angle into its body's frame, about the joint anchor, then drop the joint."""
     axis = np.asarray(joint.axis, dtype=float)
     axis /= np.linalg.norm(axis)
-    q_rot = np.zeros(4)
-    mujoco.mju_axisAngle2Quat(q_rot, axis, angle)
+    q_rot = quat_from_axis_angle(axis, angle)
     q_body = np.asarray(body.quat, dtype=float)
-    q_new = np.zeros(4)
-    mujoco.mju_mulQuat(q_new, q_body, q_rot)
+    q_new = quat_mul(q_body, q_rot)
     # the anchor stays fixed: pos' = pos + R_body (anchor - R_rot anchor)
     anchor = np.asarray(joint.pos, dtype=float)
     rot_anchor = np.zeros(3)
@@ -266,9 +265,9 @@ def _make_planar(spec: mujoco.MjSpec, root: mujoco.MjsBody, r: RobotConfig, heig
     qpos0 puts the robot where the config says and the joint values read as world x, y, yaw.
     """
     x0, y0 = (float(v) for v in r.pos)
-    yaw0 = _wrap(float(r.yaw))
+    yaw0 = wrap_angle(float(r.yaw))
     root.pos = [x0, y0, height]
-    root.quat = _yaw_quat(yaw0)
+    root.quat = quat_from_yaw(yaw0)
     c, s = math.cos(yaw0), math.sin(yaw0)
     existing = {j.name: j for j in root.joints}
     for jname, jtype, axis, ref in (
@@ -445,7 +444,7 @@ def _grasp_frames(ee_pos: np.ndarray, ocfg: ObjectConfig) -> tuple[np.ndarray, f
 def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: float,
                 sites: list[np.ndarray], site_yaws: list[float]) -> None:
     o = cfg.object
-    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=centre.tolist(), quat=_yaw_quat(yaw))
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=centre.tolist(), quat=quat_from_yaw(yaw))
     body.add_freejoint(name=f"{OBJECT_BODY}/root")
     common = dict(mass=o.mass, friction=[o.friction, 0.01, 0.001], condim=4,
                   rgba=[0.85, 0.35, 0.1, 1.0], group=2)
@@ -456,13 +455,13 @@ def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: 
         body.add_geom(name=f"{OBJECT_BODY}/geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                       size=[o.length / 2, o.height / 2, 0], **common)
     for k, (p, sy) in enumerate(zip(sites, site_yaws)):
-        body.add_site(name=f"{OBJECT_BODY}/grasp_{k}", pos=p.tolist(), quat=_yaw_quat(sy),
+        body.add_site(name=f"{OBJECT_BODY}/grasp_{k}", pos=p.tolist(), quat=quat_from_yaw(sy),
                       size=[0.012, 0, 0], rgba=[0.1, 0.8, 0.2, 0.6], group=3)
     if cfg.start == "free":
         top = centre[2] - o.height / 2 - _STAND_GAP
         half_h = top / 2
         stand = spec.worldbody.add_body(name="stand", pos=[centre[0], centre[1], 0.0],
-                                        quat=_yaw_quat(yaw))
+                                        quat=quat_from_yaw(yaw))
         size = [0.06, 0.06] if o.shape == "bar" else [0.05, 0.05]
         stand.add_geom(name="stand/column", type=mujoco.mjtGeom.mjGEOM_BOX,
                        size=[*size, half_h], pos=[0, 0, half_h], rgba=[0.55, 0.5, 0.45, 1],
@@ -507,16 +506,12 @@ def _weld_data(model: mujoco.MjModel, rl: RobotLayout, site_pos: np.ndarray,
     sid = model.site(rl.ee_site).id
     t_h_e = np.eye(4)
     t_h_e[:3, 3] = model.site_pos[sid]
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, model.site_quat[sid])
-    t_h_e[:3, :3] = mat.reshape(3, 3)
+    t_h_e[:3, :3] = quat_to_mat(model.site_quat[sid])
     t_o_s = np.eye(4)
     t_o_s[:3, 3] = site_pos
-    mujoco.mju_quat2Mat(mat, np.array(_yaw_quat(site_yaw)))
-    t_o_s[:3, :3] = mat.reshape(3, 3)
+    t_o_s[:3, :3] = quat_to_mat(quat_from_yaw(site_yaw))
     t_h_o = t_h_e @ np.linalg.inv(t_o_s)
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, t_h_o[:3, :3].ravel())
+    quat = mat_to_quat(t_h_o[:3, :3])
     return [0.0, 0.0, 0.0, *t_h_o[:3, 3].tolist(), *quat.tolist(), 1.0, 0.0]
 
 
@@ -542,16 +537,13 @@ def _solve_arm(model: mujoco.MjModel, data: mujoco.MjData, rl: RobotLayout,
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     err_rot = np.zeros(3)
-    q_cur, q_tgt, q_err = np.zeros(4), np.zeros(4), np.zeros(4)
-    mujoco.mju_mat2Quat(q_tgt, target_mat.ravel())
+    q_tgt = mat_to_quat(target_mat)
     pos_err = float("inf")
     for _ in range(iters):
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         e_p = target_pos - data.site_xpos[site]
-        mujoco.mju_mat2Quat(q_cur, data.site_xmat[site])
-        mujoco.mju_negQuat(q_err, q_cur)
-        mujoco.mju_mulQuat(q_err, q_tgt, q_err)
+        q_err = quat_mul(q_tgt, quat_conj(mat_to_quat(data.site_xmat[site])))
         mujoco.mju_quat2Vel(err_rot, q_err, 1.0)
         pos_err = float(np.linalg.norm(e_p))
         if pos_err < 1e-5 and np.linalg.norm(err_rot) < 1e-4:
@@ -642,7 +634,7 @@ def _build(cfg: SceneConfig) -> CompiledScene:
             frame = spec.worldbody.add_frame()
         else:
             frame = spec.worldbody.add_frame(pos=[*map(float, r.pos), rl.height],
-                                             quat=_yaw_quat(_wrap(float(r.yaw))))
+                                             quat=quat_from_yaw(wrap_angle(float(r.yaw))))
         frame.attach_body(root, rl.prefix, "")
     _add_team_camera(spec, cfg)
     # first compile: where do the EEs sit at home?

@@ -36,12 +36,9 @@ from typing import Any
 import numpy as np
 
 from coopmanip.controllers.modes import Mode
+from coopmanip.geometry import se2_relative, wrap_angle
 from coopmanip.policies.script import Check, Timeline
 from coopmanip.policies.trajectory import Trajectory
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass
@@ -190,9 +187,9 @@ def samples(traj: Trajectory, timeline: Timeline | None, modes: Sequence[Mode]) 
             li = traj.robots.index(mode.bases[0])
             for f in mode.followers:
                 fi = traj.robots.index(f)
-                rel = _relative(traj.base[:, li], traj.base[:, fi])
+                rel = se2_relative(traj.base[:, li], traj.base[:, fi])
                 dp = np.linalg.norm(rel[first:stop, :2] - rel[entry, :2], axis=1)
-                dy = np.abs(_wrap(rel[first:stop, 2] - rel[entry, 2]))
+                dy = np.abs(wrap_angle(rel[first:stop, 2] - rel[entry, 2]))
                 fpos[first:stop] = np.fmax(fpos[first:stop], dp)
                 fyaw[first:stop] = np.fmax(fyaw[first:stop], dy)
         if mode.group in (2, 6):
@@ -202,13 +199,6 @@ def samples(traj: Trajectory, timeline: Timeline | None, modes: Sequence[Mode]) 
     fyaw[traj.refused] = np.nan
     holding = traj.grasped.sum(axis=1) >= 2
     return Samples(track, circle, radial, fpos, fyaw, omot, holding, circles)
-
-
-def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Planar poses b (k, 3) in the frames of a (k, 3)."""
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(b[:, 2] - a[:, 2])], axis=1)
 
 
 def _rms(x: np.ndarray) -> float | None:

@@ -16,14 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError
-
-
-def _yaw_of_mat(m: np.ndarray) -> float:
-    return math.atan2(float(m[3]), float(m[0]))  # xmat row-major (9,): R[1,0], R[0,0]
+from coopmanip.geometry import quat_to_mat, yaw_of_mat
 
 
 def _target_position(T: object) -> np.ndarray | None:
@@ -207,14 +203,13 @@ class TrajectoryLogger:
                 internal: float, form: dict, refused: bool, slips: int) -> None:
         d = self.env.data
         n = len(self.robots)
-        base = np.array([[d.xpos[b][0], d.xpos[b][1], _yaw_of_mat(d.xmat[b])]
+        base = np.array([[d.xpos[b][0], d.xpos[b][1], yaw_of_mat(d.xmat[b])]
                          for b in self._base_ids])
         est = np.zeros((n, 3))
         for i, body in enumerate(self._base_bodies):
             e = self.env.localiser.estimate(body)
-            m9 = np.zeros(9)
-            mujoco.mju_quat2Mat(m9, e.quat)
-            est[i] = (e.pos[0], e.pos[1], _yaw_of_mat(m9))
+            # the estimate's heading from its matrix, as the truth's from xmat
+            est[i] = (e.pos[0], e.pos[1], yaw_of_mat(quat_to_mat(e.quat)))
         tgt = np.full((n, 3), np.nan)
         for i, r in enumerate(self.robots):
             v = self.probe.last.get(r)
