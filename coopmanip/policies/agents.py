@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError, choices
+from coopmanip.geometry import rotation_error, se2_relative, wrap_angle, yaw_of_quat
 from coopmanip.policies.operator import Operator, PolicyOperator
 
 TASKS = ("carry", "reorient")
@@ -216,40 +217,6 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
 # ---------------------------------------------------------------------------------- encoding
 
 
-def _yaw_of_quat(q: np.ndarray) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def rotation_error(q: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """The world-frame rotation vector that takes orientation ``q`` to ``goal`` (wxyz).
-
-    Returns:
-        shape (3,) [rad]: axis times angle, angle in [0, pi].
-    """
-    qc = np.array([q[0], -q[1], -q[2], -q[3]]) / max(float(np.linalg.norm(q)), 1e-12)
-    e = _quat_mul(goal / max(float(np.linalg.norm(goal)), 1e-12), qc)
-    if e[0] < 0:
-        e = -e
-    s = float(np.linalg.norm(e[1:]))
-    if s < 1e-12:
-        return np.zeros(3)
-    return e[1:] / s * 2.0 * math.atan2(s, e[0])
-
-
 def encode_observation(spec: PolicySpec, obs: dict[str, Any]) -> np.ndarray:
     """The float32 vector a policy of ``spec`` sees, from the env's Dict observation.
 
@@ -263,16 +230,13 @@ def encode_observation(spec: PolicySpec, obs: dict[str, Any]) -> np.ndarray:
     try:
         if spec.task == "carry":
             q = np.asarray(obs["object_quat"], dtype=float)
-            yaw = _yaw_of_quat(q)
-            c, s = math.cos(yaw), math.sin(yaw)
             gd = np.asarray(obs["goal_delta"], dtype=float)
-            parts = [np.array([gd[0] / _CARRY_SCALE, gd[1] / _CARRY_SCALE, _wrap(gd[2])])]
+            parts = [np.array([gd[0] / _CARRY_SCALE, gd[1] / _CARRY_SCALE, wrap_angle(gd[2])])]
             obj = np.asarray(obs["object_pos"], dtype=float)
-            for bx, by, byaw in np.asarray(obs["base_pose"], dtype=float):
-                dx, dy = bx - obj[0], by - obj[1]
-                rel = _wrap(byaw - yaw)
-                parts.append(np.array([c * dx + s * dy, -s * dx + c * dy, math.sin(rel),
-                                       math.cos(rel)]))
+            heading = (obj[0], obj[1], yaw_of_quat(q))  # the object's heading frame
+            for base in np.asarray(obs["base_pose"], dtype=float):
+                x, y, rel = se2_relative(heading, base)
+                parts.append(np.array([x, y, math.sin(rel), math.cos(rel)]))
         else:
             q = np.asarray(obs["object_quat"], dtype=float)
             qn = q if q[0] >= 0 else -q
@@ -353,7 +317,7 @@ def decode_action(spec: PolicySpec, action: np.ndarray, mode_id: int,
         if spec.action == "object":
             if obs is None:
                 raise ConfigError("the 'object' action needs the observation it answers")
-            yaw = _yaw_of_quat(np.asarray(obs["object_quat"], dtype=float))
+            yaw = yaw_of_quat(np.asarray(obs["object_quat"], dtype=float))
             c, s = math.cos(yaw), math.sin(yaw)
             fwd, left = a[0] * spec.base_limits[0], a[1] * spec.base_limits[1]
             v = np.array([c * fwd - s * left, s * fwd + c * left])  # object frame -> world

@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.geometry import rot_x, rot_z, rotation_error, wrap_angle, yaw_of_quat
 from coopmanip.policies.agents import (
     TASKS,
     PolicySpec,
@@ -33,18 +34,8 @@ from coopmanip.policies.agents import (
     formation_mode,
     leader_axes,
     make_spec,
-    rotation_error,
 )
 from coopmanip.policies.operator import PolicyOperator
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _yaw(q: np.ndarray) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _mode(env: gym.Env, label: str):
@@ -84,24 +75,14 @@ class ScriptedCarry(PolicyOperator):
         """The rule reads everything from the observation (nothing to reset)."""
         obj = np.asarray(obs["object_pos"], dtype=float)[:2]
         goal = np.asarray(obs["goal"], dtype=float)
-        yaw_o = _yaw(np.asarray(obs["object_quat"], dtype=float))
+        yaw_o = yaw_of_quat(np.asarray(obs["object_quat"], dtype=float))
         v = self.gain * (goal[:2] - obj)  # the object's velocity, world [m/s]
-        w = self.yaw_gain * _wrap(goal[2] - yaw_o)  # [rad/s]
+        w = self.yaw_gain * wrap_angle(goal[2] - yaw_o)  # [rad/s]
         lim = self.limits
         axes = np.zeros(6, np.float32)
         axes[[0, 1, 5]] = leader_axes(obs, self.leader, v, w,
                                       (lim.base_vx, lim.base_vy, lim.base_yaw_rate))
         return {"mode": self.mode.id, "axes": axes, "grip": np.ones(self.n, np.int8)}
-
-
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 class ScriptedReorient(PolicyOperator):
@@ -154,7 +135,7 @@ class ScriptedReorient(PolicyOperator):
         omega = self._R_WG.T @ (self.gain * err)  # wanted angular velocity, frame G
         a, b = self._ang[0], self._ang[1]
         # R_WS = R_WG Rz(yaw) Rx(roll) Ry(pitch): omega_G = J (yaw', roll', pitch')
-        J = np.column_stack([[0.0, 0.0, 1.0], _rz(a)[:, 0], (_rz(a) @ _rx(b))[:, 1]])
+        J = np.column_stack([[0.0, 0.0, 1.0], rot_z(a)[:, 0], (rot_z(a) @ rot_x(b))[:, 1]])
         rates = np.linalg.solve(J, omega)  # yaw, roll, pitch [rad/s]
         axes = np.zeros(6)
         axes[3], axes[4], axes[5] = rates[1], rates[2], rates[0]
