@@ -34,18 +34,12 @@ import numpy as np
 from coopmanip.controllers.arm_ik import ArmIK, IKConfig, IKResult
 from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
 from coopmanip.controllers.bases import make_driver
-from coopmanip.controllers.coupling import (
-    Captured,
-    RateLimits,
-    TeamState,
-    _pose_of_unit,
-    capture,
-    couple,
-)
+from coopmanip.controllers.coupling import Captured, RateLimits, TeamState, capture, couple
 from coopmanip.controllers.formation import FormationController, FormationGains
 from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import CoopManipError
+from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_of_mat
 from coopmanip.models.scene import CompiledScene
 
 #: an arm further than this from its IK target gets a note saying why [m], [rad]
@@ -57,44 +51,6 @@ FORCE_SAMPLE_EVERY = 5
 #: the longest tracker latency the arm plan makes up for [s]
 MAX_LEAD_S = 0.1
 _RANK = {"tracked": 0, "bridged": 1, "lost": 2}
-
-
-def _pose(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    """4x4 pose from an estimate's position and quaternion (w x y z), without the checks of
-    :func:`~coopmanip.controllers.coupling.pose_from_pos_quat` (a lost pose is NaN). A
-    quaternion that is not unit (the estimates are) is normalised first."""
-    w, x, y, z = quat.tolist()
-    n = w * w + x * x + y * y + z * z
-    if abs(n - 1.0) > 1e-14:
-        s = 1.0 / math.sqrt(n)
-        w, x, y, z = w * s, x * s, y * s, z * s
-    return _pose_of_unit(pos.tolist(), w, x, y, z)
-
-
-def _yaw_of(T: np.ndarray) -> float:
-    return math.atan2(T[1, 0], T[0, 0])
-
-
-def _advance(T: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
-    """Pose ``T`` moved for ``h`` [s] by a planar body twist (vx, vy, yaw rate), exactly (SE(2)
-    exponential in the heading frame); roll and pitch are carried along."""
-    vx, vy, w = (float(v) for v in twist)
-    yaw = _yaw_of(T)
-    th = w * h
-    if abs(th) < 1e-9:
-        dx, dy = vx * h, vy * h
-    else:
-        s, c = math.sin(th), math.cos(th)
-        dx = (vx * s - vy * (1 - c)) / w
-        dy = (vx * (1 - c) + vy * s) / w
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    out = T.copy()
-    out[0, 3] += cy * dx - sy * dy
-    out[1, 3] += sy * dx + cy * dy
-    cr, sr = math.cos(th), math.sin(th)
-    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
-    out[:3, :3] = rz @ T[:3, :3]
-    return out
 
 
 @dataclass
@@ -252,7 +208,7 @@ class TeamController:
         worst = "tracked"
         for name, body in self._base_bodies.items():
             est = self.localiser.estimate(body)
-            bases[name] = _pose(est.pos, est.quat)
+            bases[name] = pose_from_estimate(est.pos, est.quat)
             if _RANK[est.status] > _RANK[worst]:
                 worst = est.status
         q = data.qpos
@@ -261,7 +217,7 @@ class TeamController:
         grasped = self.grasp.grasped(data)
         # the poses come from our own estimator and kinematics: no need for the checks that
         # TeamState applies to user input
-        state = TeamState._unchecked(bases, ees, _pose(obj.pos, obj.quat),
+        state = TeamState._unchecked(bases, ees, pose_from_estimate(obj.pos, obj.quat),
                                      frozenset(n for n, g in zip(self.names, grasped) if g))
         out = Estimate(state, bases, worst)
         self._est_key, self._est_val = key, out
@@ -343,7 +299,7 @@ class TeamController:
             T_f = est.state.base_poses[f]
             status = self.localiser.estimate(self._base_bodies[f]).status
             res = ctrl.track(np.asarray(desired, dtype=float),
-                             np.array([T_f[0, 3], T_f[1, 3], _yaw_of(T_f)]), twists[f],
+                             np.array([T_f[0, 3], T_f[1, 3], yaw_of_mat(T_f)]), twists[f],
                              self.control_dt, status)
             twists[f] = res.twist
             errors[f] = (res.pos_error_m, res.yaw_error_rad)
@@ -368,7 +324,8 @@ class TeamController:
             e = self.localiser.estimate(self._base_bodies[n])
             # a tracked pose is the measurement of age_s ago; a bridged one is predicted to now
             age = e.age_s if e.status == "tracked" else 0.0
-            planned[n] = _advance(est.bases[n], tw, self.control_dt + min(age, MAX_LEAD_S))
+            planned[n] = advance_by_planar_twist(est.bases[n], tw,
+                                                self.control_dt + min(age, MAX_LEAD_S))
         self.ik.set_bases(planned, est.state.object_pose)
         res = self.ik.solve(targets, self.control_dt)
         self.servo.set_targets(res.q, self.control_dt)

@@ -37,7 +37,6 @@ from coopmanip.controllers.team import (
     UNREACHED_RAD,
     ControlStep,
     TeamController,
-    _yaw_of,
 )
 from coopmanip.envs.tasks import Evaluation, Limits, StepView, Task, make_task
 from coopmanip.errors import (
@@ -47,6 +46,7 @@ from coopmanip.errors import (
     TrackingLost,
     UnknownNameError,
 )
+from coopmanip.geometry import yaw_of_mat
 from coopmanip.localisation import TrackerConfig, make_localiser
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
 from coopmanip.models.scene import compile_scene, reset_to_start
@@ -268,9 +268,9 @@ class CoopManipEnv(gym.Env):
         assert T_o is not None
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, T_o[:3, :3].ravel())
-        planar = np.array([[T[0, 3], T[1, 3], _yaw_of(T)] for T in state.base_poses.values()])
+        planar = np.array([[T[0, 3], T[1, 3], yaw_of_mat(T)] for T in state.base_poses.values()])
         return StepView(
-            object_pos=T_o[:3, 3].copy(), object_quat=q, object_yaw=_yaw_of(T_o),
+            object_pos=T_o[:3, 3].copy(), object_quat=q, object_yaw=yaw_of_mat(T_o),
             object_start_pos=self._object_start[0], object_start_quat=self._object_start[1],
             base_planar=planar, base_start_planar=self._base_start, internal_force=internal,
             grasped=self.grasp.grasped(self.data), dt=self.control_dt)
@@ -381,7 +381,7 @@ class CoopManipEnv(gym.Env):
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, obj[:3, :3].ravel())
         self._object_start = (obj[:3, 3].copy(), q)
-        self._base_start = np.array([[T[0, 3], T[1, 3], _yaw_of(T)]
+        self._base_start = np.array([[T[0, 3], T[1, 3], yaw_of_mat(T)]
                                      for T in state.base_poses.values()])
         view = self._view(state, 0.0)
         self.task.reset(view, self.np_random, options)
