@@ -37,7 +37,7 @@ from arm_harness import (
     translation_motion,
 )
 
-from coopmanip.controllers.arm_ik import ArmIK, IKConfig
+from coopmanip.controllers.arm_ik import ArmIK, IKConfig, _CollisionLimit
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
 from coopmanip.models.config import scene_preset
 
@@ -448,8 +448,10 @@ def test_bad_ik_config_raises_config_error_naming_the_field(field, value, messag
 def test_collision_limit_is_built_and_arm_pairs_are_in_it():
     """Every arm is checked against the other arm, every base, and the object (but its hand)."""
     ik = ArmIK("fixed-pair")
-    limits = [lim for lim in ik.limits if isinstance(lim, mink.CollisionAvoidanceLimit)]
-    assert len(limits) == 1
+    limits = [lim for lim in ik.limits if isinstance(lim, _CollisionLimit)]
+    assert len(limits) == 1 and isinstance(limits[0], mink.Limit)
+    # mink's pair filter and order: those of mink's own limit on the same geom groups
+    assert limits[0].geom_id_pairs == limits[0].reference.geom_id_pairs
     m = ik.model
     names = {(m.geom(a).name, m.geom(b).name) for a, b in limits[0].geom_id_pairs}
     names |= {(b, a) for a, b in names}
@@ -458,14 +460,16 @@ def test_collision_limit_is_built_and_arm_pairs_are_in_it():
     assert ("r1/arm/palm", "object/geom") not in names  # the hand holds the object
     assert ("r1/arm/lower_forearm", "r1/top") in names  # its own pedestal
     assert not [lim for lim in ArmIK("fixed-pair", IKConfig(collision=False)).limits
-                if isinstance(lim, mink.CollisionAvoidanceLimit)]
+                if isinstance(lim, _CollisionLimit)]
 
 
 def test_ik_qp_is_minks_qp_with_only_the_collision_rows_in_range(held):
-    """The IK builds mink's QP itself (constant parts once, the collision rows of the pairs in
-    detection range only) and calls daqp directly: the same rows as mink's own
-    ``CollisionAvoidanceLimit`` (in the QP's units), the same QP as ``mink.build_ik`` and the
-    same step as ``mink.solve_ik`` on the same tasks, limits and constraints.
+    """The IK assembles mink's QP itself (its own posture task and joint limits: mink's
+    residual and rows computed faster; its own collision limit: the rows of mink's
+    ``CollisionAvoidanceLimit`` in range only, in the QP's units) and calls daqp directly. The
+    collision rows must be mink's on the same pairs; the QP, bit for bit, ``mink.build_ik``'s on
+    mink's own ``PostureTask``, ``ConfigurationLimit`` and ``VelocityLimit`` (and these
+    collision limits); the step ``mink.solve_ik``'s.
 
     State: r1's wrist driven into the held bar's end (arm-object rows active), r2 held still
     with its hand told it does not hold the bar (its hand limit active too).
@@ -480,11 +484,11 @@ def test_ik_qp_is_minks_qp_with_only_the_collision_rows_in_range(held):
     for _ in range(20):
         ik.solve({"r1": target, "r2": None}, CONTROL_DT)
     cfg, dt = ik.configuration, CONTROL_DT
-    coll = [lim for lim in ik.limits if isinstance(lim, mink.CollisionAvoidanceLimit)]
+    coll = [lim for lim in ik.limits if isinstance(lim, _CollisionLimit)]
     hand = ik._hand_limits["r2"]
     active = 0
     for lim in coll + [hand]:
-        ref = mink.CollisionAvoidanceLimit.compute_qp_inequalities(lim, cfg, dt)
+        ref = lim.reference.compute_qp_inequalities(cfg, dt)
         rows = np.isfinite(ref.h)
         active += int(rows.sum())
         lim.recover = False
@@ -508,17 +512,66 @@ def test_ik_qp_is_minks_qp_with_only_the_collision_rows_in_range(held):
     up[2, 3] += 0.05
     ik.frame_tasks["r1"].set_target(mink.SE3.from_matrix(up))
     freeze = mink.DofFreezingTask(ik.model, [int(i) for i in ik._vadr["r2"]])
-    limits = ik.limits + [hand]
-    tasks = [ik.posture, ik.frame_tasks["r1"]]
+    posture = mink.PostureTask(ik.model, cost=ik.config.posture_cost)
+    posture.set_target(ik.posture.target_q)
+    tasks = [posture, ik.frame_tasks["r1"]]
+    joints = ik._joint_limits
+    limits = [joints.position, joints.velocity, *coll, hand]
     problem = mink.build_ik(cfg, tasks, dt, damping=ik.config.damping, limits=limits,
                             constraints=[freeze])
+    ours_limits = ik.limits + [hand]
+    assert ours_limits == [joints, *coll, hand]
     H, c = ik._qp_objective(["r1"])
-    G, h = ik._qp_inequalities(limits, dt)
+    G, h = ik._qp_inequalities(ours_limits, dt)
     for name, a, b in (("H", H, problem.P), ("c", c, problem.q), ("G", G, problem.G),
                        ("h", h, problem.h)):
-        np.testing.assert_allclose(a, b, rtol=1e-15, atol=0.0, err_msg=name)
+        np.testing.assert_array_equal(a, b, err_msg=name)
     ref = mink.solve_ik(cfg, tasks, dt, "daqp", damping=ik.config.damping, limits=limits,
                         constraints=[freeze])
-    ours = ik._solve_qp(["r1"], dt, limits, [freeze])
+    ours = ik._solve_qp(["r1"], dt, ours_limits, [freeze])
     assert np.abs(ref).max() > 1e-3  # it moves
     np.testing.assert_allclose(ours, ref, rtol=0.0, atol=1e-12)
+
+
+_TWO_JOINTS = """<mujoco><worldbody><body name="a"><joint name="h1" type="hinge" range="-1 1"/>
+  <geom size="0.1"/><body name="b" pos="0 0 0.3"><joint name="{kind}" type="{kind}" {rng}/>
+  <geom size="0.1"/></body></body></worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("kind", ["hinge", "ball"])
+def test_ik_posture_and_joint_limits_are_minks_on_any_model(kind):
+    """The IK's posture task and joint limits compute mink's residual and rows in place on
+    hinge/slide models and fall back to mink's own code on others (a ball joint here): both
+    must give what ``mink.PostureTask``, ``mink.ConfigurationLimit`` and ``mink.VelocityLimit``
+    give, bit for bit, at a configuration near the limits."""
+    from coopmanip.controllers.arm_ik import _JointLimits, _PostureTask
+
+    rng = 'range="-1 1"' if kind == "hinge" else 'range="0 0.8"'
+    m = mujoco.MjModel.from_xml_string(_TWO_JOINTS.format(kind=kind, rng=rng))
+    cfg = mink.Configuration(m)
+    q = cfg.q
+    q[0] = 0.93
+    if kind == "ball":
+        q[1:] = [math.cos(0.35), 0.0, math.sin(0.35), 0.0]  # 0.7 rad about y
+    else:
+        q[1] = -0.97
+    cfg.update(q)
+    target = m.qpos0.copy()
+    target[0] = -0.4
+    gains = {"cost": 0.3, "gain": 0.7, "lm_damping": 0.2}
+    ours, theirs = _PostureTask(m, **gains), mink.PostureTask(m, **gains)
+    for task in (ours, theirs):
+        task.set_target(target)
+    for a, b in zip(ours.compute_qp_residual(cfg), theirs.compute_qp_residual(cfg),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    speeds = {"h1": 2.0} if kind == "ball" else {"h1": 2.0, "hinge": 3.0}
+    position, velocity = mink.ConfigurationLimit(m), mink.VelocityLimit(m, speeds)
+    joint = _JointLimits(m, position, velocity)
+    fast = kind == "hinge"
+    assert (joint._G is not None) == fast and ours._in_place == fast  # the path under test
+    for dt in (0.01, 0.025, 0.01):
+        got = joint.compute_qp_inequalities(cfg, dt)
+        want = mink.build_ik(cfg, [theirs], dt, limits=[position, velocity])
+        np.testing.assert_array_equal(got.G, want.G)
+        np.testing.assert_array_equal(got.h, want.h)

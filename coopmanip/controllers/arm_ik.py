@@ -11,6 +11,13 @@ against the object: they hold it; see :meth:`ArmIK.set_holding`).
 
 An infeasible target never raises and never yields NaN: the QP returns the best motion within
 the limits and the residual (position [m], rotation [rad]) is reported per arm.
+
+The QP is ``mink.build_ik``'s, assembled from mink's public pieces (each ``Task``'s weighted
+residual, each ``Limit``'s rows). Three of the pieces are this module's, as mink subclasses:
+``_PostureTask`` and ``_JointLimits`` compute mink's residual and rows (the joint range and
+speed limits together) in place, to the bit; ``_CollisionLimit`` keeps mink's pairs and rows
+but bounds them in the QP's units and returns only the rows in range (its docstring says why).
+The tests hold each to mink's own.
 """
 
 from __future__ import annotations
@@ -18,16 +25,12 @@ from __future__ import annotations
 import ctypes
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import daqp
 import mink
 import mujoco
 import numpy as np
 import qpsolvers
-from mink.limits.collision_avoidance_limit import (
-    compute_contact_normal_jacobian as _contact_normal_jacobian,
-)
 
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError, choices
 from coopmanip.models.config import SceneConfig
@@ -122,10 +125,44 @@ class IKResult:
     solver_failed: tuple[str, ...] = field(default_factory=tuple)
 
 
-class _CollisionLimit(mink.CollisionAvoidanceLimit):
-    """mink's collision avoidance with its bound in the QP's units, and a way back out.
+# --------------------------------------------------------------------------------------------
+# the IK's own limits and posture task: mink's rows and residuals, computed faster, to the bit
 
-    Two changes to mink 1.3's bound on each active pair's approach over one solve:
+# mink's CollisionAvoidanceLimit default gain, and its pair count below which the broadphase
+# is skipped (every pair is asked; the rows are the same either way)
+_COLLISION_GAIN = 0.85
+_BROADPHASE_MIN_PAIRS = 16
+
+
+def _scalar_joints(model: mujoco.MjModel) -> bool:
+    """Whether every joint is a hinge or a slide with equal qpos and qvel addresses: then ``q``
+    and its tangent space are one vector and ``mj_differentiatePos`` is a subtraction."""
+    return (model.nq == model.nv and bool(np.all(
+        (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+        | (model.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE)))
+        and bool(np.all(model.jnt_qposadr == model.jnt_dofadr)))
+
+
+def _contact_normal_jacobian(model: mujoco.MjModel, data: mujoco.MjData, g1: int, g2: int,
+                             fromto: np.ndarray, normal: np.ndarray, jac1: np.ndarray,
+                             jac2: np.ndarray) -> np.ndarray:
+    """The rate of change of the distance between geoms ``g1`` and ``g2`` along their
+    witness points ``fromto`` (from ``mj_geomDistance``: g1's point, then g2's) per unit
+    joint velocity, shape (nv,); ``normal``, ``jac1``, ``jac2`` are scratch buffers. mink's
+    row, by the same operations."""
+    normal[:] = fromto[3:] - fromto[:3]
+    mujoco.mju_normalize3(normal)
+    mujoco.mj_jac(model, data, jac2, None, fromto[3:], model.geom_bodyid[g2])
+    mujoco.mj_jac(model, data, jac1, None, fromto[:3], model.geom_bodyid[g1])
+    jac2 -= jac1
+    return normal @ jac2
+
+
+class _CollisionLimit(mink.Limit):
+    """Collision avoidance between groups of geoms: the rows of ``mink.CollisionAvoidanceLimit``
+    on the same geom pairs, with its bound in the QP's units and a way back out.
+
+    Two changes to mink's bound on each active pair's approach over one solve:
 
     - mink uses ``gain * (d - d_min) / dt``, but the QP's unknown is the displacement ``dq``
       over ``dt`` (mink's own velocity limit bounds it by ``dt * v_max``): at a 25 ms sub-step
@@ -140,19 +177,41 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
 
     And two that change no row of the constraint, only its cost:
 
-    - the constraint has the rows of the pairs within ``collision_detection_distance`` only;
-      mink returns one row per pair, ``0 <= inf`` for all the others (1052 rows on paper-real,
-      which the QP solver then carried through its factorisation);
-    - mink's broadphase (its bounding-sphere test on every geom pair, which only skips pairs
-      its distance query would drop) gathers the geom centres as 1-D entries of ``geom_xpos``:
-      the same test on the same numbers, in a fraction of the time of its 2-D gathers.
+    - the constraint has the rows of the pairs within ``collision_detection_distance`` only, in
+      pair order; mink returns one row per pair, ``0 <= inf`` for all the others (1052 rows on
+      paper-real, which the QP solver then carried through its factorisation);
+    - the broadphase (mink's bounding-sphere test, which only skips pairs its distance query
+      would drop) gathers the geom centres as 1-D entries of ``geom_xpos``: the same test on
+      the same numbers, in a fraction of the time of 2-D gathers.
+
+    Attributes:
+        reference: mink's own limit on the same pairs, with the same parameters: its pair
+            filter (no pair within one body or weld, or across a parent-child joint, or that
+            contype/conaffinity exclude) and pair order are this limit's, and its rows are
+            what this one's are tested against.
+        geom_id_pairs: the geom-id pairs checked, ``reference``'s.
+        recover: push pairs inside ``d_min`` back out (else mink's bound there, 0).
     """
 
-    recover = True
-
     def __init__(self, model: mujoco.MjModel, geom_pairs: list[tuple[list[int], list[int]]],
-                 **kwargs: Any) -> None:
-        super().__init__(model, geom_pairs, **kwargs)
+                 minimum_distance_from_collisions: float, collision_detection_distance: float,
+                 gain: float = _COLLISION_GAIN, bound_relaxation: float = 0.0) -> None:
+        self.model = model
+        self.gain = gain
+        self.minimum_distance_from_collisions = minimum_distance_from_collisions
+        self.collision_detection_distance = collision_detection_distance
+        self.bound_relaxation = bound_relaxation
+        self.recover = True
+        self.reference = mink.CollisionAvoidanceLimit(
+            model, geom_pairs, gain=gain,
+            minimum_distance_from_collisions=minimum_distance_from_collisions,
+            collision_detection_distance=collision_detection_distance,
+            bound_relaxation=bound_relaxation)
+        self.geom_id_pairs: list[tuple[int, int]] = self.reference.geom_id_pairs
+        self._fromto = np.empty(6)
+        self._normal = np.empty(3)
+        self._jac1 = np.empty((3, model.nv))
+        self._jac2 = np.empty((3, model.nv))
         pairs = np.array(self.geom_id_pairs, dtype=np.intp).reshape(-1, 2)
         g1, g2 = pairs[:, 0], pairs[:, 1]
         rbound = model.geom_rbound
@@ -162,6 +221,8 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
         self._always = np.flatnonzero(~bounded)
         ss = np.flatnonzero(bounded)
         self._ss_index = ss
+        if len(pairs) < _BROADPHASE_MIN_PAIRS:
+            self._ss_index = ss[:0]
         # their geoms' coordinates as entries of the flat geom_xpos (1-D gathers are cheap)
         xyz = np.arange(3, dtype=np.intp)
         self._ss_xyz1 = (3 * g1[ss, None] + xyz).ravel()
@@ -170,10 +231,9 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
 
     def _survivors(self, data: mujoco.MjData) -> np.ndarray:
         """Indices into ``geom_id_pairs`` of the pairs that may be within detection distance,
-        ascending: mink's broadphase (the same test, to the bit, on the same pairs)."""
-        if not (self.broadphase and self.max_num_contacts >= self.broadphase_min_pairs
-                and self._ss_index.size):
-            return self._all  # as mink: few pairs are all asked
+        ascending (mink's broadphase test, to the bit, on the same pairs)."""
+        if not self._ss_index.size:
+            return self._all  # few pairs are all asked, as mink does
         xpos = data.geom_xpos.ravel()
         diff = xpos.take(self._ss_xyz1)
         diff -= xpos.take(self._ss_xyz2)
@@ -187,6 +247,7 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
 
     def compute_qp_inequalities(self, configuration: mink.Configuration,
                                 dt: float) -> mink.Constraint:
+        """Rows ``G dq <= h`` of the pairs within detection distance (none: inactive)."""
         model, data = self.model, configuration.data
         distmax = self.collision_detection_distance
         min_dist = self.minimum_distance_from_collisions
@@ -212,6 +273,81 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
         if not rows:
             return mink.Constraint()
         return mink.Constraint(G=np.array(rows), h=np.array(bounds))
+
+
+class _JointLimits(mink.Limit):
+    """``mink.ConfigurationLimit`` then ``mink.VelocityLimit``, as one limit: their rows,
+    stacked in that order, to the bit.
+
+    With scalar joints (:func:`_scalar_joints`), every one of them limited in range and speed,
+    ``G = [I; -I; I; -I]`` is constant and made once, and only the bounds are computed per
+    call: ``[gain (q_max - q), gain (q - q_min), dt v_max, dt v_max]`` (mink's
+    ``mj_differentiatePos`` is a subtraction there). Otherwise the two limits' own rows.
+
+    Attributes:
+        position: the joint range limit.
+        velocity: the joint speed limit.
+    """
+
+    def __init__(self, model: mujoco.MjModel, position: mink.ConfigurationLimit,
+                 velocity: mink.VelocityLimit) -> None:
+        self.position = position
+        self.velocity = velocity
+        every = np.arange(model.nv)
+        self._G: np.ndarray | None = None
+        if (_scalar_joints(model) and position.projection_matrix is not None
+                and velocity.projection_matrix is not None
+                and np.array_equal(position.indices, every)
+                and np.array_equal(velocity.indices, every)):
+            eye = np.eye(model.nv)
+            self._G = np.vstack([eye, -eye, eye, -eye])
+        self._speed_h: tuple[float, np.ndarray] | None = None  # (dt, its bounds)
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        if self._G is None:
+            parts = [lim.compute_qp_inequalities(configuration, dt)
+                     for lim in (self.position, self.velocity)]
+            Gs = [p.G for p in parts if p.G is not None]
+            hs = [p.h for p in parts if p.h is not None]
+            if not Gs:
+                return mink.Constraint()
+            return mink.Constraint(G=np.vstack(Gs), h=np.hstack(hs))
+        pos, q = self.position, configuration.data.qpos
+        speed = self._speed_h
+        if speed is None or speed[0] != dt:
+            vh = dt * self.velocity.limit
+            speed = self._speed_h = (dt, np.concatenate((vh, vh)))
+        h = np.concatenate((pos.upper - q, q - pos.lower, speed[1]))
+        h[: 2 * q.size] *= pos.gain
+        return mink.Constraint(G=self._G, h=h)
+
+
+class _PostureTask(mink.PostureTask):
+    """``mink.PostureTask`` over every DoF, with its weighted residual computed in place for
+    scalar joints (:func:`_scalar_joints`): error ``q - q_target``, Jacobian ``I``, and so the
+    weighted Jacobian ``cost * I``, made once while the cost holds. mink's residual, to the
+    bit; any other model takes mink's own code."""
+
+    def __init__(self, model: mujoco.MjModel, cost: float, gain: float = 1.0,
+                 lm_damping: float = 0.0) -> None:
+        super().__init__(model, cost=cost, gain=gain, lm_damping=lm_damping)
+        self._in_place = _scalar_joints(model)
+        self._identity = np.eye(model.nv)
+        self._weighted_identity: tuple[bytes, np.ndarray] | None = None  # (cost, cost * I)
+
+    def compute_qp_residual(self, configuration: mink.Configuration
+                            ) -> tuple[np.ndarray, np.ndarray, float]:
+        if not self._in_place or self.target_q is None:
+            return super().compute_qp_residual(configuration)
+        cost = self.cost
+        we = cost * (-self.gain * (configuration.data.qpos - self.target_q))
+        key = cost.tobytes()
+        wi = self._weighted_identity
+        if wi is None or wi[0] != key:
+            wi = self._weighted_identity = (key, cost[:, None] * self._identity)
+        mu = self.lm_damping * float(we @ we) if self.lm_damping else 0.0
+        return wi[1], we, mu
 
 
 def _check_pose(name: str, T: np.ndarray) -> np.ndarray:
@@ -336,17 +472,16 @@ class ArmIK:
                                     lm_damping=self.config.lm_damping)
             for rl in self.layout.robots
         }
-        self.posture = mink.PostureTask(m, cost=self.config.posture_cost)
+        self.posture = _PostureTask(m, cost=self.config.posture_cost)
         q_home = m.qpos0.copy()
         for rl in self.layout.robots:
             q_home[self._qadr[rl.name]] = rl.arm_home
         self._q_home = q_home
         self.posture.set_target(q_home)
-        self._config_limit = mink.ConfigurationLimit(m)
-        self._velocity_limit = mink.VelocityLimit(
+        self._joint_limits = _JointLimits(m, mink.ConfigurationLimit(m), mink.VelocityLimit(
             m, {j: self.config.max_joint_speed for rl in self.layout.robots
-                for j in rl.arm_joints})
-        self.limits: list[mink.Limit] = [self._config_limit, self._velocity_limit]
+                for j in rl.arm_joints}))
+        self.limits: list[mink.Limit] = [self._joint_limits]
         pairs = self._collision_pairs()
         if self.config.collision and pairs:
             self.limits.append(_CollisionLimit(
@@ -373,15 +508,8 @@ class ArmIK:
     # ------------------------------------------------------------------ setup
 
     def _setup_qp(self) -> None:
-        """What the QP of every call shares: data views, and the constant parts of the limits.
-
-        With hinge and slide joints only (every arm), ``q`` and its tangent space are one
-        vector, mink's ``mj_differentiatePos`` is a subtraction and the posture task's Jacobian
-        and both joint limits' ``G`` are constant: :meth:`_qp_objective` and
-        :meth:`_qp_inequalities` then compute mink's residuals and bounds here, to the bit,
-        without its per-call copies and stacking. Any other joint takes mink's own code.
-        """
-        m = self.model
+        """Views of the IK's data (``MjData`` never reallocates them) and the solver's
+        constant vectors, shared by every call."""
         d = self.configuration.data
         self._qpos = d.qpos  # views: MjData never reallocates them
         self._site_xpos = d.site_xpos
@@ -391,23 +519,6 @@ class ArmIK:
         self._fk_qpos = self._fk_data.qpos
         self._fk_site_xpos = self._fk_data.site_xpos
         self._fk_site_xmat = self._fk_data.site_xmat
-        scalar = (m.nq == m.nv and bool(np.all(
-            (m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
-            | (m.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE)))
-            and bool(np.all(m.jnt_qposadr == m.jnt_dofadr)))
-        self._scalar_joints = scalar
-        self._eye_nv = np.eye(m.nv)
-        self._posture_key: bytes | None = None
-        self._posture_wj = self._eye_nv
-        # the joint limits' G, when it is [I; -I] (position) over [I; -I] (velocity)
-        cl, vl = self._config_limit, self._velocity_limit
-        every = np.arange(m.nv)
-        self._joint_G = None
-        if (scalar and cl.projection_matrix is not None and vl.projection_matrix is not None
-                and np.array_equal(cl.indices, every) and np.array_equal(vl.indices, every)):
-            eye = self._eye_nv
-            self._joint_G = np.vstack([eye, -eye, eye, -eye])
-        self._velocity_h: tuple[float, np.ndarray] | None = None
         self._refine_eye = self.config.refine_damping * np.eye(6)
         self._blower: dict[int, np.ndarray] = {}
         self._sense: dict[tuple[int, int], np.ndarray] = {}
@@ -564,24 +675,18 @@ class ArmIK:
     # ------------------------------------------------------------------ solve
 
     def _qp_objective(self, frame_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-        """mink's QP objective ``(H, c)`` for the posture task and the named frame tasks
-        (``mink.solve_ik``'s assembly, with the posture's residual computed in place)."""
+        """``mink.build_ik``'s objective ``(H, c)`` on the posture task and the named frame
+        tasks: their weighted residuals ``(W_i, e_i, mu_i)`` (``Task.compute_qp_residual``)
+        stacked, ``H = W'W`` plus the damping and the tasks' ``mu_i`` on its diagonal,
+        ``c = -e'W``."""
         cfg = self.configuration
-        post = self.posture
-        if self._scalar_joints and post.target_q is not None:
-            cost = post.cost
-            we = cost * (-post.gain * (self._qpos - post.target_q))
-            key = cost.tobytes()
-            if key != self._posture_key:  # its weighted Jacobian: cost * I, while cost holds
-                self._posture_key, self._posture_wj = key, cost[:, None] * self._eye_nv
-            wjs = [self._posture_wj]
-            wes = [we]
-            mu_total = post.lm_damping * float(we @ we) if post.lm_damping else 0.0
-        else:
-            wj, we, mu_total = post.compute_qp_residual(cfg)
-            wjs, wes = [wj], [we]
-        for name in frame_names:
-            wj, we, mu = self.frame_tasks[name].compute_qp_residual(cfg)
+        wjs: list[np.ndarray] = []
+        wes: list[np.ndarray] = []
+        mu_total = 0.0
+        for task in (self.posture, *[self.frame_tasks[n] for n in frame_names]):
+            residual = task.compute_qp_residual(cfg)
+            assert residual is not None  # every Task has one
+            wj, we, mu = residual
             wjs.append(wj)
             wes.append(we)
             mu_total += mu
@@ -594,26 +699,12 @@ class ArmIK:
 
     def _qp_inequalities(self, limits: list[mink.Limit], dt: float
                          ) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The limits' rows ``G dq <= h`` over ``dt``, stacked in order (as mink does)."""
+        """``mink.build_ik``'s inequalities ``G dq <= h`` over ``dt`` [s]: each limit's
+        ``compute_qp_inequalities``, the active ones stacked in order."""
         cfg = self.configuration
         Gs: list[np.ndarray] = []
         hs: list[np.ndarray] = []
-        rest = limits
-        if (self._joint_G is not None and len(limits) >= 2
-                and limits[0] is self._config_limit and limits[1] is self._velocity_limit):
-            # mink's rows of both, to the bit: [gain (q_max - q), gain (q - q_min), dt v_max,
-            # dt v_max] against the constant [I; -I; I; -I]
-            cl, q = self._config_limit, self._qpos
-            vel = self._velocity_h
-            if vel is None or vel[0] != dt:
-                vh = dt * self._velocity_limit.limit
-                vel = self._velocity_h = (dt, np.concatenate((vh, vh)))
-            h = np.concatenate((cl.upper - q, q - cl.lower, vel[1]))
-            h[: 2 * q.size] *= cl.gain
-            Gs.append(self._joint_G)
-            hs.append(h)
-            rest = limits[2:]
-        for lim in rest:
+        for lim in limits:
             c = lim.compute_qp_inequalities(cfg, dt)
             if c.G is not None and c.h is not None:  # not inactive
                 Gs.append(c.G)
@@ -626,17 +717,19 @@ class ArmIK:
 
     def _solve_qp(self, frame_names: list[str], dt: float, limits: list[mink.Limit],
                   constraints: list[mink.Task]) -> np.ndarray:
-        """One mink QP (the velocity ``dq / dt``); if pushing every pair out of ``d_min`` is
-        infeasible, one more without.
+        """One QP, its solution as the velocity ``dq / dt``; if pushing every pair out of
+        ``d_min`` makes it infeasible, one more without.
 
-        Raises ``mink.NoSolutionFound`` as ``mink.solve_ik`` does. The QP is mink's
-        (``build_ik``): its tasks' residuals, its limits' and constraints' rows, in its order;
-        only mink's configuration-limit check, which logs and never acts (``safety_break`` off),
-        is left out. With daqp it goes to ``daqp.solve`` as qpsolvers would hand it over.
+        The QP is ``mink.build_ik``'s (the tests hold it to mink's, bit for bit): it is
+        assembled here from the same public pieces, each task's residual and each limit's and
+        constraint's rows, in mink's order, without its per-call stacking copies. Raises
+        ``mink.NoSolutionFound`` as ``mink.solve_ik`` does (whose configuration-limit check,
+        which logs and never acts with ``safety_break`` off, is left out). With daqp the QP
+        goes to ``daqp.solve`` as qpsolvers would hand it over.
         """
         H, c = self._qp_objective(frame_names)
         A = b = None
-        if constraints:
+        if constraints:  # as mink: rows J dq = -gain e
             cfg = self.configuration
             As = [task.compute_jacobian(cfg) for task in constraints]
             bs = [-task.gain * task.compute_error(cfg) for task in constraints]
@@ -663,7 +756,7 @@ class ArmIK:
             A: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
         """The QP's solution, or None when the solver finds none."""
         if self.config.solver != "daqp":
-            # G and A may be arrays this IK (or mink's task) keeps: the solver gets copies
+            # G and A may be arrays a limit or a task keeps: the solver gets copies
             problem = qpsolvers.Problem(H, c, None if G is None else G.copy(), h,
                                         None if A is None else A.copy(), b)
             result = qpsolvers.solve_problem(problem, solver=self.config.solver)
