@@ -50,6 +50,7 @@ from coopmanip.geometry import (
     se3_integrate,
     yaw_of_quat,
 )
+from coopmanip.validate import check_int, check_real
 
 KINDS = ("ground-truth", "optitrack")
 STATUSES = ("tracked", "bridged", "lost")
@@ -60,26 +61,6 @@ _EPS_T = 1e-9
 
 # ------------------------------------------------------------------------------------------
 # configuration
-
-
-def _check_real(owner: str, name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ConfigError(f"{owner}.{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{owner}.{name} must be finite, got {value!r}")
-    return v
-
-
-def _check_range(owner: str, name: str, value: object, lo: float, hi: float, *,
-                 lo_open: bool = False, unit: str = "") -> float:
-    v = _check_real(owner, name, value)
-    ok_lo = v > lo if lo_open else v >= lo
-    if not (ok_lo and v <= hi):
-        op = "<" if lo_open else "<="
-        raise ConfigError(f"{owner}.{name} = {value!r} is out of range; allowed: "
-                          f"{lo:g} {op} {name} <= {hi:g} {unit}".rstrip())
-    return v
 
 
 @dataclass(frozen=True)
@@ -99,8 +80,8 @@ class Dropout:
     def __post_init__(self) -> None:
         if not isinstance(self.body, str) or not self.body:
             raise ConfigError(f"Dropout.body must be a non-empty body name, got {self.body!r}")
-        _check_range("Dropout", "start_s", self.start_s, 0.0, 1e9, unit="[s]")
-        _check_range("Dropout", "duration_s", self.duration_s, 0.0, 1e9, lo_open=True, unit="[s]")
+        check_real("Dropout", "start_s", self.start_s, 0.0, 1e9, unit="[s]")
+        check_real("Dropout", "duration_s", self.duration_s, 0.0, 1e9, lo_open=True, unit="[s]")
 
     @property
     def end_s(self) -> float:
@@ -143,13 +124,13 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         o = "TrackerConfig"
-        _check_range(o, "rate_hz", self.rate_hz, 0.0, 2000.0, lo_open=True, unit="[Hz]")
-        _check_range(o, "latency_s", self.latency_s, 0.0, 1.0, unit="[s]")
-        _check_range(o, "pos_noise_m", self.pos_noise_m, 0.0, 0.1, unit="[m]")
-        _check_range(o, "rot_noise_deg", self.rot_noise_deg, 0.0, 10.0, unit="[deg]")
-        _check_range(o, "max_loss_s", self.max_loss_s, 0.0, 60.0, lo_open=True, unit="[s]")
+        check_real(o, "rate_hz", self.rate_hz, 0.0, 2000.0, lo_open=True, unit="[Hz]")
+        check_real(o, "latency_s", self.latency_s, 0.0, 1.0, unit="[s]")
+        check_real(o, "pos_noise_m", self.pos_noise_m, 0.0, 0.1, unit="[m]")
+        check_real(o, "rot_noise_deg", self.rot_noise_deg, 0.0, 10.0, unit="[deg]")
+        check_real(o, "max_loss_s", self.max_loss_s, 0.0, 60.0, lo_open=True, unit="[s]")
         period = 1.0 / float(self.rate_hz)
-        _check_range(o, "velocity_window_s", self.velocity_window_s, 2 * period, 2.0,
+        check_real(o, "velocity_window_s", self.velocity_window_s, 2 * period, 2.0,
                      unit="[s] (2 sample periods .. 2 s)")
         vol = self.volume
         if not (isinstance(vol, tuple) and len(vol) == 3
@@ -157,16 +138,14 @@ class TrackerConfig:
             raise ConfigError(f"{o}.volume must be ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) "
                               f"[m] as tuples, got {vol!r}")
         for axis, (lo, hi) in zip("xyz", vol, strict=True):
-            lo_v = _check_real(o, f"volume[{axis}]", lo)
-            hi_v = _check_real(o, f"volume[{axis}]", hi)
+            lo_v = check_real(o, f"volume[{axis}]", lo, unit="[m]")
+            hi_v = check_real(o, f"volume[{axis}]", hi, unit="[m]")
             if not lo_v < hi_v:
                 raise ConfigError(f"{o}.volume[{axis}] = {(lo, hi)!r}: allowed lo < hi [m]")
         if not isinstance(self.dropouts, tuple) or not all(
                 isinstance(d, Dropout) for d in self.dropouts):
             raise ConfigError(f"{o}.dropouts must be a tuple of Dropout, got {self.dropouts!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
-                or self.seed < 0:
-            raise ConfigError(f"{o}.seed must be an int >= 0, got {self.seed!r}")
+        check_int(o, "seed", self.seed, 0)
 
 
 # ------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.models.scene import SceneLayout
+from coopmanip.validate import check_real
 
 
 @dataclass(frozen=True)
@@ -45,10 +46,9 @@ class ServoConfig:
     gravity_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("ki", "i_limit", "holding_ki", "holding_i_limit", "holding_leak"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ConfigError(f"ServoConfig.{name} must be a finite number >= 0, got {v!r}")
+        for name, unit in (("ki", "[1/s]"), ("i_limit", "[rad]"), ("holding_ki", "[1/s]"),
+                           ("holding_i_limit", "[rad]"), ("holding_leak", "[1/s]")):
+            check_real("ServoConfig", name, getattr(self, name), 0.0, unit=unit)
 
 
 class ArmServo:

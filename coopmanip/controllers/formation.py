@@ -32,6 +32,7 @@ import numpy as np
 from coopmanip.controllers.coupling import follower_twist
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
 from coopmanip.geometry import Pose2, se2_compose, se2_relative, wrap_angle
+from coopmanip.validate import check_bool, check_real
 
 STATUSES = ("tracked", "bridged", "lost")  # as coopmanip.localisation.STATUSES
 _RANK = {s: i for i, s in enumerate(STATUSES)}
@@ -72,18 +73,6 @@ def worst_status(*statuses: str) -> str:
 
 # ------------------------------------------------------------------------------------------
 # configuration
-
-
-def _check(name: str, value: object, lo: float, hi: float, *, lo_open: bool = False,
-           unit: str = "") -> None:
-    ok = False
-    if not isinstance(value, bool) and isinstance(value, (int, float, np.floating)):
-        v = float(value)
-        ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
-    if not ok:
-        op = "<" if lo_open else "<="
-        raise ConfigError(f"FormationGains.{name} = {value!r} is out of range; allowed: "
-                          f"{lo:g} {op} {name} <= {hi:g} {unit}".rstrip())
 
 
 @dataclass(frozen=True)
@@ -132,21 +121,20 @@ class FormationGains:
     v_min: float = 0.02
 
     def __post_init__(self) -> None:
+        g = "FormationGains"
         for name, unit in (("kp_lin", "[1/s]"), ("ki_lin", "[1/s^2]"), ("kd_lin", "[-]"),
                            ("kp_yaw", "[1/s]"), ("ki_yaw", "[1/s^2]"), ("kd_yaw", "[-]"),
                            ("k_lat", "[rad/m]"), ("ki_lat", "[1/(m s)]")):
-            _check(name, getattr(self, name), 0.0, 1e3, unit=unit)
-        _check("i_limit_lin", self.i_limit_lin, 0.0, 10.0, unit="[m/s]")
-        _check("i_limit_yaw", self.i_limit_yaw, 0.0, 10.0, unit="[rad/s]")
-        _check("max_correction_lin", self.max_correction_lin, 0.0, 10.0, lo_open=True,
-               unit="[m/s]")
-        _check("max_correction_yaw", self.max_correction_yaw, 0.0, 10.0, lo_open=True,
-               unit="[rad/s]")
-        _check("d_filter_s", self.d_filter_s, 0.0, 10.0, unit="[s]")
-        _check("v_min", self.v_min, 0.0, 10.0, unit="[m/s]")
-        if not isinstance(self.holonomic, bool):
-            raise ConfigError(f"FormationGains.holonomic must be True or False, got "
-                              f"{self.holonomic!r}")
+            check_real(g, name, getattr(self, name), 0.0, 1e3, unit=unit)
+        check_real(g, "i_limit_lin", self.i_limit_lin, 0.0, 10.0, unit="[m/s]")
+        check_real(g, "i_limit_yaw", self.i_limit_yaw, 0.0, 10.0, unit="[rad/s]")
+        check_real(g, "max_correction_lin", self.max_correction_lin, 0.0, 10.0, lo_open=True,
+                   unit="[m/s]")
+        check_real(g, "max_correction_yaw", self.max_correction_yaw, 0.0, 10.0, lo_open=True,
+                   unit="[rad/s]")
+        check_real(g, "d_filter_s", self.d_filter_s, 0.0, 10.0, unit="[s]")
+        check_real(g, "v_min", self.v_min, 0.0, 10.0, unit="[m/s]")
+        check_bool(g, "holonomic", self.holonomic)
 
 
 @dataclass(frozen=True)

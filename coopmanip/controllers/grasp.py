@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.errors import UnknownNameError
 from coopmanip.geometry import mat_to_quat, rotation_angle
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import OBJECT_BODY, SceneLayout, scene_layout
+from coopmanip.validate import check_real
 
 
 @dataclass(frozen=True)
@@ -48,15 +49,10 @@ class GraspConfig:
     slip_after_s: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("max_distance", "max_angle_deg", "force_limit", "torque_limit"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
-                                           and v > 0):
-                raise ConfigError(f"GraspConfig.{name} must be a positive number, got {v!r}")
-        v = self.slip_after_s
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-                math.isfinite(v) and v >= 0):
-            raise ConfigError(f"GraspConfig.slip_after_s must be >= 0, got {self.slip_after_s!r}")
+        for name, unit in (("max_distance", "[m]"), ("max_angle_deg", "[deg]"),
+                           ("force_limit", "[N]"), ("torque_limit", "[N m]")):
+            check_real("GraspConfig", name, getattr(self, name), 0.0, lo_open=True, unit=unit)
+        check_real("GraspConfig", "slip_after_s", self.slip_after_s, 0.0, unit="[s]")
 
 
 @dataclass(frozen=True)

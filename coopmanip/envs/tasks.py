@@ -17,6 +17,7 @@ import numpy as np
 from coopmanip.controllers.team import TeamStatus
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import quat_angle, quat_from_axis_angle, quat_mul, se2_relative, wrap_angle
+from coopmanip.validate import check_interval
 
 
 @dataclass
@@ -235,12 +236,8 @@ class CarryParams:
     success_bonus: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("goal_distance", "goal_yaw"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ConfigError(f"CarryParams.{name} must be (min, max) with min <= max")
-        if self.goal_distance[0] < 0:
-            raise ConfigError("CarryParams.goal_distance must be >= 0 [m]")
+        check_interval("CarryParams", "goal_distance", self.goal_distance, 0.0, unit="[m]")
+        check_interval("CarryParams", "goal_yaw", self.goal_yaw, unit="[rad]")
 
 
 #: Carry's tracking volume: the paper's 4.5 m x 3 m cannot hold a team carrying an object 1-2 m

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from coopmanip.errors import ConfigError, InvalidAction
+from coopmanip.validate import check_real
 
 
 def _base(env: gym.Env) -> Any:
@@ -78,9 +79,8 @@ class DiscreteCommands(gym.ActionWrapper):
                       else [m.id for m in all_modes])
         if not self.modes:
             raise ConfigError("DiscreteCommands needs at least one mode")
-        if not 0 < magnitude <= 1:
-            raise ConfigError(f"magnitude must be in (0, 1], got {magnitude!r}")
-        self.magnitude = float(magnitude)
+        self.magnitude = check_real("DiscreteCommands", "magnitude", magnitude, 0.0, 1.0,
+                                    lo_open=True)
         n = _base(env).action_space["grip"].n
         self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
         self.action_space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])

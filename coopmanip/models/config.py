@@ -14,20 +14,9 @@ from pathlib import Path
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import wrap_angle
 from coopmanip.models.robots import ARMS, BASES, base_spec
+from coopmanip.validate import check_real
 
 BASE_FIDELITIES = ("gait", "ideal")
-
-
-def _real(owner: str, name: str, value: object, lo: float = -math.inf, hi: float = math.inf,
-          unit: str = "") -> float:
-    """``value`` as a finite float in [lo, hi], else a ConfigError naming ``owner.name``."""
-    ok = (not isinstance(value, bool) and isinstance(value, (int, float))
-          and math.isfinite(float(value)) and lo <= float(value) <= hi)
-    if not ok:
-        rng = f" in [{lo:g}, {hi:g}]" if math.isfinite(lo) or math.isfinite(hi) else ""
-        raise ConfigError(f"{owner}.{name} must be a finite number{rng} {unit}".rstrip()
-                          + f", got {value!r}")
-    return float(value)
 
 
 def _name(owner: str, name: str, value: object) -> str:
@@ -125,9 +114,10 @@ class RobotConfig:
         if isinstance(self.pos, (str, bytes)) or not hasattr(self.pos, "__len__") \
                 or len(self.pos) != 2:
             raise ConfigError(f"RobotConfig.pos {self.pos!r} must be two finite numbers [m]")
-        pos = tuple(_real("RobotConfig", "pos", v, -100.0, 100.0, "[m]") for v in self.pos)
+        pos = tuple(check_real("RobotConfig", f"pos[{i}]", v, -100.0, 100.0, unit="[m]")
+                    for i, v in enumerate(self.pos))
         object.__setattr__(self, "pos", pos)
-        _real("RobotConfig", "yaw", self.yaw, unit="[rad]")
+        check_real("RobotConfig", "yaw", self.yaw, unit="[rad]")
 
     @property
     def kind(self) -> str:
@@ -176,12 +166,9 @@ class ObjectConfig:
                                     ("height", 0.01, 0.3, "[m]"), ("mass", 1e-3, 20.0, "[kg]"),
                                     ("stand_height", 0.01, 2.0, "[m]"),
                                     ("friction", 1e-3, 5.0, "")):
-            _real("ObjectConfig", fname, getattr(self, fname), lo, hi, unit)
-        _real("ObjectConfig", "grasp_inset", self.grasp_inset, unit="[m]")
-        if not 0 <= self.grasp_inset < self.length / 2:
-            raise ConfigError(
-                f"ObjectConfig.grasp_inset {self.grasp_inset!r} must be in [0, length/2)"
-            )
+            check_real("ObjectConfig", fname, getattr(self, fname), lo, hi, unit=unit)
+        check_real("ObjectConfig", "grasp_inset", self.grasp_inset, 0.0, self.length / 2,
+                   hi_open=True, unit="[m] (below length / 2)")
 
 
 @dataclass(frozen=True)
@@ -218,7 +205,8 @@ class SceneConfig:
                 raise ConfigError(f"SceneConfig.robots must hold RobotConfig entries, got {r!r}")
         if not isinstance(self.object, ObjectConfig):
             raise ConfigError(f"SceneConfig.object must be an ObjectConfig, got {self.object!r}")
-        _real("SceneConfig", "timestep", self.timestep, unit="[s]")
+        check_real("SceneConfig", "timestep", self.timestep, 0.0, 0.01, lo_open=True,
+                   unit="[s]")
         object.__setattr__(self, "robots", robots)
         if not 1 <= len(robots) <= 6:
             raise ConfigError(f"SceneConfig.robots has {len(robots)} robots; allowed: 1 to 6")
@@ -229,8 +217,6 @@ class SceneConfig:
             raise UnknownNameError("start", self.start, OBJECT_STARTS)
         if self.base_fidelity not in BASE_FIDELITIES:
             raise UnknownNameError("base_fidelity", self.base_fidelity, BASE_FIDELITIES)
-        if not (math.isfinite(self.timestep) and 0 < self.timestep <= 0.01):
-            raise ConfigError(f"SceneConfig.timestep {self.timestep!r} must be in (0, 0.01] s")
         if self.object.shape == "bar" and len(robots) > 2:
             raise ConfigError(
                 f"a 'bar' object has two grasp sites but the scene has {len(robots)} robots; "

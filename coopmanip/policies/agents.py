@@ -41,6 +41,7 @@ import numpy as np
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import rotation_error, se2_relative, wrap_angle, yaw_of_quat
 from coopmanip.policies.operator import Operator, PolicyOperator
+from coopmanip.validate import check_int, check_real
 
 TASKS = ("carry", "reorient")
 ALGOS = ("ppo", "sac")
@@ -100,17 +101,19 @@ class PolicySpec:
                             ("observation", OBSERVATIONS)):
             if getattr(self, name) not in valid:
                 raise UnknownNameError(name, getattr(self, name), valid)
-        if self.n_robots < 1 or self.n_modes < 1:
-            raise ConfigError("PolicySpec.n_robots and n_modes must be >= 1")
+        check_int("PolicySpec", "n_robots", self.n_robots, 1)
+        check_int("PolicySpec", "n_modes", self.n_modes, 1)
         if self.version != SPEC_VERSION:
             raise ConfigError(f"PolicySpec.version {self.version!r} is not supported; this "
                               f"coopmanip reads version {SPEC_VERSION}")
         if self.action == "object" and not 0 <= self.leader < self.n_robots:
             raise ConfigError(f"PolicySpec.leader must index a robot (0..{self.n_robots - 1}) "
                               f"for the 'object' action, got {self.leader!r}")
-        if len(self.base_limits) != 3 or not all(v > 0 for v in self.base_limits):
-            raise ConfigError(f"PolicySpec.base_limits must be 3 rates > 0, got "
-                              f"{self.base_limits!r}")
+        if len(self.base_limits) != 3:
+            raise ConfigError(f"PolicySpec.base_limits must be 3 rates > 0 (vx, vy [m/s], yaw "
+                              f"rate [rad/s]), got {self.base_limits!r}")
+        for i, v in enumerate(self.base_limits):
+            check_real("PolicySpec", f"base_limits[{i}]", v, 0.0, lo_open=True)
         if not all(isinstance(h, int) and h > 0 for h in self.net_arch):
             raise ConfigError(f"PolicySpec.net_arch must list positive layer sizes, got "
                               f"{self.net_arch!r}")

@@ -30,6 +30,7 @@ from coopmanip.controllers.coupling import AXES
 from coopmanip.controllers.modes import GROUP_NAMES, Mode, ModeEvent, next_mode
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.policies.operator import Command
+from coopmanip.validate import check_real
 
 #: analogue inputs of an SDL2 game controller (sticks in [-1, 1], triggers in [0, 1])
 ANALOG_INPUTS: tuple[str, ...] = ("leftx", "lefty", "rightx", "righty", "lefttrigger",
@@ -131,8 +132,7 @@ class GamepadMapping:
             if need not in self.buttons:
                 raise ConfigError(f"buttons.{need} is missing; the mapping needs buttons for "
                                   f"{choices(needed)}")
-        if not 0 <= self.deadzone < 1:
-            raise ConfigError(f"deadzone must be in [0, 1), got {self.deadzone!r}")
+        check_real("GamepadMapping", "deadzone", self.deadzone, 0.0, 1.0, hi_open=True)
 
 
 def _mapping_file(kind: str) -> Path:
@@ -238,8 +238,7 @@ class KeyboardMapping:
         dup = sorted({c for c in codes if codes.count(c) > 1})
         if dup:
             raise ConfigError(f"keyboard mapping binds key code(s) {dup} twice")
-        if not 0 < self.step <= 1:
-            raise ConfigError(f"step must be in (0, 1], got {self.step!r}")
+        check_real("KeyboardMapping", "step", self.step, 0.0, 1.0, lo_open=True)
 
 
 def load_keyboard_mapping(path: str | Path | None = None) -> KeyboardMapping:
