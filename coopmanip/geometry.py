@@ -21,7 +21,7 @@ recorded episodes (``tests/data/episode_hashes.json``) were computed with the la
 ``mink.lie`` reference: bit for bit where they agree, to a few ulp where they do not.
 
 MuJoCo is imported by the functions that call it, not with this module: the pure-maths modules
-(scene configs, modes, coupling, formation) import this one and stay free of MuJoCo.
+that import this one (the scene configs, formation) stay free of MuJoCo.
 """
 
 from __future__ import annotations
