@@ -16,7 +16,9 @@ policies) can use it without an import cycle.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from numbers import Integral, Real
+from typing import cast
 
 from coopmanip.errors import ConfigError
 
@@ -111,10 +113,14 @@ def check_interval(owner: str, name: str, value: object, lo: float = -math.inf,
     if math.isfinite(hi):
         bounds = f"{bounds} <= {hi:g}"
     rng = f"(min, max) with {bounds} {unit}".rstrip()
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+    # any sized, indexable pair (a tuple, a list, a numpy array), not a string
+    if isinstance(value, (str, bytes)) or not (hasattr(value, "__len__")
+                                               and hasattr(value, "__getitem__")) \
+            or len(value) != 2:  # type: ignore[arg-type]
         raise ConfigError(f"{owner}.{name} = {value!r} is not a pair; allowed: {rng}")
-    a = check_real(owner, f"{name}[0]", value[0], lo, hi, unit=unit)
-    b = check_real(owner, f"{name}[1]", value[1], lo, hi, unit=unit)
+    pair = cast(Sequence[object], value)
+    a = check_real(owner, f"{name}[0]", pair[0], lo, hi, unit=unit)
+    b = check_real(owner, f"{name}[1]", pair[1], lo, hi, unit=unit)
     if a > b:
         raise ConfigError(f"{owner}.{name} = {value!r} has min > max; allowed: {rng}")
     return a, b
