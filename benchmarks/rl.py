@@ -28,14 +28,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coopmanip.rl import json_safe  # noqa: E402
+from coopmanip.learning.rl import json_safe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 
 
 def _eval_job(job: tuple[str, str, str, int, int]) -> dict:
-    from coopmanip.rl import evaluate, limit_threads
+    from coopmanip.learning.rl import evaluate, limit_threads
 
     limit_threads()
     name, model, fid, episodes, seed = job
@@ -49,7 +49,7 @@ def _eval_job(job: tuple[str, str, str, int, int]) -> dict:
 
 
 def run_train(run: Path, minutes: float, seed: int) -> None:
-    from coopmanip.rl import train
+    from coopmanip.learning.rl import train
 
     res = train("carry", "ppo", steps=50_000_000, n_envs=2, base_fidelity="ideal", out=run,
                 seed=seed, max_minutes=minutes, eval_every=30_000, eval_episodes=10,
@@ -108,7 +108,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
     already there with the same physics, model, seeds and episodes is not run again), so an
     interrupted run resumes.
     """
-    from coopmanip.rl import EpisodeRecord, EvalResult, format_table
+    from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
 
     physics, head = _physics(), _git_head()  # the commit the evaluation starts from
     work.mkdir(parents=True, exist_ok=True)
@@ -221,7 +221,7 @@ def plot(curve: dict, evals: list[dict], table: list[dict], path: Path) -> None:
 
 
 def report(run: Path) -> dict:
-    from coopmanip.rl import EpisodeRecord, EvalResult, format_table
+    from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
 
     train_info = json.loads((run / "train.json").read_text())
     table = json.loads((run / "evaluations.json").read_text())

@@ -68,7 +68,7 @@ _EXPORTS: dict[str, str] = {
     "FlatObservation": "coopmanip.envs.wrappers",
     "write_mp4": "coopmanip.envs.video",
     # operators
-    "replay": "coopmanip.policies.replay",
+    "replay": "coopmanip.experiments.replay",
     "load_script": "coopmanip.policies.script",
     "ScriptedOperator": "coopmanip.policies.script",
     "GamepadOperator": "coopmanip.policies.devices",

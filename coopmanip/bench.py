@@ -406,7 +406,7 @@ def scaling_table(res: dict[str, Any]) -> str:
 # ------------------------------------------------------------------------------ quality
 
 def quality(quick: bool) -> list[dict[str, Any]]:
-    from coopmanip.policies.replay import replay
+    from coopmanip.experiments.replay import replay
 
     rows = []
     for name in (_QUICK_SCRIPTS if quick else _FULL_SCRIPTS):

@@ -60,7 +60,7 @@ def _modes(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from coopmanip.policies.replay import replay
+    from coopmanip.experiments.replay import replay
 
     res = replay(args.script, args.out, scene=args.scene, base_fidelity=args.fidelity,
                  seed=args.seed, video=args.video, plots=not args.no_plots,
@@ -81,8 +81,8 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _teleop(args: argparse.Namespace) -> int:
     from coopmanip.errors import ConfigError
+    from coopmanip.experiments.teleop import Session, run_teleop
     from coopmanip.policies import devices
-    from coopmanip.policies.teleop import Session, run_teleop
 
     session = Session(scene=args.scene, base_fidelity=args.fidelity,
                       localisation=args.localisation, seed=args.seed)
@@ -194,7 +194,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
     # train / eval (stable-baselines3, extra 'rl'), bench and publish: their modules register
     # themselves
-    from coopmanip import bench, publish, rl
+    from coopmanip import bench, publish
+    from coopmanip.learning import rl
 
     rl.add_cli(sub)
     bench.add_cli(sub)

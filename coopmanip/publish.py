@@ -16,9 +16,10 @@ or, inside a sentence, a bullet or a table cell, on one line::
 ``ring_force.json``); ``coopmanip publish --check`` writes nothing, lists each block whose text
 differs from what its results file gives (and blocks that are missing, unknown or unclosed) and
 exits with 1 if there is any. Each block is a function of :data:`BLOCKS`: a table from the
-benchmark's own table function (``coopmanip.bench``, ``coopmanip.rl.format_table``), or a small
-template filled from the JSON. Text outside the blocks is typed: configuration (rates, limits,
-tolerances, model specs), bounds and targets, and prose without measured figures.
+benchmark's own table function (``coopmanip.bench``, ``coopmanip.learning.rl.format_table``),
+or a small template filled from the JSON. Text outside the blocks is typed: configuration
+(rates, limits, tolerances, model specs), bounds and targets, and prose without measured
+figures.
 
 The internal force, everywhere it is published, is the env's ``info["internal_force"]``: the
 env computes it, and its slip test, on every fifth physics step (two samples per 50 ms control
@@ -403,7 +404,7 @@ def _rl_rows(section: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
 
 
 def _rl_table(section: dict[str, Any]) -> str:
-    from coopmanip.rl import EpisodeRecord, EvalResult, format_table
+    from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
 
     by = {(r["row"], r["base_fidelity"]): r for r in section["results"]}
     results = []

@@ -103,7 +103,7 @@ def test_teleop_record_with_a_virtual_gamepad_then_replay_matches(tmp_path):
     out = tmp_path / "out"
     proc = _run("replay", str(rec), "--out", str(out), "--quiet")
     assert proc.returncode == 0, proc.stderr
-    from coopmanip.policies.trajectory import max_difference, read_csv
+    from coopmanip.experiments.trajectory import max_difference, read_csv
 
     a = read_csv(tmp_path / "session_trajectory.csv")
     b = read_csv(out / "session_trajectory.csv")

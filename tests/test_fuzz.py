@@ -32,9 +32,9 @@ from coopmanip.controllers.formation import FormationGains
 from coopmanip.controllers.grasp import GraspConfig
 from coopmanip.envs.teleop_env import CoopManipEnv
 from coopmanip.errors import CoopManipError, InvalidAction, ScriptError
+from coopmanip.experiments.replay import make_env
 from coopmanip.localisation import Dropout, TrackerConfig
 from coopmanip.models.config import ObjectConfig, RobotConfig, SceneConfig, scene_preset
-from coopmanip.policies.replay import make_env
 from coopmanip.policies.script import (
     STEP_FIELDS,
     ScriptedOperator,

@@ -112,8 +112,8 @@ def test_sdl_gamepad_reads_every_axis_and_button_of_a_real_sdl_controller(sdl_pa
 def test_sdl_gamepad_drives_the_team_through_the_mapping(sdl_pad):
     """Buttons cycle to the bimanual mode, a stick moves the object: read from the physics."""
     from coopmanip.controllers.modes import enumerate_modes
+    from coopmanip.experiments.teleop import Session, run_teleop
     from coopmanip.policies.devices import GamepadOperator, SDLGamepad
-    from coopmanip.policies.teleop import Session, run_teleop
 
     class Timeline:
         """Sets the real SDL device's state before each poll, then polls it through SDL."""

@@ -13,6 +13,9 @@ from coopmanip.controllers.coupling import AXES
 from coopmanip.controllers.modes import enumerate_modes
 from coopmanip.envs.teleop_env import CoopManipEnv
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.experiments.replay import replay
+from coopmanip.experiments.teleop import Session, run_teleop
+from coopmanip.experiments.trajectory import max_difference, read_csv
 from coopmanip.policies.devices import (
     GamepadOperator,
     KeyboardOperator,
@@ -24,10 +27,7 @@ from coopmanip.policies.devices import (
     load_keyboard_mapping,
     load_virtual_input,
 )
-from coopmanip.policies.replay import replay
 from coopmanip.policies.script import load_script
-from coopmanip.policies.teleop import Session, run_teleop
-from coopmanip.policies.trajectory import max_difference, read_csv
 
 ROBOTS = ("r1", "r2")
 

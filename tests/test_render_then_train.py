@@ -22,7 +22,7 @@ SCRIPT = textwrap.dedent("""
     import gymnasium as gym
     import numpy as np
     import coopmanip  # noqa: F401  (registers the ids)
-    from coopmanip.rl import train
+    from coopmanip.learning.rl import train
 
     env = gym.make("coopmanip/Carry-v0", base_fidelity="ideal", render_mode="rgb_array",
                    width=96, height=64)

@@ -12,9 +12,10 @@ import pytest
 from coopmanip.cli import main
 from coopmanip.controllers.modes import enumerate_modes
 from coopmanip.errors import ScriptError
-from coopmanip.policies import plots
-from coopmanip.policies.metrics import circle_errors, rotation_circle
-from coopmanip.policies.replay import Progress, replay
+from coopmanip.experiments import plots
+from coopmanip.experiments.metrics import circle_errors, rotation_circle
+from coopmanip.experiments.replay import Progress, replay
+from coopmanip.experiments.trajectory import max_difference, read_csv
 from coopmanip.policies.script import (
     ScriptedOperator,
     compile_timeline,
@@ -22,7 +23,6 @@ from coopmanip.policies.script import (
     loads_script,
     shipped_scripts,
 )
-from coopmanip.policies.trajectory import max_difference, read_csv
 
 SHORT = """
 name: short

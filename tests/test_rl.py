@@ -18,8 +18,9 @@ from team_harness import TruePoses
 
 pytest.importorskip("stable_baselines3")
 
-import coopmanip.rl  # noqa: E402
+import coopmanip.learning.rl  # noqa: E402
 from coopmanip.errors import ConfigError, CoopManipError  # noqa: E402
+from coopmanip.learning.rl import add_cli, evaluate, make_env, run_episodes, train  # noqa: E402
 from coopmanip.policies.agents import (  # noqa: E402
     SPEC_ENTRY,
     AgentOperator,
@@ -37,7 +38,6 @@ from coopmanip.policies.baselines import (  # noqa: E402
     ScriptedCarry,
     ScriptedReorient,
 )
-from coopmanip.rl import add_cli, evaluate, make_env, run_episodes, train  # noqa: E402
 
 #: the PPO model README's RL table evaluates (100% on 50 Carry episodes, ideal and gait)
 SHIPPED = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "rl_carry_ppo.zip"
@@ -80,18 +80,18 @@ class _TrueEnd(gym.Wrapper):
 
 
 def _evaluate_with_truth(model, **kwargs):
-    """``coopmanip.rl.evaluate`` (what ``coopmanip eval MODEL`` runs: the model file's check,
-    its spec, ``load_model``, ``AgentOperator``, ``run_episodes``), with the env it makes
+    """``coopmanip.learning.rl.evaluate`` (what ``coopmanip eval MODEL`` runs: the model file's
+    check, its spec, ``load_model``, ``AgentOperator``, ``run_episodes``), with the env it makes
     wrapped in :class:`_TrueEnd`. Returns the result and the episodes' true ends."""
     made: list[_TrueEnd] = []
-    real = coopmanip.rl.make_env
+    real = coopmanip.learning.rl.make_env
 
     def make_env_with_truth(*a, **k):
         made.append(_TrueEnd(real(*a, **k)))
         return made[-1]
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(coopmanip.rl, "make_env", make_env_with_truth)
+        mp.setattr(coopmanip.learning.rl, "make_env", make_env_with_truth)
         res = evaluate(model, **kwargs)
     assert len(made) == 1
     return res, made[0].ends
@@ -436,8 +436,8 @@ def test_a_scripted_policy_drives_the_teleop_loop_like_a_person():
     """One operator interface: the teleop loop a gamepad uses runs a scripted policy as it is,
     and the recorded session replays to the same trajectory."""
     from coopmanip.envs.session import Session
+    from coopmanip.experiments.teleop import run_teleop
     from coopmanip.policies.operator import Command, Operator
-    from coopmanip.policies.teleop import run_teleop
 
     session = Session(scene="paper-real", task="carry", base_fidelity="ideal", seed=4)
     seen: list = []

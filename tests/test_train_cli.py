@@ -10,8 +10,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from coopmanip.cli import _build_parser  # noqa: E402
+from coopmanip.learning.rl import train  # noqa: E402
 from coopmanip.policies.agents import DEFAULT_ACTION, make_spec  # noqa: E402
-from coopmanip.rl import train  # noqa: E402
 
 
 def _short(tmp_path, steps, n_envs=2, **kw):

@@ -56,7 +56,7 @@ from coopmanip.policies.operator import Command
 
 LOCALISATIONS = ("optitrack", "ground-truth")
 PLOTS = ("sequence", "circle", "following")
-#: metrics a check may bound (see :mod:`coopmanip.policies.metrics`)
+#: metrics a check may bound (see :mod:`coopmanip.experiments.metrics`)
 CHECK_METRICS = (
     "ee_tracking_rms_mm", "ee_tracking_max_mm", "circle_error_max_mm", "radial_error_max_mm",
     "internal_force_max_N", "formation_pos_rms_cm", "formation_pos_max_cm",

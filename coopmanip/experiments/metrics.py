@@ -1,6 +1,6 @@
 """Metrics of a run, per timeline segment and overall, and the checks a script states.
 
-All metrics come from ground truth (the :class:`~coopmanip.policies.trajectory.Trajectory`):
+All metrics come from ground truth (the :class:`~coopmanip.experiments.trajectory.Trajectory`):
 
 - ``ee_tracking_rms_mm`` / ``ee_tracking_max_mm``: distance of each EE, after a control step,
   to the world target its IK was given in that step (the figure the group-4 checks bound),
@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 
 from coopmanip.controllers.modes import Mode
+from coopmanip.experiments.trajectory import Trajectory
 from coopmanip.geometry import se2_relative, wrap_angle
 from coopmanip.policies.script import Check, Timeline
-from coopmanip.policies.trajectory import Trajectory
 
 
 @dataclass

@@ -5,8 +5,8 @@ env with a :class:`~coopmanip.policies.script.ScriptedOperator`, and writes its 
 temporary folder next to ``out``; only when everything is written are the files moved into
 ``out``, so a failure never leaves half an output there. Files are named after the script:
 
-- ``NAME_trajectory.csv`` (:class:`~coopmanip.policies.trajectory.Trajectory` columns),
-- ``NAME_metrics.json`` (:func:`~coopmanip.policies.metrics.evaluate`),
+- ``NAME_trajectory.csv`` (:class:`~coopmanip.experiments.trajectory.Trajectory` columns),
+- ``NAME_metrics.json`` (:func:`~coopmanip.experiments.metrics.evaluate`),
 - ``NAME.png`` (the script's experiment plot) and ``NAME_timeline.png`` (every EE against
   time with the mode intervals),
 - ``NAME.yaml`` (the script as replayed), ``NAME.mp4`` with ``video=True``.
@@ -28,7 +28,8 @@ from typing import Any
 
 from coopmanip.envs.session import Session
 from coopmanip.errors import ConfigError, ScriptError
-from coopmanip.policies.metrics import CheckResult, evaluate
+from coopmanip.experiments.metrics import CheckResult, evaluate
+from coopmanip.experiments.trajectory import Trajectory, TrajectoryLogger
 from coopmanip.policies.script import (
     Script,
     ScriptedOperator,
@@ -36,7 +37,6 @@ from coopmanip.policies.script import (
     compile_timeline,
     load_script,
 )
-from coopmanip.policies.trajectory import Trajectory, TrajectoryLogger
 
 
 class Progress:
@@ -252,7 +252,7 @@ def _write_outputs(res: ReplayResult, out: Path, plots: bool, frames: list | Non
             if src is not None:
                 shutil.copyfile(src, tmp / f"{name}.yaml")
         if plots:
-            from coopmanip.policies import plots as P
+            from coopmanip.experiments import plots as P
 
             P.plot_experiment(res, tmp / f"{name}.png")
             if res.script.plot != "sequence":

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coopmanip.policies.metrics import mode_runs, samples
+from coopmanip.experiments.metrics import mode_runs, samples
 
 if TYPE_CHECKING:  # pragma: no cover
-    from coopmanip.policies.replay import ReplayResult
+    from coopmanip.experiments.replay import ReplayResult
 
 GROUP_COLOURS = {1: "#4c72b0", 2: "#dd8452", 3: "#55a868", 4: "#c44e52", 5: "#8172b3",
                  6: "#937860"}

@@ -4,7 +4,7 @@ and a recorder writes the session as a replayable script plus its state trajecto
 Recording: :class:`Recorder` logs every action sent at the control rate and writes a script
 with one step per change of command (mode by label, the non-zero axes exactly as sent, the
 grip of every arm) and the env settings it ran with; next to it, ``NAME_trajectory.csv``, the
-state trajectory (:mod:`~coopmanip.policies.trajectory`). ``coopmanip replay FILE`` with the
+state trajectory (:mod:`~coopmanip.experiments.trajectory`). ``coopmanip replay FILE`` with the
 same seed reproduces that trajectory exactly (the env is deterministic for a seed and an
 action sequence). A reset during the session ends an episode: the first episode is written
 to ``FILE``, later ones to ``FILE-2.yaml``, ``FILE-3.yaml`` ...
@@ -26,10 +26,10 @@ import numpy as np
 from coopmanip.controllers.coupling import AXES
 from coopmanip.envs.session import Session
 from coopmanip.errors import ConfigError
+from coopmanip.experiments.trajectory import Trajectory, TrajectoryLogger
 from coopmanip.policies.devices import hud_text
 from coopmanip.policies.operator import Command
 from coopmanip.policies.script import dump_script
-from coopmanip.policies.trajectory import Trajectory, TrajectoryLogger
 
 
 @dataclass
