@@ -62,6 +62,12 @@ def _pct(xs: Sequence[float], q: float) -> float | None:
     return float(np.percentile(np.asarray(xs, dtype=float), q))
 
 
+def _scaled(scale: float, xs: Sequence[float], q: float) -> float | None:
+    """``scale`` times the ``q``-th percentile of ``xs``; ``None`` for an empty sample."""
+    v = _pct(xs, q)
+    return None if v is None else scale * v
+
+
 def _mean(xs: Sequence[float]) -> float | None:
     return float(sum(xs) / len(xs)) if xs else None
 
@@ -96,7 +102,7 @@ def _fmt(v: float | None, spec: str = ".2f", scale: float = 1.0) -> str:
     return "-" if v is None else format(v * scale, spec)
 
 
-def table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+def table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """A Markdown table (also readable as plain text)."""
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
@@ -259,10 +265,10 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "ik_ms_p50": 1e3 * (_pct(ik_step, 50) or math.nan),
             "ik_ms_p99": 1e3 * (_pct(ik_step, 99) or math.nan),
             "locomotion_calls_per_step": len(loco_calls) / steps,
-            "locomotion_us_per_call_p50": None if not loco_calls else 1e6 * _pct(loco_calls, 50),
-            "locomotion_us_per_call_p99": None if not loco_calls else 1e6 * _pct(loco_calls, 99),
-            "locomotion_ms_per_step_p50": None if not n_legged else 1e3 * _pct(loco_step, 50),
-            "locomotion_ms_per_step_p99": None if not n_legged else 1e3 * _pct(loco_step, 99),
+            "locomotion_us_per_call_p50": _scaled(1e6, loco_calls, 50),
+            "locomotion_us_per_call_p99": _scaled(1e6, loco_calls, 99),
+            "locomotion_ms_per_step_p50": _scaled(1e3, loco_step, 50) if n_legged else None,
+            "locomotion_ms_per_step_p99": _scaled(1e3, loco_step, 99) if n_legged else None,
             "tracker_us_per_step_p50": 1e6 * (_pct(track_step, 50) or math.nan),
             "tracker_us_per_step_p99": 1e6 * (_pct(track_step, 99) or math.nan),
             "tracker_share": (_mean(track_step) or 0.0) / mean_step,

@@ -107,8 +107,9 @@ def _teleop(args: argparse.Namespace) -> int:
     else:
         gmap = devices.load_gamepad_mapping(args.mapping if args.device == "gamepad" else None)
         if args.device == "gamepad":
-            backend = devices.SDLGamepad()
-            print(f"gamepad: {backend.name}")
+            pad = devices.SDLGamepad()
+            print(f"gamepad: {pad.name}")
+            backend: devices.GamepadBackend = pad
         else:
             if args.input is None:
                 raise ConfigError("--device virtual needs --input EVENTS.yaml (a virtual "

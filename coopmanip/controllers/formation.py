@@ -59,8 +59,8 @@ def feedforward_twist(leader_twist: Pose2, desired_rel: Pose2) -> np.ndarray:
     The same map as :func:`coopmanip.controllers.coupling.follower_twist` (one formula, kept in
     the coupling module), on floats.
     """
-    return follower_twist(tuple(float(v) for v in leader_twist),
-                          tuple(float(v) for v in desired_rel))
+    return follower_twist(np.asarray(leader_twist, dtype=float),
+                          np.asarray(desired_rel, dtype=float))
 
 
 def worst_status(*statuses: str) -> str:

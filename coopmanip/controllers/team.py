@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import mujoco
@@ -285,7 +286,7 @@ class TeamController:
                 return str(exc)
         return ""
 
-    def _formations(self, follower_targets: dict, est: Estimate,
+    def _formations(self, follower_targets: Mapping[str, np.ndarray], est: Estimate,
                     twists: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
         """Closed-loop follower twists (written into ``twists``); their measured errors."""
         errors: dict[str, tuple[float, float]] = {}

@@ -235,6 +235,12 @@ class CoopManipEnv(gym.Env):
 
     # the team's parts, for users and tests that look inside
     @property
+    def n_robots(self) -> int:
+        """How many robots (arms) the team has: the length of ``grip`` and of the per-robot
+        observation rows."""
+        return len(self._names)
+
+    @property
     def mode(self) -> Mode:
         """The mode in force."""
         return self.team.mode
@@ -510,3 +516,15 @@ def _replace(obj, **changes):
     import dataclasses
 
     return dataclasses.replace(obj, **changes)
+
+
+def coop_env(env: gym.Env) -> CoopManipEnv:
+    """The :class:`CoopManipEnv` under any Gymnasium wrappers (``env.unwrapped``, typed).
+
+    Raises:
+        ConfigError: ``env`` is not a coopmanip env.
+    """
+    base = env.unwrapped
+    if not isinstance(base, CoopManipEnv):
+        raise ConfigError(f"expected a coopmanip env (CoopManipEnv), got {type(base).__name__}")
+    return base

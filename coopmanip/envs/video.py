@@ -31,7 +31,7 @@ def write_mp4(frames: Iterable[np.ndarray], path: str | Path, fps: float = 20.0)
     with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
                             macro_block_size=8) as writer:
         for frame in frames:
-            writer.append_data(np.asarray(frame, dtype=np.uint8))
+            writer.append_data(np.asarray(frame, dtype=np.uint8))  # type: ignore[attr-defined]
             n += 1
     if n == 0:
         tmp.unlink(missing_ok=True)

@@ -83,13 +83,14 @@ class DiscreteCommands(gym.ActionWrapper):
                                     lo_open=True)
         n = _base(env).action_space["grip"].n
         self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
-        self.action_space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])
+        self._space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])
+        self.action_space = self._space
 
     def action(self, action: np.ndarray) -> dict:
         a = np.asarray(action).astype(int)
         if a.shape != (3,) or not self.action_space.contains(a.astype(np.int64)):
             raise InvalidAction(f"DiscreteCommands action must be (mode, axis, sign) within "
-                                f"{self.action_space.nvec.tolist()}, got {action!r}")
+                                f"{self._space.nvec.tolist()}, got {action!r}")
         axes = np.zeros(6, np.float32)
         if a[1] < 6:
             axes[a[1]] = self.magnitude if a[2] == 1 else -self.magnitude
@@ -104,16 +105,18 @@ class FlatObservation(gym.ObservationWrapper):
         space = env.observation_space
         assert isinstance(space, gym.spaces.Dict)
         self.keys = tuple(space.spaces)
+        self._dict_space = space
         size = 0
         for k in self.keys:
             s = space[k]
-            size += s.n if isinstance(s, gym.spaces.Discrete) else int(np.prod(s.shape))
+            size += (int(s.n) if isinstance(s, gym.spaces.Discrete)
+                     else int(np.prod(s.shape or ())))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
 
     def observation(self, obs: dict) -> np.ndarray:
         parts = []
         for k in self.keys:
-            s = self.env.observation_space[k]
+            s = self._dict_space[k]
             if isinstance(s, gym.spaces.Discrete):
                 one = np.zeros(s.n, np.float32)
                 one[int(obs[k])] = 1.0

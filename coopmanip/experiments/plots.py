@@ -37,7 +37,7 @@ def _figure(w: float, h: float) -> Any:
     return fig
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: str | Path) -> Path:
     path = Path(path)
     fig.savefig(path)
     return path

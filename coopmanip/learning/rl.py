@@ -40,6 +40,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.models.config import BASE_FIDELITIES
 from coopmanip.policies.agents import (
@@ -232,7 +233,7 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be >= 1, got {episodes!r}")
-    base = env.unwrapped
+    base = coop_env(env)
     dt = float(base.control_dt)
     records = []
     frames: list[np.ndarray] = []
@@ -241,7 +242,7 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
         operator.reset(obs, info)
         record_video = video is not None and i == 0
         if record_video:
-            frames.append(env.render())
+            frames.append(np.asarray(env.render()))
         ret, peak, steps, info = 0.0, 0.0, 0, {}
         while True:
             obs, r, term, trunc, info = env.step(operator.act(obs).action)
@@ -249,7 +250,7 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
             steps += 1
             peak = max(peak, float(info.get("internal_force", 0.0)))
             if record_video:
-                frames.append(env.render())
+                frames.append(np.asarray(env.render()))
             if term or trunc:
                 break
         rec = EpisodeRecord(seed=int(seed) + i, success=bool(info.get("is_success", False)),

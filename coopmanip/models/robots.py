@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from coopmanip.errors import UnknownNameError
 
@@ -150,13 +151,13 @@ def register_arm(spec: ArmSpec) -> ArmSpec:
 BASE_KINDS = ("legged", "skid_steer", "omni", "fixed")
 
 
-def _register(table: dict, what: str, spec):  # noqa: ANN001, ANN202
+def _register(table: dict, what: str, spec: Any) -> Any:
     from coopmanip.errors import ConfigError
 
     if not isinstance(spec, BaseSpec if what == "base" else ArmSpec):
         raise ConfigError(f"register_{what} takes a {'BaseSpec' if what == 'base' else 'ArmSpec'}"
                           f", got {spec!r}")
-    if what == "base" and spec.kind not in BASE_KINDS:
+    if isinstance(spec, BaseSpec) and spec.kind not in BASE_KINDS:
         raise ConfigError(f"base {spec.name!r}: kind {spec.kind!r} has no driver; kinds: "
                           f"{', '.join(BASE_KINDS)}")
     if spec.name in table and table[spec.name] != spec:
@@ -238,7 +239,7 @@ for _spec in (
     # the built-in legged parts' gaits are the gait module's own presets
     _register(BASES, "base", _spec)
 
-for _spec in (
+for _arm in (
     ArmSpec(
         name="vx300s",
         asset="arms/vx300s.xml",
@@ -267,7 +268,7 @@ for _spec in (
         source="Kinova Gen3 7-DoF user guide and published kinematics (SPECS.md)",
     ),
 ):
-    register_arm(_spec)
+    register_arm(_arm)
 
 
 def base_spec(name: str) -> BaseSpec:

@@ -38,6 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import rotation_error, se2_relative, wrap_angle, yaw_of_quat
 from coopmanip.policies.operator import Operator, PolicyOperator
@@ -155,7 +156,7 @@ class PolicySpec:
 
 
 def _modes(env: gym.Env) -> tuple:
-    return env.unwrapped.modes
+    return coop_env(env).modes
 
 
 def formation_mode(env: gym.Env) -> str:
@@ -192,7 +193,7 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
     action = action or DEFAULT_ACTION[task]
     if action not in ACTIONS:
         raise UnknownNameError("action", action, ACTIONS)
-    base = env.unwrapped
+    base = coop_env(env)
     if action in ("object", "formation"):
         label = formation_mode(env)
     elif action == "bimanual":
@@ -213,7 +214,7 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
                  "base_limits": (float(lim.base_vx), float(lim.base_vy),
                                  float(lim.base_yaw_rate))}
     return PolicySpec(task=task, action=action, mode=label,
-                      n_robots=int(base.action_space["grip"].n), n_modes=len(base.modes),
+                      n_robots=base.n_robots, n_modes=len(base.modes),
                       **extra, **fields)
 
 
@@ -347,8 +348,8 @@ def _mode_id(env: gym.Env, spec: PolicySpec) -> int:
 
 def check_env(env: gym.Env, spec: PolicySpec) -> int:
     """Check that ``env`` fits ``spec`` (robots, modes, task); the id of ``spec.mode``."""
-    base = env.unwrapped
-    n = int(base.action_space["grip"].n)
+    base = coop_env(env)
+    n = base.n_robots
     if n != spec.n_robots or len(base.modes) != spec.n_modes:
         raise ConfigError(f"the policy was trained for {spec.n_robots} robots and "
                           f"{spec.n_modes} modes (scene {spec.scene!r}); this env has {n} robots "

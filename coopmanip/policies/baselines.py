@@ -23,6 +23,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import rot_x, rot_z, rotation_error, wrap_angle, yaw_of_quat
 from coopmanip.policies.agents import (
@@ -39,10 +40,10 @@ from coopmanip.policies.operator import PolicyOperator
 
 
 def _mode(env: gym.Env, label: str):
-    for m in env.unwrapped.modes:
+    for m in coop_env(env).modes:
         if m.label == label:
             return m
-    raise UnknownNameError("mode label", label, [m.label for m in env.unwrapped.modes])
+    raise UnknownNameError("mode label", label, [m.label for m in coop_env(env).modes])
 
 
 def _scaled(axes: np.ndarray) -> np.ndarray:
@@ -61,14 +62,14 @@ class ScriptedCarry(PolicyOperator):
     """
 
     def __init__(self, env: gym.Env, gain: float = 1.5, yaw_gain: float = 1.5) -> None:
-        base = env.unwrapped
+        base = coop_env(env)
         if base.task.name != "carry":
             raise ConfigError(f"ScriptedCarry drives task 'carry', the env's is "
                               f"{base.task.name!r}")
         self.mode = _mode(env, formation_mode(env))
         self.leader = [r.name for r in base.layout.robots].index(self.mode.bases[0])
         self.limits = base.rate_limits
-        self.n = int(base.action_space["grip"].n)
+        self.n = base.n_robots
         self.gain, self.yaw_gain = float(gain), float(yaw_gain)
 
     def action(self, obs: dict[str, Any]) -> dict[str, Any]:
@@ -98,7 +99,7 @@ class ScriptedReorient(PolicyOperator):
     """
 
     def __init__(self, env: gym.Env, gain: float = 1.5) -> None:
-        base = env.unwrapped
+        base = coop_env(env)
         if base.task.name != "reorient":
             raise ConfigError(f"ScriptedReorient drives task 'reorient', the env's is "
                               f"{base.task.name!r}")
@@ -107,7 +108,7 @@ class ScriptedReorient(PolicyOperator):
         self.arms = (names.index(self.mode.arms[0]), names.index(self.mode.arms[1]))
         self.rate = float(base.rate_limits.object_angular)
         self.dt = float(base.control_dt)
-        self.n = int(base.action_space["grip"].n)
+        self.n = base.n_robots
         self.gain = float(gain)
         self._R_WG: np.ndarray | None = None
         self._ang = np.zeros(3)
@@ -155,7 +156,7 @@ class RandomOperator(PolicyOperator):
     """
 
     def __init__(self, env: gym.Env, spec: PolicySpec | None = None, seed: int = 0) -> None:
-        self.spec = spec or make_spec(env, env.unwrapped.task.name)
+        self.spec = spec or make_spec(env, coop_env(env).task.name)
         self._mode = check_env(env, self.spec)
         self.space = self.spec.action_space()
         self.space.seed(int(seed))
@@ -166,7 +167,7 @@ class RandomOperator(PolicyOperator):
 
 def scripted_operator(env: gym.Env) -> ScriptedCarry | ScriptedReorient:
     """The scripted baseline of the env's task."""
-    task = env.unwrapped.task.name
+    task = coop_env(env).task.name
     if task == "carry":
         return ScriptedCarry(env)
     if task == "reorient":
