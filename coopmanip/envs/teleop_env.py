@@ -119,67 +119,11 @@ class CoopManipEnv(gym.Env):
         width: int = 640,
         height: int = 480,
     ) -> None:
-        cfg = scene_preset(scene) if isinstance(scene, str) else scene
-        if not isinstance(cfg, SceneConfig):
-            raise ConfigError(f"scene must be a preset name or a SceneConfig, got {scene!r}")
-        if base_fidelity is not None:
-            if base_fidelity not in BASE_FIDELITIES:
-                raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
-            cfg = _replace(cfg, base_fidelity=base_fidelity)
-        if start is not None:
-            if start not in OBJECT_STARTS:
-                raise UnknownNameError("start", start, OBJECT_STARTS)
-            cfg = _replace(cfg, start=start)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise UnknownNameError("render_mode", render_mode, self.metadata["render_modes"])
-        if render_mode == "human":
-            # checked now: opening MuJoCo's viewer without a display kills the process (GLFW)
-            why = window_problem()
-            if why:
-                raise ConfigError(f"render_mode='human' opens MuJoCo's viewer window, but {why}; "
-                                  "use render_mode='rgb_array' (offscreen frames) or "
-                                  "render_mode=None, or run where DISPLAY is set")
-        check_drivable(cfg.robots)
         task_obj = make_task(task, task_params)
-        # the task owns its tracking volume (Carry's hall): applied to 'optitrack' and to a
-        # dict of TrackerConfig fields without a volume; a TrackerConfig is used as given
-        volume = task_obj.tracker_volume
-        if isinstance(localisation, dict):  # TrackerConfig fields, e.g. {"volume": ...}
-            fields = dict(localisation)
-            if volume is not None:
-                fields.setdefault("volume", volume)
-            try:
-                localisation = TrackerConfig(**fields)
-            except TypeError as exc:
-                raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
-                                  ) from None
-        if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
-            raise UnknownNameError("localisation", localisation, LOCALISATIONS)
-        if localisation == "optitrack" and volume is not None:
-            localisation = TrackerConfig(volume=volume)
-        for opt, value, cls in (("rate_limits", rate_limits, RateLimits), ("ik", ik, IKConfig),
-                                ("servo", servo, ServoConfig), ("grasp", grasp, GraspConfig),
-                                ("formation", formation, FormationGains),
-                                ("limits", limits, Limits)):
-            if value is not None and not isinstance(value, cls):
-                raise ConfigError(f"{opt} must be a {cls.__name__} or None, got {value!r}")
-        if rate_limits is not None:
-            for f in dataclasses.fields(RateLimits):
-                v = getattr(rate_limits, f.name)
-                if v > MAX_RATE:
-                    raise ConfigError(f"rate_limits.{f.name} = {v!r} exceeds {MAX_RATE} (m/s or "
-                                      "rad/s): no base or arm here moves that fast")
-        if max_episode_seconds is not None and (
-                isinstance(max_episode_seconds, bool)
-                or not isinstance(max_episode_seconds, (int, float))
-                or not (math.isfinite(max_episode_seconds) and max_episode_seconds > 0)):
-            raise ConfigError(f"max_episode_seconds must be a positive number of seconds or "
-                              f"None, got {max_episode_seconds!r}")
-        physics_hz = 1.0 / cfg.timestep
-        n_sub = physics_hz / float(control_hz) if control_hz > 0 else 0
-        if not (control_hz > 0 and abs(n_sub - round(n_sub)) < 1e-6 and round(n_sub) >= 1):
-            raise ConfigError(f"control_hz {control_hz!r} must divide the physics rate "
-                              f"{physics_hz:g} Hz (e.g. 10, 20, 25, 50, 100)")
+        cfg, localisation, n_sub = self._check_options(
+            scene, base_fidelity, start, render_mode, task_obj, localisation, control_hz,
+            {"rate_limits": rate_limits, "ik": ik, "servo": servo, "grasp": grasp,
+             "formation": formation, "limits": limits}, max_episode_seconds)
         self.scene = compile_scene(cfg)
         self.cfg = cfg
         self.layout = self.scene.layout
@@ -230,6 +174,76 @@ class CoopManipEnv(gym.Env):
         self._viewer: Any = None
         self._width, self._height = int(width), int(height)
         self._reset_done = False
+
+    def _check_options(self, scene: SceneConfig | str, base_fidelity: str | None,
+                       start: str | None, render_mode: str | None, task_obj: Task,
+                       localisation: Any, control_hz: float, configs: dict[str, Any],
+                       max_episode_seconds: float | None) -> tuple[SceneConfig, Any, float]:
+        """Check every constructor option before anything is built; returns the resolved scene
+        config, the localisation (a name or a :class:`TrackerConfig`, with the task's tracking
+        volume) and the physics steps per control step."""
+        cfg = scene_preset(scene) if isinstance(scene, str) else scene
+        if not isinstance(cfg, SceneConfig):
+            raise ConfigError(f"scene must be a preset name or a SceneConfig, got {scene!r}")
+        if base_fidelity is not None:
+            if base_fidelity not in BASE_FIDELITIES:
+                raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
+            cfg = _replace(cfg, base_fidelity=base_fidelity)
+        if start is not None:
+            if start not in OBJECT_STARTS:
+                raise UnknownNameError("start", start, OBJECT_STARTS)
+            cfg = _replace(cfg, start=start)
+        if render_mode is not None and render_mode not in type(self).metadata["render_modes"]:
+            raise UnknownNameError("render_mode", render_mode, type(self).metadata["render_modes"])
+        if render_mode == "human":
+            # checked now: opening MuJoCo's viewer without a display kills the process (GLFW)
+            why = window_problem()
+            if why:
+                raise ConfigError(f"render_mode='human' opens MuJoCo's viewer window, but {why}; "
+                                  "use render_mode='rgb_array' (offscreen frames) or "
+                                  "render_mode=None, or run where DISPLAY is set")
+        check_drivable(cfg.robots)
+        # the task owns its tracking volume (Carry's hall): applied to 'optitrack' and to a
+        # dict of TrackerConfig fields without a volume; a TrackerConfig is used as given
+        volume = task_obj.tracker_volume
+        if isinstance(localisation, dict):  # TrackerConfig fields, e.g. {"volume": ...}
+            fields = dict(localisation)
+            if volume is not None:
+                fields.setdefault("volume", volume)
+            try:
+                localisation = TrackerConfig(**fields)
+            except TypeError as exc:
+                raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
+                                  ) from None
+        if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
+            raise UnknownNameError("localisation", localisation, LOCALISATIONS)
+        if localisation == "optitrack" and volume is not None:
+            localisation = TrackerConfig(volume=volume)
+        for opt, cls in (("rate_limits", RateLimits), ("ik", IKConfig), ("servo", ServoConfig),
+                         ("grasp", GraspConfig), ("formation", FormationGains),
+                         ("limits", Limits)):
+            value = configs[opt]
+            if value is not None and not isinstance(value, cls):
+                raise ConfigError(f"{opt} must be a {cls.__name__} or None, got {value!r}")
+        rate_limits = configs["rate_limits"]
+        if rate_limits is not None:
+            for f in dataclasses.fields(RateLimits):
+                v = getattr(rate_limits, f.name)
+                if v > MAX_RATE:
+                    raise ConfigError(f"rate_limits.{f.name} = {v!r} exceeds {MAX_RATE} (m/s or "
+                                      "rad/s): no base or arm here moves that fast")
+        if max_episode_seconds is not None and (
+                isinstance(max_episode_seconds, bool)
+                or not isinstance(max_episode_seconds, (int, float))
+                or not (math.isfinite(max_episode_seconds) and max_episode_seconds > 0)):
+            raise ConfigError(f"max_episode_seconds must be a positive number of seconds or "
+                              f"None, got {max_episode_seconds!r}")
+        physics_hz = 1.0 / cfg.timestep
+        n_sub = physics_hz / float(control_hz) if control_hz > 0 else 0
+        if not (control_hz > 0 and abs(n_sub - round(n_sub)) < 1e-6 and round(n_sub) >= 1):
+            raise ConfigError(f"control_hz {control_hz!r} must divide the physics rate "
+                              f"{physics_hz:g} Hz (e.g. 10, 20, 25, 50, 100)")
+        return cfg, localisation, n_sub
 
     # ------------------------------------------------------------------ helpers
 
