@@ -45,7 +45,8 @@ from pathlib import Path
 from typing import Any
 
 SECTIONS = ("speed", "scaling", "quality", "peer")
-#: presets whose legged bases make ``gait`` and ``ideal`` differ; the others run once
+#: the presets the speed section times: those with a legged base at both fidelities (``gait``
+#: and ``ideal`` differ only there), the others once
 _PRESETS = ("fixed-pair", "fixed-mobile", "paper-real", "paper-sim", "trio")
 _FULL_SCRIPTS = ("fig7_roll", "fig8_yaw", "fig13_following", "fig9_sequence")
 _QUICK_SCRIPTS = ("fig7_roll", "fig13_following")
@@ -467,9 +468,9 @@ def quality_table(rows: Sequence[dict[str, Any]]) -> str:
 
 # ------------------------------------------------------------------------------ peer
 
-#: run by the robosuite interpreter: argv = steps, warmup; prints one JSON line
-#: the peer's measurement, a standalone script run by the peer's own interpreter (robosuite
-#: lives in its own virtual environment, without coopmanip)
+#: the peer's measurement: a standalone script that robosuite's own interpreter runs as
+#: ``python SCRIPT STEPS WARMUP``, printing one JSON line (robosuite lives in its own virtual
+#: environment, without coopmanip)
 PEER_SCRIPT = Path(__file__).resolve().parent / "peers" / "robosuite_twoarmlift.py"
 
 

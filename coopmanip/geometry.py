@@ -10,13 +10,13 @@ Conventions:
 - a planar pose is ``(x, y, yaw)`` [m, m, rad] in the world, shape (3,); a planar twist is
   ``(vx, vy, yaw_rate)`` [m/s, m/s, rad/s] in a body's heading frame.
 
-Built on ``mujoco.mju_*`` where that gives the numbers the package has always computed
-(:func:`quat_to_mat`, :func:`mat_to_quat`, :func:`quat_from_axis_angle`). The rest is written
-out on floats or numpy arrays: the env step runs at hundreds of Hz and a ``mju_`` call on a
-4-vector costs more than the dozen multiplies it does; ``mju_mulQuat`` rounds differently from
-the written-out product in most of its last bits (3 products in 4 on random input), and the
-recorded episodes (``tests/data/episode_hashes.json``) were computed with the latter; and
-``mink.lie`` (``SO3``, ``SE3``) takes about 0.4 s to import and rounds differently again.
+:func:`quat_to_mat`, :func:`mat_to_quat` and :func:`quat_from_axis_angle` call
+``mujoco.mju_*``. The rest is written out on floats or numpy arrays, for three reasons: the env
+step runs at hundreds of Hz and a ``mju_`` call on a 4-vector costs more than the dozen
+multiplies it does; the recorded episode fingerprints (``tests/data/episode_hashes.json``)
+depend on the written-out quaternion product, which rounds differently from ``mju_mulQuat`` in
+most of its last bits (3 products in 4 on random input); and ``mink.lie`` (``SO3``, ``SE3``)
+takes about 0.4 s to import and rounds differently again.
 ``tests/test_geometry.py`` holds every written-out function equal to its ``mujoco`` or
 ``mink.lie`` reference: bit for bit where they agree, to a few ulp where they do not.
 
@@ -57,9 +57,10 @@ def wrap_angle_atan2(a: float) -> float:
     """``a`` wrapped into (-pi, pi] [rad] as ``atan2(sin a, cos a)``.
 
     Not a second convention for new code: it agrees with :func:`wrap_angle` to a few ulp
-    except that it maps -pi to pi. It is kept, named, for the coupling module's planar
-    products, whose recorded episodes (``tests/data/episode_hashes.json``) were computed with
-    it; :func:`wrap_angle` there changes the ``ideal`` fingerprints.
+    except that it maps -pi to pi. It is the wrap of the coupling module's planar products
+    (there as a private copy): the recorded episode fingerprints
+    (``tests/data/episode_hashes.json``) depend on its rounding, and :func:`wrap_angle` there
+    changes the ``ideal`` fingerprints.
     """
     return math.atan2(math.sin(a), math.cos(a))
 
