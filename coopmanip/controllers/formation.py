@@ -39,7 +39,7 @@ _RANK = {s: i for i, s in enumerate(STATUSES)}
 
 
 # ------------------------------------------------------------------------------------------
-# planar SE(2) helpers: coopmanip.geometry's, under the names this module has always exported
+# planar SE(2) helpers: coopmanip.geometry's, re-exported under this module's public names
 
 compose = se2_compose
 relative = se2_relative

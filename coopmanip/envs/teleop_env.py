@@ -131,7 +131,7 @@ class CoopManipEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.n_sub = int(round(n_sub))
         self.control_dt = self.n_sub * cfg.timestep
-        # the render modes that work on this machine: without a window, 'human' is left out
+        # the render modes this process can use: without a window, 'human' is left out
         # (so gymnasium's check_env, which tries every listed mode, stays offscreen)
         modes = [r for r in type(self).metadata["render_modes"]
                  if r != "human" or not window_problem()]
