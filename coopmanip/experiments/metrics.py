@@ -9,9 +9,9 @@ All metrics come from ground truth (the :class:`~coopmanip.experiments.trajector
   and 8): each EE should move on the circle about the rotation axis through the grasp centre
   (the EEs' midpoint where the rotation started), of the EE's initial distance to that axis.
   Consecutive rotations of one kind in one mode (holds between them allowed) share the circle
-  of the first one's start. Roll
-  alone turns about the horizontal axis normal to the grasp diameter, yaw alone about the
-  vertical; both at once: on the sphere of the initial EE distance. The radial error is the
+  of the first one's start. Roll alone turns about the horizontal axis normal to the grasp
+  diameter, yaw alone about the vertical; both at once: on the sphere of the initial EE
+  distance. The radial error is the
   in-plane distance to the circle (signed: outside > 0), the circle error also counts the
   distance out of the circle's plane.
 - ``internal_force_max_N``: the env's internal force, over steps where >= 2 arms hold the

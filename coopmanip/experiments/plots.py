@@ -266,7 +266,7 @@ def plot_experiment(res: ReplayResult, path: str | Path) -> Path:
 
 
 def plot_timeline(res: ReplayResult, path: str | Path) -> Path:
-    """The generic timeline plot (every script has one)."""
+    """The generic timeline plot, :func:`plot_sequence`, for scripts whose own plot is another."""
     return plot_sequence(res, path)
 
 

@@ -7,8 +7,9 @@ temporary folder next to ``out``; only when everything is written are the files 
 
 - ``NAME_trajectory.csv`` (:class:`~coopmanip.experiments.trajectory.Trajectory` columns),
 - ``NAME_metrics.json`` (:func:`~coopmanip.experiments.metrics.evaluate`),
-- ``NAME.png`` (the script's experiment plot) and ``NAME_timeline.png`` (every EE against
-  time with the mode intervals),
+- ``NAME.png`` (the script's experiment plot) and, for a ``circle`` or ``following`` plot,
+  ``NAME_timeline.png`` (every EE against time with the mode intervals: a ``sequence`` plot
+  is that plot already),
 - ``NAME.yaml`` (the script as replayed), ``NAME.mp4`` with ``video=True``.
 """
 

@@ -34,7 +34,8 @@ class TargetProbe:
     """Records the world EE targets the env hands its arm IK each step.
 
     It wraps the env's ``ik.solve`` on that instance only and changes nothing it computes.
-    (A probe on the IK records exactly what the IK was given, whatever ``info`` reports.)
+    :class:`TrajectoryLogger` records its targets for an env whose ``info`` has no
+    ``ee_targets``; where ``info`` has them, they are recorded instead.
     """
 
     def __init__(self, env: Any) -> None:
