@@ -360,9 +360,8 @@ def _train_env(task: str, base_fidelity: str, spec_json: str, max_steps: int) ->
 
 
 def limit_threads() -> None:
-    """One thread per process for torch and BLAS (2 cores, 2 env workers)."""
-    # one core per process: with 2 cores and 2 env workers a threaded BLAS or torch only
-    # oversubscribes (see DESIGN.md, style 10)
+    """One thread per process for torch and BLAS: with one env worker per core (the default
+    2 on 2 cores), a threaded BLAS or torch only oversubscribes the cores (DESIGN.md, style 10)."""
     import torch
 
     torch.set_num_threads(1)

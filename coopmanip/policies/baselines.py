@@ -1,7 +1,7 @@
 """Baseline operators for the Carry and Reorient tasks: hand-written rules and a random policy.
 
-They follow the same :class:`~coopmanip.policies.agents.Operator` protocol as a trained agent
-(``reset(obs)``, then ``act(obs) -> action dict``) and read only what the agent reads (the
+They follow the same :class:`~coopmanip.policies.operator.Operator` protocol as a trained agent
+(``reset(obs, info)``, then ``act(obs) -> Command``) and read only what the agent reads (the
 env's estimated observation), so `coopmanip eval` scores them side by side.
 
 - :class:`ScriptedCarry`: select the group-5 formation mode (both bases carry the object, the
