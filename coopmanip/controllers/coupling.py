@@ -659,13 +659,14 @@ def couple(
     """
     a = _axes(axes)
     dt = _check_dt(dt)
-    limits = _check_couple_inputs(mode, state, captured, limits)
+    limits, robots = _check_couple_inputs(mode, state, captured, limits)
     # The stages below inline the module's helpers on Python floats, and batch the per-robot
     # 4x4 products: :func:`_couple_reference` is the same map written with the helpers, one
     # product per robot, and the tests hold the two equal bit for bit. Every array is computed
     # here and made read-only in place (no defensive copies).
     T_WB = state.base_poses
     ref = captured.reference
+    changes: dict[str, object] = {"elapsed": ref.elapsed + dt}  # to the reference
     g = mode.group
     bases = mode.bases
     twists: dict[str, tuple[float, float, float]] = {}
@@ -673,36 +674,76 @@ def couple(
     if bases and g != 4:  # the driven base (the leader in groups 5, 6)
         twists[bases[0]] = lead_twist = (a[0] * limits.base_vx, a[1] * limits.base_vy,
                                          a[5] * limits.base_yaw_rate)
-    ground = _ground_frame(T_WB[bases[0]]) if g == 3 or g == 5 or g == 6 else None
+    if g == 3 or g == 5 or g == 6:
+        # planar_pose(T_WB[bases[0]]): the driven base's (the leader's) ground frame
+        (r00, _, _, gx), (r10, _, _, gy) = T_WB[bases[0]][:2].tolist()
+        gyaw = math.atan2(r10, r00)
+        gc, gs = math.cos(gyaw), math.sin(gyaw)
     T_WO: np.ndarray | None = None
+    arm_target: np.ndarray | None = None
     if g == 1:
         if mode.arms:
-            ref = _evolve(ref, {"arm_target": _integrated_arm_target(ref, a, dt, limits)})
+            changes["arm_target"] = arm_target = _integrated_arm_target(ref, a, dt, limits)
     elif g == 2 or g == 6:  # Eqs. (15), (19): the object fixed in the world
         if captured.object_pose is not None:
             T_WO = _frozen(captured.object_pose.copy())
     elif g == 3 or g == 5:  # Eq. (16); group 5: fixed in the leader's ground frame
-        assert ground is not None and captured.object_in_anchor is not None
-        T_WO = _object_in_ground_frame(ground, captured.object_in_anchor)
+        # pose_from_planar(that ground frame) @ object_in_anchor
+        anchor = np.array([gc, -gs, 0.0, gx, gs, gc, 0.0, gy,
+                           0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
+        T_WO = _frozen(anchor @ captured.object_in_anchor)
     else:  # group 4: the commanded object
-        T_WO, ref = _commanded_object(a, dt, captured, ref, limits)
+        T_WO, changes["object_position"], changes["object_angles"] = _commanded_object(
+            a, dt, captured, ref, limits)
+    followers = mode.followers
     follower_rows: list[tuple[float, float, float]] = []
-    if mode.followers:
-        assert ground is not None
-        follower_rows = _formation(mode.followers, captured.relative_bases, lead_twist, ground,
-                                   twists)
-    ee_all, ee_base_all = _ee_targets(mode, state, captured, ref, T_WO)
-    ref = _evolve(ref, {"elapsed": ref.elapsed + dt})
-    return _output(state.robots, mode.followers, twists, follower_rows, ee_all, ee_base_all,
-                   T_WO, _evolve(captured, {"reference": ref}))
+    if followers:  # groups 5, 6 (Eqs. 17-18), in the leader's ground frame above
+        vx, vy, w = lead_twist
+        relative = captured.relative_bases
+        for f in followers:
+            x, y, yaw = relative[f].tolist()
+            # follower_twist(lead_twist, relative[f]): the feed-forward twist
+            ux, uy = vx - w * y, vy + w * x
+            c, s = math.cos(yaw), math.sin(yaw)
+            twists[f] = (c * ux + s * uy, -s * ux + c * uy, w)
+            # compose_planar(ground frame, relative[f]): the desired ground-frame pose
+            follower_rows.append((gx + gc * x - gs * y, gy + gs * x + gc * y,
+                                  _wrap(gyaw + yaw)))
+    ee_all, ee_base_all = _ee_targets(robots, T_WB, captured, T_WO,
+                                      mode.arms[0] if arm_target is not None else None,
+                                      arm_target)
+    # the outputs, per robot rows of one read-only array each: the twists (zeros for the
+    # robots without one) and the follower targets share one
+    rows = [twists.get(r, _ZERO_TWIST) for r in robots]
+    rows += follower_rows
+    planar_all = np.array(rows)
+    planar_all.setflags(write=False)
+    n = len(robots)
+    ee: dict[str, np.ndarray] = {}
+    ee_base: dict[str, np.ndarray] = {}
+    base_twists: dict[str, np.ndarray] = {}
+    for i, r in enumerate(robots):
+        ee[r] = ee_all[i]
+        ee_base[r] = ee_base_all[i]
+        base_twists[r] = planar_all[i]
+    return _build(CouplingOutput, {
+        "base_twists": MappingProxyType(base_twists),
+        "ee_targets": MappingProxyType(ee),
+        "ee_targets_base": MappingProxyType(ee_base),
+        "object_target": T_WO,
+        "follower_targets": MappingProxyType(
+            {f: planar_all[i] for i, f in enumerate(followers, n)}),
+        "captured": _evolve(captured, {"reference": _evolve(ref, changes)}),
+    })
 
 
 # the stages of couple
 
 
 def _check_couple_inputs(mode: Mode, state: TeamState, captured: Captured,
-                         limits: RateLimits | None) -> RateLimits:
-    """The rate limits to use, after the checks of :func:`couple` (its Raises)."""
+                         limits: RateLimits | None) -> tuple[RateLimits, tuple[str, ...]]:
+    """The rate limits to use and the state's robots, after the checks of :func:`couple` (its
+    Raises)."""
     if limits is None:
         limits = _DEFAULT_LIMITS
     elif not isinstance(limits, RateLimits):
@@ -721,15 +762,7 @@ def _check_couple_inputs(mode: Mode, state: TeamState, captured: Captured,
     if state.grasping is not captured.grasping and state.grasping != captured.grasping:
         raise ModeError(f"the grasping arms changed from {sorted(captured.grasping)} to "
                         f"{sorted(state.grasping)} since capture; call capture() again")
-    return limits
-
-
-def _ground_frame(T_WB: np.ndarray) -> tuple[float, float, float, float, float]:
-    """:func:`planar_pose` of ``T_WB`` as floats ``(x, y, yaw)``, with ``cos``, ``sin`` of
-    the yaw."""
-    (r00, _, _, x), (r10, _, _, y) = T_WB[:2].tolist()
-    yaw = math.atan2(r10, r00)
-    return x, y, yaw, math.cos(yaw), math.sin(yaw)
+    return limits, robots
 
 
 def _integrated_arm_target(ref: Reference, a: list[float], dt: float,
@@ -743,21 +776,11 @@ def _integrated_arm_target(ref: Reference, a: list[float], dt: float,
     return _frozen(target)
 
 
-def _object_in_ground_frame(ground: tuple[float, ...], object_in_anchor: np.ndarray
-                            ) -> np.ndarray:
-    """``pose_from_planar(ground) @ object_in_anchor``: the object held fixed in a base's
-    ground frame ``ground`` (from :func:`_ground_frame`)."""
-    x, y, _, c, s = ground
-    anchor = np.array([c, -s, 0.0, x, s, c, 0.0, y,
-                       0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
-    return _frozen(anchor @ object_in_anchor)
-
-
 def _commanded_object(a: list[float], dt: float, captured: Captured, ref: Reference,
-                      limits: RateLimits) -> tuple[np.ndarray, Reference]:
-    """Group 4 (Eqs. 4-14): the object's target pose ``T_WO``, and the reference with the
-    integrated position (Eq. 9: along the grasp frame's axes) and Euler angles ``(yaw, roll,
-    pitch)`` of the sphere in the grasp frame G."""
+                      limits: RateLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group 4 (Eqs. 4-14): the object's target pose ``T_WO``, and the reference's integrated
+    position [m] (Eq. 9: along the grasp frame's axes) and Euler angles ``(yaw, roll, pitch)``
+    [rad] of the sphere in the grasp frame G."""
     R_WG = captured.command_frame
     assert R_WG is not None and captured.sphere_to_object is not None
     assert ref.object_position is not None and ref.object_angles is not None
@@ -777,42 +800,20 @@ def _commanded_object(a: list[float], dt: float, captured: Captured, ref: Refere
     ]).reshape(3, 3, 3)
     R_WS = R_WG @ R3[0] @ R3[1] @ R3[2]
     T_WO = _frozen(make_pose(R_WS @ captured.sphere_to_object, pos))
-    ang = _frozen(np.array([yaw, roll, pitch]))
-    return T_WO, _evolve(ref, {"object_position": _frozen(pos), "object_angles": ang})
+    return T_WO, _frozen(pos), _frozen(np.array([yaw, roll, pitch]))
 
 
-def _formation(followers: tuple[str, ...], relative: Mapping[str, np.ndarray],
-               lead_twist: tuple[float, float, float], ground: tuple[float, ...],
-               twists: dict[str, tuple[float, float, float]]
-               ) -> list[tuple[float, float, float]]:
-    """Groups 5, 6 (Eqs. 17-18): each follower's feed-forward twist
-    (:func:`follower_twist`), into ``twists``; returns their desired ground-frame poses
-    (:func:`compose_planar` of the leader's ground frame ``ground`` and their relative pose),
-    in ``followers`` order."""
-    vx, vy, w = lead_twist
-    lx, ly, lyaw, lc, ls = ground
-    rows = []
-    for f in followers:
-        x, y, yaw = relative[f].tolist()
-        ux, uy = vx - w * y, vy + w * x
-        c, s = math.cos(yaw), math.sin(yaw)
-        twists[f] = (c * ux + s * uy, -s * ux + c * uy, w)
-        rows.append((lx + lc * x - ls * y, ly + ls * x + lc * y, _wrap(lyaw + yaw)))
-    return rows
-
-
-def _ee_targets(mode: Mode, state: TeamState, captured: Captured, ref: Reference,
-                T_WO: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def _ee_targets(robots: tuple[str, ...], T_WB: Mapping[str, np.ndarray], captured: Captured,
+                T_WO: np.ndarray | None, driven_arm: str | None, arm_target: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's EE target, world and in its base frame, shape (n, 4, 4) each, in robot
     order: ``T_WO @ T_OE`` for the arms that hold the object, ``T_WB @ T_BE`` for the others
-    (the group 1 arm's ``T_BE`` its integrated target), then ``inverse_pose(T_WB) @ T_WE``.
+    (``arm_target`` for ``driven_arm``, the arm that group 1 drives), then
+    ``inverse_pose(T_WB) @ T_WE``.
     One batched product each, laid out so that every robot's result is its own product's, to
     the bit."""
-    robots = state.robots
-    T_WB = state.base_poses
     held = captured.grasps if T_WO is not None else _NO_GRASPS
     ee_in_base = captured.ee_in_base
-    driven_arm = mode.arms[0] if mode.group == 1 and mode.arms else None
     base_list = [T_WB[r] for r in robots]
     T_WB_all = np.array(base_list)  # (n, 4, 4)
     rights: list[np.ndarray] = []
@@ -822,7 +823,7 @@ def _ee_targets(mode: Mode, state: TeamState, captured: Captured, ref: Reference
             rights.append(held[r])
             n_held += 1
         elif r == driven_arm:
-            rights.append(cast(np.ndarray, ref.arm_target))
+            rights.append(cast(np.ndarray, arm_target))
         else:
             rights.append(ee_in_base[r])
     if n_held == len(robots):
@@ -845,36 +846,6 @@ def _ee_targets(mode: Mode, state: TeamState, captured: Captured, ref: Reference
     return ee_all, ee_base_all
 
 
-def _output(robots: tuple[str, ...], followers: tuple[str, ...],
-            twists: dict[str, tuple[float, float, float]],
-            follower_rows: list[tuple[float, float, float]], ee_all: np.ndarray,
-            ee_base_all: np.ndarray, object_target: np.ndarray | None,
-            captured: Captured) -> CouplingOutput:
-    """The :class:`CouplingOutput` of per-robot rows: the twists (zeros for the robots without
-    one) and follower targets as rows of one read-only array."""
-    rows = [twists.get(r, _ZERO_TWIST) for r in robots]
-    rows += follower_rows
-    planar_all = np.array(rows)  # the twists, then the follower targets
-    planar_all.setflags(write=False)
-    n = len(robots)
-    ee: dict[str, np.ndarray] = {}
-    ee_base: dict[str, np.ndarray] = {}
-    base_twists: dict[str, np.ndarray] = {}
-    for i, r in enumerate(robots):
-        ee[r] = ee_all[i]
-        ee_base[r] = ee_base_all[i]
-        base_twists[r] = planar_all[i]
-    return _build(CouplingOutput, {
-        "base_twists": MappingProxyType(base_twists),
-        "ee_targets": MappingProxyType(ee),
-        "ee_targets_base": MappingProxyType(ee_base),
-        "object_target": object_target,
-        "follower_targets": MappingProxyType(
-            {f: planar_all[i] for i, f in enumerate(followers, n)}),
-        "captured": captured,
-    })
-
-
 def _couple_reference(
     mode: Mode,
     axes: np.ndarray,
@@ -888,7 +859,7 @@ def _couple_reference(
     are held to, bit for bit. Same arguments, checks and result."""
     a = check_axes(axes)
     dt = _check_dt(dt)
-    limits = _check_couple_inputs(mode, state, captured, limits)
+    limits, _ = _check_couple_inputs(mode, state, captured, limits)
     T_WB, g, ref = state.base_poses, mode.group, captured.reference
     driven = mode.bases[0] if mode.bases and g != 4 else None
     lead_twist = limits.base_twist(a)
