@@ -42,6 +42,19 @@ import numpy.typing as npt
 
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import ConfigError, InvalidAction, InvalidState, ModeError, choices
+from coopmanip.geometry import (
+    inverse_pose,
+    make_pose,
+    planar_pose,
+    pose_from_planar,
+    pose_from_pos_quat,
+    pose_of_unit_quat,
+    pose_to_pos_quat,
+    rot_x,
+    rot_y,
+    rot_z,
+    wrap_angle_atan2,
+)
 
 AXES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 """Names of the six command axes, in the order of the action's ``axes`` array."""
@@ -94,112 +107,11 @@ _LAST_ROW.setflags(write=False)
 _NO_GRASPS: Mapping[str, np.ndarray] = MappingProxyType({})
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _wrap(a: float) -> float:
-    """Angle in (-pi, pi] [rad]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def make_pose(rotation: np.ndarray | None = None, translation: np.ndarray | None = None
-              ) -> np.ndarray:
-    """A 4x4 pose from a rotation matrix, shape (3, 3), and a translation, shape (3,) [m]."""
-    T = _I4.copy()
-    if rotation is not None:
-        T[:3, :3] = rotation
-    if translation is not None:
-        T[:3, 3] = translation
-    return T
-
-
-def inverse_pose(T: np.ndarray) -> np.ndarray:
-    """The inverse of a rigid transform, shape (4, 4)."""
-    Rt = T[:3, :3].T
-    out = _I4.copy()
-    out[:3, :3] = Rt
-    out[:3, 3] = -Rt @ T[:3, 3]
-    return out
-
-
-def pose_from_pos_quat(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    """A 4x4 pose from a position, shape (3,) [m], and a quaternion ``wxyz``, shape (4,).
-
-    The quaternion is normalised; a zero or non-finite one raises :class:`InvalidState`.
-    """
-    p = np.asarray(pos, dtype=float)
-    q = np.asarray(quat_wxyz, dtype=float)
-    if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p))
-                                                 and np.all(np.isfinite(q))):
-        raise InvalidState(
-            f"pos must be finite with shape (3,) and quat_wxyz finite with shape (4,), got "
-            f"shapes {p.shape} and {q.shape}"
-        )
-    nq = float(np.linalg.norm(q))
-    if nq < 1e-12:
-        raise InvalidState("quat_wxyz is zero; a rotation needs a non-zero quaternion")
-    w, x, y, z = (q / nq).tolist()
-    return _pose_of_unit(p.tolist(), w, x, y, z)
-
-
-def _pose_of_unit(p: list[float], w: float, x: float, y: float, z: float) -> np.ndarray:
-    """The 4x4 pose of position ``p`` and the unit quaternion ``w, x, y, z``, unchecked (NaN
-    in, NaN out); :func:`pose_from_pos_quat` checks and normalises first."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y), p[0]],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x), p[1]],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y), p[2]],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
-
-
-def pose_to_pos_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position, shape (3,) [m], and unit quaternion ``wxyz`` with w >= 0, shape (4,)."""
-    R = np.asarray(T, dtype=float)[:3, :3]
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    # Shepperd's method: divide by the largest of the four candidates for stability
-    if tr > max(R[0, 0], R[1, 1], R[2, 2]):
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] >= R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    qa = np.array(q)
-    qa /= np.linalg.norm(qa)
-    if qa[0] < 0:
-        qa = -qa
-    return np.array(T, dtype=float)[:3, 3].copy(), qa
-
-
-def planar_pose(T: np.ndarray) -> np.ndarray:
-    """The ground-frame pose ``(x, y, yaw)`` of a 3D pose, shape (3,) [m, m, rad].
-
-    Yaw is the heading of the body x axis projected on the floor.
-    """
-    return np.array([T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])])
-
-
-def pose_from_planar(g: np.ndarray, z: float = 0.0) -> np.ndarray:
-    """The 4x4 pose of a planar pose ``(x, y, yaw)`` [m, m, rad] at height ``z`` [m]."""
-    return make_pose(_rot_z(float(g[2])), np.array([g[0], g[1], z]))
+# the SE(3) helpers live in coopmanip.geometry; the private names are this module's hot-path
+# spellings of the same functions
+_rot_x, _rot_y, _rot_z = rot_x, rot_y, rot_z
+_wrap = wrap_angle_atan2  # (-pi, pi]: the episode fingerprints depend on this wrap's rounding
+_pose_of_unit = pose_of_unit_quat
 
 
 def compose_planar(a: np.ndarray, b: np.ndarray) -> np.ndarray:
