@@ -90,6 +90,7 @@ ENV_IDS = {
     "coopmanip/Teleop-v0": ("teleop", None),
     "coopmanip/Carry-v0": ("carry", 1200),
     "coopmanip/Reorient-v0": ("reorient", 400),
+    "coopmanip/Transport-v0": ("transport", 1200),
 }
 
 __all__ = sorted([*_EXPORTS, "__version__", "ENV_IDS"])

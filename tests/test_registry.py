@@ -14,7 +14,7 @@ from coopmanip.errors import ConfigError, UnknownNameError
 def test_builtin_tasks_and_env_ids_agree():
     from gymnasium.envs.registration import registry
 
-    assert set(TASKS) == {"teleop", "carry", "reorient"}
+    assert set(TASKS) == {"teleop", "carry", "reorient", "transport"}
     for env_id, (task, steps) in coopmanip.ENV_IDS.items():
         spec = registry[env_id]
         assert spec.kwargs["task"] == task and spec.max_episode_steps == steps

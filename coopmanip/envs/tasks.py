@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -17,7 +18,11 @@ import numpy as np
 from coopmanip.controllers.team import TeamStatus
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import quat_angle, quat_from_axis_angle, quat_mul, se2_relative, wrap_angle
+from coopmanip.models.config import SceneConfig
 from coopmanip.validate import check_interval
+
+if TYPE_CHECKING:
+    from coopmanip.models.scene import CompiledScene
 
 
 @dataclass
@@ -32,6 +37,8 @@ class StepView:
         internal_force: the internal force between the holding hands [N].
         grasped: (n,) bool.
         dt: control period [s].
+        ee_pos: (n, 3) every EE's estimated position [m] (the localised base composed with
+            the arm's encoders), or ``None`` where a caller does not give it.
     """
 
     object_pos: np.ndarray
@@ -44,6 +51,7 @@ class StepView:
     internal_force: float
     grasped: np.ndarray
     dt: float
+    ee_pos: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -177,6 +185,24 @@ class Task:
     tracker_volume: Volume | None = None
     #: a success ends the episode (teleoperation goes on)
     ends_on_success = False
+    #: the keys this task adds to ``info``, at reset and at every step (:meth:`info`)
+    info_keys: tuple[str, ...] = ()
+
+    def configure_scene(self, cfg: SceneConfig, start: str | None) -> SceneConfig:
+        """The scene this task runs in, from the one asked for (``start``: the env's
+        ``start`` argument, ``None`` when not given). The base task keeps it as it is."""
+        return cfg
+
+    def bind(self, scene: CompiledScene) -> None:
+        """Read what the task needs of the compiled scene's fixed geometry, once."""
+
+    def default_options(self) -> dict:
+        """Reset options this task uses unless the caller gives them (none here)."""
+        return {}
+
+    def info(self, view: StepView) -> dict:
+        """The task's extra ``info`` entries: exactly :attr:`info_keys`."""
+        return {}
 
     def observation_space(self) -> dict[str, gym.Space]:
         return {}
@@ -409,3 +435,7 @@ def make_task(task: str | Task, params: object | None = None) -> Task:
                    else f"none (the {task} task has no parameters)")
         raise ConfigError(f"task_params for task {task!r} must be a {allowed}, got {params!r}")
     return cls(params)  # type: ignore[call-arg]
+
+
+# tasks in their own modules register themselves on import (after the names above exist)
+import coopmanip.envs.transport  # noqa: E402,F401

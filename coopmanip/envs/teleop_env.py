@@ -68,6 +68,8 @@ MAX_RATE = 5.0
 INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_force",
              "formation_error", "tracking_residual", "ee_targets", "tracking_status",
              "reward_terms", "is_success", "termination", "fidelity", "localisation")
+#: a task adds its own keys after these (:attr:`~coopmanip.envs.tasks.Task.info_keys`, e.g.
+#: Transport's ``phase``), present at reset and at every step as well
 
 class CoopManipEnv(gym.Env):
     """A team of manipulators holding one object, driven by mode-and-axes commands.
@@ -151,6 +153,7 @@ class CoopManipEnv(gym.Env):
                                    rate_limits=rate_limits, ik=ik, servo=servo, grasp=grasp,
                                    formation=formation)
         self.task = task_obj
+        self.task.bind(self.scene)
 
         T = len(self.modes)
         self.action_space = gym.spaces.Dict({
@@ -202,6 +205,12 @@ class CoopManipEnv(gym.Env):
                 raise ConfigError(f"render_mode='human' opens MuJoCo's viewer window, but {why}; "
                                   "use render_mode='rgb_array' (offscreen frames) or "
                                   "render_mode=None, or run where DISPLAY is set")
+        # a task may need more of the scene than a preset has (Transport: a free start, a
+        # heavier object, a goal stand); the other tasks keep the scene as it is
+        cfg = task_obj.configure_scene(cfg, start)
+        if not isinstance(cfg, SceneConfig):
+            raise ConfigError(f"{type(task_obj).__name__}.configure_scene must return a "
+                              f"SceneConfig, got {cfg!r}")
         check_drivable(cfg.robots)
         # the task owns its tracking volume (Carry's hall): applied to 'optitrack' and to a
         # dict of TrackerConfig fields without a volume; a TrackerConfig is used as given
@@ -293,7 +302,8 @@ class CoopManipEnv(gym.Env):
             object_pos=T_o[:3, 3].copy(), object_quat=q, object_yaw=yaw_of_mat(T_o),
             object_start_pos=self._object_start[0], object_start_quat=self._object_start[1],
             base_planar=planar, base_start_planar=self._base_start, internal_force=internal,
-            grasped=self.grasp.grasped(self.data), dt=self.control_dt)
+            grasped=self.grasp.grasped(self.data), dt=self.control_dt,
+            ee_pos=np.array([state.ee_poses[n][:3, 3] for n in self._names]))
 
     def _obs(self, state: TeamState, view: StepView) -> dict[str, np.ndarray]:
         n = len(self._names)
@@ -375,7 +385,8 @@ class CoopManipEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        options = dict(options or {})
+        # the task's default options (Transport: jittered bases), overridden by the caller's
+        options = {**self.task.default_options(), **dict(options or {})}
         m, d = self.model, self.data
         reset_to_start(m, d)
         self.grasp.reset(d)
@@ -414,7 +425,18 @@ class CoopManipEnv(gym.Env):
                 "tracking_status": worst, "reward_terms": {},
                 "is_success": bool(self.task.success(view)), "termination": "",
                 "fidelity": self.cfg.base_fidelity, "localisation": self.localisation_kind}
+        info.update(self._task_info(view))
         return self._obs(state, view), info
+
+    def _task_info(self, view: StepView) -> dict[str, Any]:
+        """The task's extra info entries (:attr:`Task.info_keys`), at reset and every step."""
+        if not self.task.info_keys:
+            return {}
+        extra = self.task.info(view)
+        if tuple(extra) != tuple(self.task.info_keys):
+            raise CoopManipError(f"{type(self.task).__name__}.info gave keys {tuple(extra)}; "
+                                 f"its info_keys are {tuple(self.task.info_keys)}")
+        return extra
 
     def _randomise(self, options: dict) -> None:
         """Optional start randomisation: ``options['base_jitter']`` = (dx_dy [m], dyaw [rad])
@@ -470,6 +492,7 @@ class CoopManipEnv(gym.Env):
                      and self._steps * self.control_dt >= self.max_episode_seconds - 1e-9
                      and not judged.terminated)
         info = self._info(control, status.slips, status.internal_force, est.tracking, judged)
+        info.update(self._task_info(view))
         obs = self._obs(est.state, view)
         if self.render_mode == "human":
             self.render()

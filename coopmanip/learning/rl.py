@@ -59,12 +59,17 @@ from coopmanip.policies.agents import (
     save_model,
 )
 
-ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0"}
+ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
+           "transport": "coopmanip/Transport-v0"}
+#: the tasks ``eval`` runs the scripted baseline on: the trainable ones (their policy specs,
+#: :data:`~coopmanip.policies.agents.TASKS`) and Transport, which has a scripted expert
+#: (:mod:`coopmanip.policies.transport_expert`) and no policy spec yet
+EVAL_TASKS = (*TASKS, "transport")
 BASELINES = ("scripted", "random")
 VEC_ENVS = ("subproc", "dummy")
 #: training episodes are cut at this many control steps (20 s at 20 Hz): long enough for
 #: the scripted baseline (< 10 s), short enough that a wandering beginner resets often
-TRAIN_EPISODE_STEPS = {"carry": 400, "reorient": 200}
+TRAIN_EPISODE_STEPS = {"carry": 400, "reorient": 200, "transport": 1200}
 
 #: hyperparameters by algorithm (override with ``train(hyper=...)``)
 DEFAULT_HYPER: dict[str, dict[str, Any]] = {
@@ -90,7 +95,7 @@ def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | N
     from coopmanip.envs.session import Session
 
     if task not in ENV_IDS:
-        raise UnknownNameError("task", task, TASKS)
+        raise UnknownNameError("task", task, EVAL_TASKS)
     if base_fidelity not in BASE_FIDELITIES:
         raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
     return Session(task=task, base_fidelity=base_fidelity, max_episode_steps=max_episode_steps,
@@ -303,7 +308,7 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
     if name in BASELINES:
         if task is None:
             raise ConfigError(f"evaluating the {name!r} baseline needs a task; valid tasks: "
-                              f"{', '.join(TASKS)}")
+                              f"{', '.join(EVAL_TASKS)}")
         fid = base_fidelity or "ideal"
     else:
         spec = read_spec(check_model_file(model))
@@ -311,8 +316,8 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
             raise ConfigError(f"model {name!r} was trained on task {spec.task!r}, not {task!r}")
         task = spec.task
         fid = base_fidelity or spec.base_fidelity
-    if task not in TASKS:
-        raise UnknownNameError("task", task, TASKS)
+    if task not in (EVAL_TASKS if name in BASELINES else TASKS):
+        raise UnknownNameError("task", task, EVAL_TASKS if name in BASELINES else TASKS)
     env = make_env(task, fid, max_episode_steps,
                    render_mode="rgb_array" if video is not None else None)
     try:
@@ -643,7 +648,7 @@ def add_cli(subparsers: Any) -> None:
                    help="a model .zip written by `coopmanip train` (never one from a source "
                         "you do not trust: model files hold pickles), or scripted, or random")
     e.add_argument("--episodes", type=_positive, default=50)
-    e.add_argument("--task", choices=TASKS, default=None,
+    e.add_argument("--task", choices=EVAL_TASKS, default=None,
                    help="the task (required for scripted and random)")
     e.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default=None,
                    help="default: the model's training fidelity (ideal for the baselines)")
@@ -661,6 +666,7 @@ __all__ = [
     "BASELINES",
     "DEFAULT_HYPER",
     "ENV_IDS",
+    "EVAL_TASKS",
     "EpisodeRecord",
     "EvalResult",
     "TRAIN_EPISODE_STEPS",

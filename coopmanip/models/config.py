@@ -147,6 +147,9 @@ class ObjectConfig:
         grasp_inset: how far inside each end the grasp site lies [m].
         stand_height: height of the stand's top surface [m].
         friction: sliding friction of the object's surface.
+        goal_stand: a second stand, the goal of a transport, as ``(dx, dy, dyaw)`` from the
+            object's start pose (world axes [m, m, rad]); its top is as high as the start
+            stand's. ``None`` (default): no goal stand.
     """
 
     shape: str = "bar"
@@ -157,6 +160,7 @@ class ObjectConfig:
     grasp_inset: float = 0.03
     stand_height: float = 0.45
     friction: float = 1.0
+    goal_stand: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.shape, str) or self.shape not in OBJECT_SHAPES:
@@ -169,6 +173,19 @@ class ObjectConfig:
             check_real("ObjectConfig", fname, getattr(self, fname), lo, hi, unit=unit)
         check_real("ObjectConfig", "grasp_inset", self.grasp_inset, 0.0, self.length / 2,
                    hi_open=True, unit="[m] (below length / 2)")
+        if self.goal_stand is not None:
+            g = self.goal_stand
+            if isinstance(g, (str, bytes)) or not hasattr(g, "__len__") or len(g) != 3:
+                raise ConfigError(f"ObjectConfig.goal_stand = {g!r} must be None or (dx [m], "
+                                  "dy [m], dyaw [rad])")
+            goal = (check_real("ObjectConfig", "goal_stand[0]", g[0], -10.0, 10.0, unit="[m]"),
+                    check_real("ObjectConfig", "goal_stand[1]", g[1], -10.0, 10.0, unit="[m]"),
+                    check_real("ObjectConfig", "goal_stand[2]", g[2], -math.pi, math.pi,
+                               unit="[rad]"))
+            if math.hypot(goal[0], goal[1]) < 0.3:
+                raise ConfigError(f"ObjectConfig.goal_stand = {g!r} is within 0.3 m of the "
+                                  "start stand; allowed: a horizontal offset of 0.3 m or more")
+            object.__setattr__(self, "goal_stand", tuple(float(v) for v in goal))
 
 
 @dataclass(frozen=True)

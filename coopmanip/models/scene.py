@@ -41,6 +41,8 @@ from coopmanip.models.robots import arm_spec, base_spec
 
 ARM_PREFIX = "arm/"
 OBJECT_BODY = "object"
+#: the goal stand's body (:attr:`ObjectConfig.goal_stand`)
+GOAL_STAND_BODY = "goal_stand"
 START_KEY = "start"
 # clearance between the object's underside and the stand's top at build time [m]
 _STAND_GAP = 0.0005
@@ -466,6 +468,17 @@ def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: 
         stand.add_geom(name="stand/column", type=mujoco.mjtGeom.mjGEOM_BOX,
                        size=[*size, half_h], pos=[0, 0, half_h], rgba=[0.55, 0.5, 0.45, 1],
                        friction=[1.0, 0.01, 0.001], group=2)
+    if o.goal_stand is not None:
+        # the goal of a transport: a static column as high as the start stand, at an offset
+        dx, dy, dyaw = o.goal_stand
+        half_h = (centre[2] - o.height / 2 - _STAND_GAP) / 2
+        goal = spec.worldbody.add_body(name=GOAL_STAND_BODY,
+                                       pos=[centre[0] + dx, centre[1] + dy, 0.0],
+                                       quat=quat_from_yaw(wrap_angle(yaw + dyaw)))
+        size = [0.06, 0.06] if o.shape == "bar" else [0.05, 0.05]
+        goal.add_geom(name=f"{GOAL_STAND_BODY}/column", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[*size, half_h], pos=[0, 0, half_h], rgba=[0.35, 0.55, 0.4, 1],
+                      friction=[1.0, 0.01, 0.001], group=2)
 
 
 def _hand_bodies(model: mujoco.MjModel, rl: RobotLayout) -> tuple[int, list[int], list[int]]:

@@ -165,14 +165,19 @@ class RandomOperator(PolicyOperator):
         return decode_action(self.spec, self.space.sample(), self._mode, obs)
 
 
-def scripted_operator(env: gym.Env) -> ScriptedCarry | ScriptedReorient:
-    """The scripted baseline of the env's task."""
+def scripted_operator(env: gym.Env) -> PolicyOperator:
+    """The scripted baseline of the env's task (Transport's is
+    :class:`~coopmanip.policies.transport_expert.TransportExpert`)."""
     task = coop_env(env).task.name
     if task == "carry":
         return ScriptedCarry(env)
     if task == "reorient":
         return ScriptedReorient(env)
-    raise UnknownNameError("task", task, TASKS)
+    if task == "transport":
+        from coopmanip.policies.transport_expert import TransportExpert
+
+        return TransportExpert(env)
+    raise UnknownNameError("task", task, (*TASKS, "transport"))
 
 
 __all__ = ["RandomOperator", "ScriptedCarry", "ScriptedReorient", "scripted_operator"]
