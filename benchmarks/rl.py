@@ -10,6 +10,8 @@ and copies the trained model to ``benchmarks/results/rl_carry_ppo.zip``; prints 
     OPENBLAS_NUM_THREADS=1 python benchmarks/rl.py                  # train + evaluate
     OPENBLAS_NUM_THREADS=1 python benchmarks/rl.py --phase eval     # evaluate an existing run
     OPENBLAS_NUM_THREADS=1 python benchmarks/rl.py --phase report   # re-plot and re-write
+    OPENBLAS_NUM_THREADS=1 python benchmarks/rl.py --phase reevaluate --jobs 1
+        # the shipped model, the untrained linear rule and the baselines on today's physics
 """
 
 from __future__ import annotations
@@ -74,8 +76,11 @@ def run_eval(run: Path, episodes: int, seed: int, jobs: int) -> list[dict]:
     return out
 
 
-#: the evaluation rows, in the order the tables list them: (row name, model or baseline, base)
+#: the re-evaluation's rows, in the order the tables list them: (row name, model or baseline,
+#: base); ``linear`` (:class:`coopmanip.policies.baselines.LinearCarry`, an untrained linear
+#: rule on PPO's own observation and action) has no row in the 2 ms evaluation
 ROWS = (("ppo (trained on ideal)", "model", "ideal"), ("ppo (trained on ideal)", "model", "gait"),
+        ("linear (untrained)", "linear", "ideal"), ("linear (untrained)", "linear", "gait"),
         ("scripted", "scripted", "ideal"), ("scripted", "scripted", "gait"),
         ("random", "random", "ideal"), ("random", "random", "gait"))
 
@@ -106,7 +111,9 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
     writes them into ``rl.json`` under ``"reevaluation"``, keeping the training run and its
     evaluation (``"results"``) as they were. Each finished row is also kept in ``work`` (a row
     already there with the same physics, model, seeds and episodes is not run again), so an
-    interrupted run resumes.
+    interrupted run resumes, and a new row is added without rerunning the others. Each row
+    records the commit it ran on (``row_commits``; ``None`` for a row kept from before rows
+    recorded it).
     """
     from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
 
@@ -126,26 +133,34 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
     if todo:
         with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
             for (f, job), d in zip(todo, pool.map(_eval_job, [j for _, j in todo])):
-                d.update(physics=physics, seed=seed)
+                d.update(physics=physics, seed=seed, commit=head)
                 f.write_text(json.dumps(json_safe(d), indent=1, allow_nan=False))
                 done[f"{job[0]} on {job[2]}"] = d
     table = [done[f"{name} on {fid}"] for name, _, fid in ROWS]
+    path = RESULTS / "rl.json"
+    out = json.loads(path.read_text())
+    before = out.get("reevaluation", {})
+    for r in table:  # a row kept from a run before rows recorded their commit: that run's
+        key = f"{r['row']} on {r['base_fidelity']}"
+        if "commit" not in r and before.get("records", {}).get(key) == r["records"]:
+            r["commit"] = before.get("commit")
     results = [EvalResult(r["row"], r["task"], r["base_fidelity"],
                           tuple(EpisodeRecord(**e) for e in r["records"])) for r in table]
     text = format_table(results)
     print(text)
-    path = RESULTS / "rl.json"
-    out = json.loads(path.read_text())
     out["reevaluation"] = {
-        "what": "the shipped model (rl_carry_ppo.zip, trained once, not retrained) and the "
-                "baselines, re-evaluated on the current physics",
+        "what": "the shipped model (rl_carry_ppo.zip, trained once, not retrained), the "
+                "untrained linear rule on its observation and action (LinearCarry) and the "
+                "baselines, evaluated on the current physics",
         "model": str(model.relative_to(ROOT.parent)) if model.is_relative_to(ROOT.parent)
         else str(model),
         "physics": physics, "seed": seed, "episodes_per_row": episodes,
         "commit": head, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "row_commits": {f"{r['row']} on {r['base_fidelity']}": r.get("commit") for r in table},
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "platform": platform.platform(), "load_avg": list(os.getloadavg())},
-        "results": [{k: v for k, v in r.items() if k not in ("records", "physics", "seed")}
+        "results": [{k: v for k, v in r.items()
+                     if k not in ("records", "physics", "seed", "commit")}
                     for r in table],
         "records": {f"{r['row']} on {r['base_fidelity']}": r["records"] for r in table},
         "table_markdown": text,
@@ -269,10 +284,13 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--eval-seed", type=int, default=0, help="first reset seed of evaluations")
     p.add_argument("--jobs", type=int, default=2, help="evaluation processes at once")
+    p.add_argument("--work", default="/tmp/coopmanip_rl_reeval",
+                   help="with --phase reevaluate: the folder of finished rows (resumed)")
     args = p.parse_args()
     run = Path(args.run)
     if args.phase == "reevaluate":
-        reevaluate(Path(args.model).resolve(), args.episodes, args.eval_seed, args.jobs)
+        reevaluate(Path(args.model).resolve(), args.episodes, args.eval_seed, args.jobs,
+                   work=Path(args.work))
         return
     if args.phase in ("all", "train"):
         run_train(run, args.minutes, args.seed)

@@ -34,6 +34,7 @@ from coopmanip.policies.agents import (  # noqa: E402
     rotation_error,
 )
 from coopmanip.policies.baselines import (  # noqa: E402
+    LinearCarry,
     RandomOperator,
     ScriptedCarry,
     ScriptedReorient,
@@ -231,6 +232,35 @@ def test_random_operator_sends_valid_actions_reproducibly(carry_env):
     assert np.array_equal(a[0]["axes"], a[1]["axes"])
     assert not np.allclose(a[0]["axes"][[0, 1, 5]], 0.0)
     assert np.allclose(a[0]["axes"][[2, 3, 4]], 0.0)  # the formation mode's unused axes
+
+
+def test_linear_carry_is_its_formula_on_ppos_observation_and_action(carry_env):
+    """The untrained linear rule: clip(10 dx, 10 dy, 5 dyaw) of the encoded goal offset, sent
+    as PPO's 'object' action; it reaches the goal of a seeded episode."""
+    from coopmanip.geometry import wrap_angle
+    from coopmanip.learning.rl import make_operator
+
+    op = make_operator("linear", carry_env)
+    assert isinstance(op, LinearCarry)
+    spec = make_spec(carry_env, "carry", "object")
+    mode = [m.label for m in carry_env.unwrapped.modes].index(spec.mode)
+    obs, info = carry_env.reset(seed=4)
+    op.reset(obs, info)
+    unsaturated = 0
+    while True:
+        gd = np.asarray(obs["goal_delta"], dtype=float)
+        a = np.clip([10 * gd[0] / 2.0, 10 * gd[1] / 2.0, 5 * wrap_angle(gd[2])], -1.0, 1.0)
+        unsaturated += bool(np.all(np.abs(a) < 1.0))
+        want = decode_action(spec, a, mode, obs)
+        got = op.act(obs).action
+        assert got["mode"] == mode == want["mode"]
+        assert np.allclose(got["axes"], want["axes"], atol=1e-5)
+        assert np.allclose(got["axes"][[2, 3, 4]], 0.0) and np.all(got["grip"] == 1)
+        obs, _, term, trunc, info = carry_env.step(got)
+        if term or trunc:
+            break
+    assert info["is_success"], info["termination"]
+    assert unsaturated > 0  # the linear part was exercised, not only the clip
 
 
 def test_the_baselines_need_a_task():

@@ -8,7 +8,8 @@ same mode-and-axes command (see :mod:`coopmanip.policies.agents`). Two commands:
     coopmanip eval runs/carry_ppo/model.zip --episodes 50 --base-fidelity gait
 
 ``coopmanip eval`` also scores the baselines by name: ``scripted`` (the hand-written rule of the
-task, :mod:`coopmanip.policies.baselines`) and ``random``, with ``--task``.
+task, :mod:`coopmanip.policies.baselines`), ``random`` and, on Carry, ``linear`` (an untrained
+linear rule on the learned policy's own observation and action), with ``--task``.
 
 What ``train`` writes in ``--out``: ``model.zip`` (the final policy), ``best_model.zip`` (the
 best periodic evaluation), ``checkpoints/step_<N>.zip``, ``episodes.csv`` (every training
@@ -65,7 +66,10 @@ ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
 #: :data:`~coopmanip.policies.agents.TASKS`) and Transport, which has a scripted expert
 #: (:mod:`coopmanip.policies.transport_expert`) and no policy spec yet
 EVAL_TASKS = (*TASKS, "transport")
-BASELINES = ("scripted", "random")
+#: the operators ``eval`` scores by name: the task's scripted rule, a random policy, and (Carry
+#: only) :class:`~coopmanip.policies.baselines.LinearCarry`, an untrained linear rule on the
+#: learned policy's own observation and action
+BASELINES = ("scripted", "random", "linear")
 VEC_ENVS = ("subproc", "dummy")
 #: training episodes are cut at this many control steps (20 s at 20 Hz): long enough for
 #: the scripted baseline (< 10 s), short enough that a wandering beginner resets often
@@ -273,11 +277,14 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
 
 def make_operator(which: str | Path, env: gym.Env, seed: int = 0,
                   deterministic: bool = True) -> Operator:
-    """``'scripted'``, ``'random'`` or a model zip path -> an operator for ``env``."""
-    from coopmanip.policies.baselines import RandomOperator, scripted_operator
+    """``'scripted'``, ``'random'``, ``'linear'`` (Carry) or a model zip path -> an operator
+    for ``env``."""
+    from coopmanip.policies.baselines import LinearCarry, RandomOperator, scripted_operator
 
     if str(which) == "scripted":
         return scripted_operator(env)
+    if str(which) == "linear":
+        return LinearCarry(env)
     if str(which) == "random":
         return RandomOperator(env, seed=seed)
     return AgentOperator(which, env, deterministic=deterministic)
@@ -290,7 +297,8 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
     """Evaluate a model zip, or a baseline by name, on its task.
 
     Args:
-        model: a model zip written by :func:`train`, or ``'scripted'`` / ``'random'``.
+        model: a model zip written by :func:`train`, or a baseline of :data:`BASELINES`
+            (``'scripted'``, ``'random'``, ``'linear'``: Carry only).
         task: the task (required for a baseline; a model's must match its own).
         episodes: how many episodes (reset seeds ``seed .. seed + episodes - 1``).
         base_fidelity: ``'ideal'`` or ``'gait'`` (default: a model's training fidelity, else
@@ -642,14 +650,16 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
-    e = subparsers.add_parser("eval", help="evaluate a model zip, or the scripted / random "
-                                           "baseline: success, time to goal, force, falls")
+    e = subparsers.add_parser("eval", help="evaluate a model zip, or the scripted / random / "
+                                           "linear baseline: success, time to goal, force, "
+                                           "falls")
     e.add_argument("model", metavar="MODEL",
                    help="a model .zip written by `coopmanip train` (never one from a source "
-                        "you do not trust: model files hold pickles), or scripted, or random")
+                        "you do not trust: model files hold pickles), or scripted, random, or "
+                        "linear (carry: an untrained linear rule in PPO's place)")
     e.add_argument("--episodes", type=_positive, default=50)
     e.add_argument("--task", choices=EVAL_TASKS, default=None,
-                   help="the task (required for scripted and random)")
+                   help="the task (required for scripted, random and linear)")
     e.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default=None,
                    help="default: the model's training fidelity (ideal for the baselines)")
     e.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")

@@ -12,6 +12,11 @@ env's estimated observation), so `coopmanip eval` scores them side by side.
 - :class:`ScriptedReorient`: select the group-4 bimanual mode and drive its roll, pitch and yaw
   axes so that the object's measured orientation turns to the goal (a proportional rule on the
   rotation error, mapped through the mode's Euler-angle command).
+- :class:`LinearCarry`: no learning, in PPO's place: a fixed linear rule with saturation,
+  ``clip(10 dx, 10 dy, 5 dyaw)``, on the goal offset of the learned policy's own observation
+  (:func:`~coopmanip.policies.agents.encode_observation`), sent through the learned policy's
+  own ``'object'`` action (:func:`~coopmanip.policies.agents.decode_action`). It is the fair
+  control for what training adds on Carry.
 - :class:`RandomOperator`: uniform random actions in a policy's action space.
 """
 
@@ -32,6 +37,7 @@ from coopmanip.policies.agents import (
     bimanual_mode,
     check_env,
     decode_action,
+    encode_observation,
     formation_mode,
     leader_axes,
     make_spec,
@@ -145,6 +151,47 @@ class ScriptedReorient(PolicyOperator):
         return {"mode": self.mode.id, "axes": axes, "grip": np.ones(self.n, np.int8)}
 
 
+class LinearCarry(PolicyOperator):
+    """Carry with an untrained linear rule that sees and sends what the PPO policy does.
+
+    The policy vector is the learned Carry policy's (``make_spec(env, 'carry', 'object')``,
+    :func:`~coopmanip.policies.agents.encode_observation`): its first three entries are the
+    goal offset in the object's heading frame, ``dx = goal_delta[0] / 2 m``,
+    ``dy = goal_delta[1] / 2 m`` and ``dyaw`` [rad]. The rule's output is
+    ``clip((10 dx, 10 dy, 5 dyaw), -1, 1)``, PPO's ``'object'`` action (forward, left and turn
+    as fractions of the base rate limits), which
+    :func:`~coopmanip.policies.agents.decode_action` sends as the group-5 formation mode's
+    axes. Nothing is trained or tuned per episode; the rest of the observation is unused.
+
+    Args:
+        env: the Carry env it drives.
+        gains: the gains on (dx, dy, dyaw) (default :attr:`GAINS`).
+    """
+
+    #: the gains on the encoded (dx, dy, dyaw)
+    GAINS = (10.0, 10.0, 5.0)
+
+    def __init__(self, env: gym.Env, gains: tuple[float, float, float] = GAINS) -> None:
+        base = coop_env(env)
+        if base.task.name != "carry":
+            raise ConfigError(f"LinearCarry drives task 'carry', the env's is "
+                              f"{base.task.name!r}")
+        self.spec = make_spec(env, "carry", "object")
+        self._mode = check_env(env, self.spec)
+        self.gains = np.asarray(gains, dtype=np.float32)
+        if self.gains.shape != (3,) or not np.all(np.isfinite(self.gains)):
+            raise ConfigError(f"LinearCarry gains must be 3 finite numbers, got {gains!r}")
+
+    def policy(self, x: np.ndarray) -> np.ndarray:
+        """The rule on an encoded observation: the ``'object'`` action, shape (3,)."""
+        return np.clip(self.gains * np.asarray(x, dtype=np.float32)[:3], -1.0, 1.0)
+
+    def action(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The action dict for ``obs`` (feed-forward: nothing to reset)."""
+        return decode_action(self.spec, self.policy(encode_observation(self.spec, obs)),
+                             self._mode, obs)
+
+
 class RandomOperator(PolicyOperator):
     """Uniform random actions in the action space of a policy spec (a learner's start).
 
@@ -180,4 +227,5 @@ def scripted_operator(env: gym.Env) -> PolicyOperator:
     raise UnknownNameError("task", task, (*TASKS, "transport"))
 
 
-__all__ = ["RandomOperator", "ScriptedCarry", "ScriptedReorient", "scripted_operator"]
+__all__ = ["LinearCarry", "RandomOperator", "ScriptedCarry", "ScriptedReorient",
+           "scripted_operator"]
