@@ -193,12 +193,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--input", default=None, help="the virtual gamepad's event file")
     p.set_defaults(func=_teleop)
 
-    # train / eval (stable-baselines3, extra 'rl'), bench and publish: their modules register
-    # themselves
+    # train / eval (stable-baselines3, extra 'rl'), record (extra 'datasets'), bench and
+    # publish: their modules register themselves
     from coopmanip import bench, publish
-    from coopmanip.learning import rl
+    from coopmanip.learning import datasets, rl
 
     rl.add_cli(sub)
+    datasets.add_cli(sub)
     bench.add_cli(sub)
     publish.add_cli(sub)
     return parser

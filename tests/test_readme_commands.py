@@ -42,4 +42,4 @@ def test_ci_runs_nothing_readme_does_not_say():
 def test_the_test_command_installs_what_the_tests_need():
     test_line = [ln for ln in _readme_lines() if "pytest" in ln][0]
     extras = re.search(r'\.\[([a-z,]+)\]', test_line).group(1).split(",")
-    assert {"dev", "rl", "teleop"} <= set(extras)
+    assert {"dev", "rl", "teleop", "datasets"} <= set(extras)
