@@ -395,7 +395,10 @@ def _soak_force_limit(res: Results) -> str:
 
 # ------------------------------------------------------------------------------ RL
 
-_RL_ORDER = (("ppo (trained on ideal)", "ideal"), ("ppo (trained on ideal)", "gait"),
+_PPO, _LINEAR = "ppo (trained on ideal)", "linear (untrained)"
+#: the RL tables' rows, in order; a section lists those it has (the 2 ms evaluation has no
+#: ``linear`` rows: the untrained linear rule was added on the 5 ms step)
+_RL_ORDER = ((_PPO, "ideal"), (_PPO, "gait"), (_LINEAR, "ideal"), (_LINEAR, "gait"),
              ("scripted", "ideal"), ("scripted", "gait"), ("random", "ideal"), ("random", "gait"))
 
 
@@ -408,7 +411,7 @@ def _rl_table(section: dict[str, Any]) -> str:
 
     by = {(r["row"], r["base_fidelity"]): r for r in section["results"]}
     results = []
-    for key in _RL_ORDER:
+    for key in (k for k in _RL_ORDER if k in by):
         r = by[key]
         recs = tuple(EpisodeRecord(**e) for e in section["records"][f"{key[0]} on {key[1]}"])
         results.append(EvalResult(r["row"], r["task"], r["base_fidelity"], recs))
@@ -425,11 +428,61 @@ def _reeval(res: Results) -> dict[str, Any]:
 
 def _same_success(res: Results) -> str:
     old, new = _rl_rows(res("rl")), _rl_rows(_reeval(res))
+    both = [k for k in _RL_ORDER if k in old and k in new]
     changed = [f"{k[0].split(' ')[0]} on {k[1]} {100 * old[k]['success_rate']:.0f}% -> "
                f"{100 * new[k]['success_rate']:.0f}%"
-               for k in _RL_ORDER if old[k]["success_rate"] != new[k]["success_rate"]]
-    return ("with the same success in every row as on the 2 ms step" if not changed else
+               for k in both if old[k]["success_rate"] != new[k]["success_rate"]]
+    every = ("every row" if len(both) == len(new) else "every row that ran on it")
+    return (f"with the same success as on the 2 ms step in {every}" if not changed else
             "success changed from the 2 ms step: " + "; ".join(changed))
+
+
+def _k_of(r: dict[str, Any]) -> str:
+    return f"{round(r['success_rate'] * r['episodes'])} of {r['episodes']}"
+
+
+def _fisher_exact(k1: int, n1: int, k2: int, n2: int) -> float:
+    """The two-sided p-value of Fisher's exact test that rates ``k1 / n1`` and ``k2 / n2`` are
+    one rate (tables at most as likely as the observed one, margins fixed)."""
+    total, k = n1 + n2, k1 + k2
+
+    def prob(a: int) -> float:
+        return math.comb(n1, a) * math.comb(n2, k - a) / math.comb(total, k)
+
+    seen = prob(k1)
+    return min(1.0, sum(p for a in range(max(0, k - n2), min(k, n1) + 1)
+                        if (p := prob(a)) <= seen * (1 + 1e-9)))
+
+
+def _linear_verdict(res: Results) -> dict[str, Any] | None:
+    """The untrained linear rule against PPO in the re-evaluation, per base (``None``: no
+    linear rows): the successes of each, the largest gap in episodes and the smallest p-value
+    of Fisher's exact test over the bases."""
+    new = _rl_rows(_reeval(res))
+    fids = [f for f in ("ideal", "gait") if (_LINEAR, f) in new and (_PPO, f) in new]
+    if not fids:
+        return None
+
+    def k(r: dict[str, Any]) -> int:
+        return round(r["success_rate"] * r["episodes"])
+
+    gaps = {f: k(new[(_PPO, f)]) - k(new[(_LINEAR, f)]) for f in fids}
+    ps = {f: _fisher_exact(k(new[(_LINEAR, f)]), new[(_LINEAR, f)]["episodes"],
+                           k(new[(_PPO, f)]), new[(_PPO, f)]["episodes"]) for f in fids}
+    return {"fids": fids, "gap": max(abs(g) for g in gaps.values()), "gaps": gaps,
+            "p": min(ps.values()), "chance": min(ps.values()) >= 0.05}
+
+
+def _episodes(n: int) -> str:
+    return "one episode" if n == 1 else f"{n} episodes"
+
+
+def _linear_rows_note(res: Results) -> str:
+    if _linear_verdict(res) is None:
+        return ""
+    return (" The `linear (untrained)` rows (`coopmanip eval linear --task carry`, added on this "
+            "step) are a fixed linear rule with no learning that sees and sends what PPO does "
+            "(below).")
 
 
 @_block("rl-reevaluation")
@@ -447,8 +500,8 @@ minutes on this 2-core machine, evaluated on {re_['episodes_per_row']} episodes 
 same goals ([benchmarks/rl.md](benchmarks/rl.md)); the policy never saw the `gait` bases. It was
 trained on the 2 ms physics step; the table is its re-evaluation on the current
 {1e3 * re_['physics']['timestep_s']:.0f} ms step (`python benchmarks/rl.py --phase reevaluate`:
-the same model and seeds, not retrained), {_same_success(res)}. The peak internal force is each
-episode's largest, {FORCE_SAMPLING}:""")
+the same model and seeds, not retrained), {_same_success(res)}.{_linear_rows_note(res)} The peak
+internal force is each episode's largest, {FORCE_SAMPLING}:""")
 
 
 @_block("rl-reevaluation-bench")
@@ -460,8 +513,62 @@ now {1e3 * re_['physics']['timestep_s']:.0f} ms and the gait updates at
 {re_['physics']['gait_hz']:.0f} Hz. The same saved model, re-evaluated without retraining on the
 same {re_['episodes_per_row']} goals per row by `python benchmarks/rl.py --phase reevaluate`
 (each row is `coopmanip eval results/rl_carry_ppo.zip --episodes {re_['episodes_per_row']}
-[--base-fidelity gait]`, and the baselines likewise; one process), {_same_success(res)}. The
-rows are in `results/rl.json` under `reevaluation`, every episode included:""")
+[--base-fidelity gait]`, and the baselines likewise; one process), {_same_success(res)}.
+{_linear_rows_note(res)} The rows are in `results/rl.json` under `reevaluation`, every episode
+included:""")
+
+
+@_block("rl-linear")
+def _rl_linear(res: Results) -> str:
+    """What the untrained linear rule's rows say about what PPO learned on Carry."""
+    from coopmanip.policies.baselines import LinearCarry
+
+    v = _linear_verdict(res)
+    if v is None:
+        raise ConfigError("rl.json's reevaluation has no 'linear (untrained)' rows; run python "
+                          "benchmarks/rl.py --phase reevaluate")
+    re_ = _reeval(res)
+    new = _rl_rows(re_)
+    li, lg, pi, pg = (new[(_LINEAR, "ideal")], new[(_LINEAR, "gait")], new[(_PPO, "ideal")],
+                      new[(_PPO, "gait")])
+    gx, gy, gw = (f"{g:g}" for g in LinearCarry.GAINS)
+
+    def ttg(r: dict[str, Any]) -> str:
+        t = r["time_to_goal_s"]
+        return "-" if t is None else f"{t:.1f} s"
+
+    if v["gap"] == 0:
+        same = "It matches PPO's success on every base"
+    else:
+        same = (f"Its success is within {_episodes(v['gap'])} of PPO's on every base, "
+                + ("a gap that a two-sided Fisher exact test does not tell from chance"
+                   if v["chance"] else "a gap that a two-sided Fisher exact test calls real")
+                + f" (p = {v['p']:.2f})")
+    if v["chance"]:
+        meaning = (f"{same}, so Carry's success rate does not show what learning adds: with the "
+                   "hand-designed `object` action and the goal-relative observation, a rule with "
+                   "three hand-set gains succeeds as often"
+                   + ("." if v["gap"] == 0 else
+                      f" as {li['episodes']} episodes per base can tell."))
+    else:
+        meaning = f"{same}: on Carry, the trained policy succeeds more often than the rule."
+    fails = [f"seed {e['seed']} on `{f}` (" + (f"{e['termination'].split(': ')[-1]} at "
+                                                 f"{e['time_s']:.1f} s" if e["termination"]
+                                                 else "the time limit") + ")"
+             for f in ("ideal", "gait")
+             for e in re_["records"][f"{_LINEAR} on {f}"] if not e["success"]]
+    peaks = (f"its largest peak internal force, {li['peak_force_max_N']:.0f} N on `ideal` and "
+             f"{lg['peak_force_max_N']:.0f} N on `gait` against PPO's "
+             f"{pi['peak_force_max_N']:.0f} and {pg['peak_force_max_N']:.0f} N")
+    what = ("its one failure" if len(fails) == 1 else f"its {len(fails)} failures")
+    force = (f" Where they differ: {what}, {', '.join(fails)}, and {peaks}." if fails else
+             f" The rule never fails; {peaks}.")
+    return _wrap_prose(f"""
+**What the comparison shows:** the untrained linear rule (`LinearCarry`: `clip({gx} dx, {gy} dy,
+{gw} dyaw)` of the goal offset in PPO's own observation, sent as PPO's own `object` action; no
+training) reaches the goal in {_k_of(li)} episodes on `ideal` and {_k_of(lg)} on `gait`, where
+PPO reaches it in {_k_of(pi)} and {_k_of(pg)}, with a time to goal of {ttg(li)} and {ttg(lg)}
+(PPO's {ttg(pi)} and {ttg(pg)}). {meaning}{force}""")
 
 
 @_block("rl-results")
@@ -496,8 +603,24 @@ def _rl_headline(res: Results) -> str:
 {100 * si['success_rate']:.0f}% (ideal) and {100 * sg['success_rate']:.0f}% (gait) of episodes
 and {speed}; a random policy {rand}. Re-evaluated on the current
 {1e3 * _reeval(res)['physics']['timestep_s']:.0f} ms physics step (the last section), the policy
-reaches the goal in {k_of(new[(p, 'ideal')])} (ideal) and {k_of(new[(p, 'gait')])} (gait).""")
+reaches the goal in {k_of(new[(p, 'ideal')])} (ideal) and {k_of(new[(p, 'gait')])} (gait).
+{_headline_linear(res)}""")
 
+
+def _headline_linear(res: Results) -> str:
+    v = _linear_verdict(res)
+    if v is None:
+        return ""
+    new = _rl_rows(_reeval(res))
+    li, lg = new[(_LINEAR, "ideal")], new[(_LINEAR, "gait")]
+    head = (f"An untrained linear rule on PPO's own observation and action reaches it in "
+            f"{_k_of(li)} (ideal) and {_k_of(lg)} (gait) there")
+    if v["gap"] == 0:
+        return f"{head}, as PPO does: Carry's success rate does not show what learning adds."
+    if v["chance"]:
+        return (f"{head}, a gap from PPO that a Fisher exact test does not tell from chance "
+                f"(p = {v['p']:.2f}): Carry's success rate does not show what learning adds.")
+    return f"{head}: PPO succeeds more often (Fisher exact test, p = {v['p']:.2f})."
 
 
 @_block("rl-eval-minutes")
@@ -604,6 +727,47 @@ def _rl_env_speed(res: Results) -> str:
     return (f"`coopmanip bench` measures {i['env_steps_per_s']:.0f} env steps/s in one process "
             f"(`paper-real`, `ideal`, on the current {1e3 / i['physics_hz']:.0f} ms physics "
             "step; training ran on the 2 ms one, with more physics steps per control step)")
+
+
+# ------------------------------------------------------------------------------ transport
+
+def _transport_runs(res: Results) -> list[dict[str, Any]]:
+    """transport.json's runs, less one whose episodes are the first of a longer run's (the
+    same operator and base: its rows would repeat the longer run's)."""
+    runs = res("transport")["runs"]
+
+    def covered(r: dict[str, Any]) -> bool:
+        a = r["result"]
+        return any(o is not r and o["result"]["operator"] == a["operator"]
+                   and o["result"]["base_fidelity"] == a["base_fidelity"]
+                   and len(o["result"]["records"]) > len(a["records"])
+                   and o["result"]["records"][:len(a["records"])] == a["records"] for o in runs)
+
+    return [r for r in runs if not covered(r)]
+
+
+@_block("transport-expert")
+def _transport_expert(res: Results) -> str:
+    """README's Transport paragraph: the scripted expert's measured success, from
+    ``benchmarks/results/transport.json``."""
+    from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
+
+    d = res("transport")
+    runs = _transport_runs(res)
+    table = format_table([
+        EvalResult(f"{r['result']['operator']} (`TransportExpert`)", r["result"]["task"],
+                   r["result"]["base_fidelity"],
+                   tuple(EpisodeRecord(**e) for e in r["result"]["records"])) for r in runs])
+    sizes = sorted({len(r["result"]["records"]) for r in runs})
+    seeds = (f"{sizes[0]} episodes per row, reset seeds 0 to {sizes[0] - 1}" if len(sizes) == 1
+             else "a row of N episodes on reset seeds 0 to N - 1")
+    cmds = "; ".join(f"`{r['command']}`" for r in runs)
+    text = _wrap_prose(f"""
+Measured (`benchmarks/results/transport.json`, commit {d['commit'][:7]}, {d['date']}): the
+scripted expert on `paper-real` with OptiTrack, {seeds}, each episode cut at 1200 control
+steps (60 s), by {cmds}. The time to goal is the mean ± standard deviation over the successful
+episodes; the peak internal force is each episode's largest, {FORCE_SAMPLING}:""")
+    return text + "\n\n" + table
 
 
 # ------------------------------------------------------------------------------ rewrite
