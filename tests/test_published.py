@@ -146,6 +146,30 @@ def test_clopper_pearson():
     assert lo == pytest.approx(0.187086, abs=1e-5) and hi == pytest.approx(0.812914, abs=1e-5)
 
 
+def test_fisher_exact():
+    """The test the rl-linear sentence uses (values from scipy.stats.fisher_exact)."""
+    assert publish._fisher_exact(49, 50, 50, 50) == pytest.approx(1.0)
+    assert publish._fisher_exact(40, 50, 50, 50) == pytest.approx(0.0011868393451716574)
+    assert publish._fisher_exact(3, 10, 9, 12) == pytest.approx(0.0835573095635015)
+
+
+def test_transport_table_lists_each_run_once():
+    """A run whose episodes are the first of a longer run's (same operator and base) is not a
+    row of its own; every other run of transport.json is."""
+    res = publish.Results(RESULTS)
+    runs = res("transport")["runs"]
+    kept = publish._transport_runs(res)
+    text = publish.BLOCKS["transport-expert"](res)
+    rows = [ln for ln in text.splitlines() if ln.startswith("| scripted")]
+    assert len(rows) == len(kept) and 0 < len(kept) <= len(runs)
+    for r in runs:
+        if r not in kept:
+            longer = [k for k in kept if k["result"]["base_fidelity"]
+                      == r["result"]["base_fidelity"]]
+            n = len(r["result"]["records"])
+            assert any(k["result"]["records"][:n] == r["result"]["records"] for k in longer)
+
+
 def test_results_files_are_strict_json():
     """Results files load in strict JSON readers: no NaN or Infinity."""
     import json as _json
