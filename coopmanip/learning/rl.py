@@ -287,6 +287,10 @@ def make_operator(which: str | Path, env: gym.Env, seed: int = 0,
         return LinearCarry(env)
     if str(which) == "random":
         return RandomOperator(env, seed=seed)
+    from coopmanip.learning import bc
+
+    if bc.is_bc_model(which):
+        return bc.BCOperator(which, env)
     return AgentOperator(which, env, deterministic=deterministic)
 
 
@@ -312,19 +316,28 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         ConfigError: not a model zip (see
             :func:`~coopmanip.policies.agents.check_model_file`), a task mismatch, bad values.
     """
+    from coopmanip.learning import bc
+
     name = str(model)
     if name in BASELINES:
         if task is None:
             raise ConfigError(f"evaluating the {name!r} baseline needs a task; valid tasks: "
                               f"{', '.join(EVAL_TASKS)}")
         fid = base_fidelity or "ideal"
+    elif bc.is_bc_model(model):
+        bspec = bc.load_bc(model)[1]
+        if task is not None and task != bspec.task:
+            raise ConfigError(f"model {name!r} was trained on task {bspec.task!r}, not {task!r}")
+        task = bspec.task
+        fid = base_fidelity or "ideal"
+        name = "bc"
     else:
         spec = read_spec(check_model_file(model))
         if task is not None and task != spec.task:
             raise ConfigError(f"model {name!r} was trained on task {spec.task!r}, not {task!r}")
         task = spec.task
         fid = base_fidelity or spec.base_fidelity
-    if task not in (EVAL_TASKS if name in BASELINES else TASKS):
+    if task not in (EVAL_TASKS if name in (*BASELINES, "bc") else TASKS):
         raise UnknownNameError("task", task, EVAL_TASKS if name in BASELINES else TASKS)
     env = make_env(task, fid, max_episode_steps,
                    render_mode="rgb_array" if video is not None else None)
@@ -582,6 +595,10 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.algo == "bc":
+        return _cmd_train_bc(args)
+    if args.task not in TASKS:
+        raise UnknownNameError("task", args.task, TASKS)
     res = train(args.task, args.algo, steps=args.steps, n_envs=args.n_envs,
                 base_fidelity=args.base_fidelity, out=args.out, seed=args.seed,
                 action=args.action, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
@@ -593,6 +610,37 @@ def _cmd_train(args: argparse.Namespace) -> int:
         last = res.evals[-1]
         print(f"last evaluation: success {100 * last['success_rate']:.0f}% over "
               f"{last['episodes']} episodes")
+    return 0
+
+
+def _cmd_train_bc(args: argparse.Namespace) -> int:
+    from coopmanip.learning import bc
+    from coopmanip.policies.baselines import scripted_operator
+
+    if args.dataset is None:
+        raise ConfigError("--algo bc learns from demonstrations: give --dataset DIR (a dataset "
+                          "folder written by coopmanip record)")
+    env = make_env(args.task, args.base_fidelity, args.episode_steps)
+    try:
+        demos = bc.from_dataset(args.dataset, env)
+        print(f"demonstrations: {demos.episodes} episode(s), {len(demos)} steps", flush=True)
+        steps = args.bc_steps
+        res = bc.train_bc(demos, env, args.out, steps=steps, seed=args.seed)
+        for k in range(1, args.dagger + 1):
+            # DAgger: the learner drives, the scripted expert labels what it sees
+            corr = bc.collect_corrections(env, scripted_operator(env),
+                                          bc.BCOperator(args.out, env), args.dagger_episodes,
+                                          seed=args.seed + 10_000 * k,
+                                          beta=0.5 if k == 1 else 0.0)
+            demos = bc.merge(demos, corr)
+            print(f"dagger round {k}: the learner reached the goal in {corr.successes} of "
+                  f"{corr.episodes}; {len(demos)} labelled steps", flush=True)
+            res = bc.train_bc(demos, env, args.out, steps=steps, seed=args.seed)
+    finally:
+        env.close()
+    print(f"trained BC in {res.wall_s:.0f} s: mode accuracy {100 * res.mode_accuracy:.1f}%, "
+          f"grip {100 * res.grip_accuracy:.1f}%, axes RMSE {res.axes_rmse:.3f} on its data; "
+          f"saved {res.out}")
     return 0
 
 
@@ -628,8 +676,18 @@ def add_cli(subparsers: Any) -> None:
     caller to report.
     """
     p = subparsers.add_parser("train", help="train a policy with stable-baselines3 (extra rl)")
-    p.add_argument("--task", choices=TASKS, required=True)
-    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--task", choices=EVAL_TASKS, required=True,
+                   help="the task (transport: --algo bc only, for now)")
+    p.add_argument("--algo", choices=(*ALGOS, "bc"), default="ppo",
+                   help="ppo, sac (stable-baselines3) or bc (behaviour cloning from --dataset)")
+    p.add_argument("--dataset", default=None, metavar="DIR",
+                   help="bc: a dataset folder written by coopmanip record")
+    p.add_argument("--bc-steps", type=_positive, default=3000,
+                   help="bc: gradient steps per fit (default 3000)")
+    p.add_argument("--dagger", type=int, default=0, metavar="ROUNDS",
+                   help="bc: DAgger rounds with the scripted expert as the teacher (default 0)")
+    p.add_argument("--dagger-episodes", type=_positive, default=8,
+                   help="bc: learner episodes per DAgger round (default 8)")
     p.add_argument("--steps", type=_positive, default=100_000, help="env steps (default 1e5)")
     p.add_argument("--n-envs", type=_positive, default=2, help="parallel envs (default 2)")
     p.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default="ideal")
