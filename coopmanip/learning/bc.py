@@ -37,15 +37,32 @@ FORMAT_VERSION = 1
 # ------------------------------------------------------------------------------- observations
 
 
+def _in_base_frames(base_pose: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """World vectors, one per robot (n, 3), in each robot's base heading frame (the frame the
+    group-1 arm axes and the base axes are read in)."""
+    yaw = base_pose[:, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = vectors[:, 0], vectors[:, 1]
+    return np.stack([c * x + s * y, -s * x + c * y, vectors[:, 2]], axis=1)
+
+
 def _relative_features(obs: dict[str, Any]) -> list[np.ndarray]:
-    """Goal-relative features the task's observation allows (estimates only)."""
+    """Goal-relative features the task's observation allows (estimates only): each arm's grasp
+    site relative to its EE, in the world and in that robot's base frame; the goal relative to
+    the object, in the world and in each base frame."""
     out = []
+    base = np.asarray(obs["base_pose"], float) if "base_pose" in obs else None
     if "grasp_sites" in obs and "ee_pos" in obs:
-        out.append((np.asarray(obs["grasp_sites"], float) - np.asarray(obs["ee_pos"], float))
-                   .ravel())
+        rel = np.asarray(obs["grasp_sites"], float) - np.asarray(obs["ee_pos"], float)
+        out.append(rel.ravel())
+        if base is not None:
+            out.append(_in_base_frames(base, rel).ravel())
     if "goal" in obs and "object_pos" in obs:
         g = np.asarray(obs["goal"], float).ravel()
-        out.append(g[:3] - np.asarray(obs["object_pos"], float).ravel()[:3])
+        d = g[:3] - np.asarray(obs["object_pos"], float).ravel()[:3]
+        out.append(d)
+        if base is not None:
+            out.append(_in_base_frames(base, np.tile(d, (len(base), 1))).ravel())
     return out
 
 
