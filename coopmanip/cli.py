@@ -85,7 +85,7 @@ def _teleop(args: argparse.Namespace) -> int:
     from coopmanip.policies import devices
 
     session = Session(scene=args.scene, base_fidelity=args.fidelity,
-                      localisation=args.localisation, seed=args.seed)
+                      localisation=args.localisation, seed=args.seed, task=args.task)
     # check the scene and the mapping before any window opens
     from coopmanip.models.config import scene_preset
 
@@ -120,6 +120,17 @@ def _teleop(args: argparse.Namespace) -> int:
 
         def make(env):  # noqa: ANN001, ANN202
             return devices.GamepadOperator(env.modes, robots_of(env), backend, gmap)
+
+    if args.operator is not None:
+        # a policy drives; the device is the person who can take over at any moment
+        from coopmanip.learning.rl import make_operator
+        from coopmanip.policies.shared import SharedControl
+
+        person = make
+
+        def make(env):  # noqa: ANN001, ANN202, F811
+            return SharedControl(make_operator(args.operator, env, seed=args.seed),
+                                 person(env), release_steps=args.release_steps)
 
     from coopmanip._gl import window_problem
 
@@ -191,6 +202,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--headless", action="store_true", help="no viewer (gamepad, virtual)")
     p.add_argument("--fast", action="store_true", help="do not pace to real time")
     p.add_argument("--input", default=None, help="the virtual gamepad's event file")
+    p.add_argument("--task", default="teleop",
+                   help="the task the session runs (default teleop; e.g. transport, carry)")
+    p.add_argument("--operator", default=None, metavar="OP",
+                   help="a policy that drives while the device's person can take over: "
+                        "scripted, linear, random, a model zip or a BC model folder")
+    p.add_argument("--release-steps", type=int, default=10,
+                   help="with --operator: control steps without input before the policy "
+                        "drives again (default 10)")
     p.set_defaults(func=_teleop)
 
     # train / eval (stable-baselines3, extra 'rl'), record (extra 'datasets'), bench and
