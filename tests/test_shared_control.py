@@ -91,3 +91,13 @@ def test_teleop_cli_with_a_driving_policy_and_a_person(tmp_path):
     steps = yaml.safe_load(record.read_text())["steps"]
     assert any(s.get("axes") == {"z": 1.0} for s in steps)  # the person's half second
     assert any(s.get("mode", "").startswith("1 arm") for s in steps)  # the policy's modes
+    # the recorded session names its task and replays to the same trajectory
+    from coopmanip.experiments.replay import replay
+    from coopmanip.experiments.trajectory import max_difference, read_csv
+    from coopmanip.policies.script import load_script
+
+    script = load_script(record)
+    assert script.task == "transport"
+    out = replay(script, tmp_path / "out", progress=False, plots=False)
+    recorded = read_csv(tmp_path / "s_trajectory.csv")
+    assert max_difference(recorded, out.trajectory) <= 1e-9

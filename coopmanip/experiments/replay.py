@@ -142,7 +142,7 @@ def session_of(script: Script, scene: str | None = None, base_fidelity: str | No
                render: bool = False) -> Session:
     """The :class:`~coopmanip.envs.session.Session` a script states (scene, fidelity,
     localisation, rates, seed), with ``scene`` / ``base_fidelity`` overriding the script's."""
-    return Session(scene=script.scene_config(scene, base_fidelity),
+    return Session(scene=script.scene_config(scene, base_fidelity), task=script.task,
                    localisation=script.localisation, control_hz=script.control_hz,
                    rate_limits=dict(script.rate_limits), seed=script.seed,
                    render_mode="rgb_array" if render else None)

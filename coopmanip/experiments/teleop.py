@@ -78,6 +78,8 @@ class Recorder:
             "description": f"recorded with coopmanip teleop ({len(self.actions)} control steps)",
             "scene": self.session.scene,
         }
+        if self.session.task != "teleop":
+            doc["task"] = self.session.task
         if self.session.base_fidelity is not None:
             doc["base_fidelity"] = self.session.base_fidelity
         doc.update({"localisation": self.session.localisation, "seed": self.session.seed,

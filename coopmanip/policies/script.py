@@ -64,8 +64,9 @@ CHECK_METRICS = (
     "slips",
 )
 STEP_FIELDS = ("time", "duration", "mode", "axes", "grip", "label")
-TOP_FIELDS = ("name", "description", "scene", "base_fidelity", "localisation", "start", "seed",
-              "control_hz", "rate_limits", "initial_mode", "end", "steps", "checks", "plot")
+TOP_FIELDS = ("name", "description", "scene", "task", "base_fidelity", "localisation", "start",
+              "seed", "control_hz", "rate_limits", "initial_mode", "end", "steps", "checks",
+              "plot")
 RATE_LIMIT_FIELDS = ("ee_linear", "object_linear", "object_angular", "base_vx", "base_vy",
                      "base_yaw_rate")
 WHERE_FIELDS = ("groups", "labels", "from", "until")
@@ -139,6 +140,8 @@ class Script:
         source: where it came from (a path or ``'<string>'``), for messages.
         scene: a preset name, or ``None`` when the file has none (then the replay must name
             one: ``scene_config(scene)``, ``coopmanip replay --scene``).
+        task: the task the session ran (a registered name; ``'teleop'`` by default): its
+            scene options (Transport's free start and goal stand) and observation come with it.
         base_fidelity / localisation / start: env options (``None``: the env's default).
         seed: the reset seed.
         control_hz: the command rate [Hz].
@@ -154,6 +157,7 @@ class Script:
     source: str
     scene: str | None
     steps: tuple[Step, ...]
+    task: str = "teleop"
     base_fidelity: str | None = None
     localisation: str = "optitrack"
     start: str | None = None
@@ -382,6 +386,13 @@ def _parse_script(data: object, source: str, name: str | None) -> Script:
                 raise ScriptError(f"field {fname!r} = {data[fname]!r} is not allowed; valid "
                                   f"values: {choices(valid)}")
             kw[fname] = data[fname]
+    if "task" in data:
+        from coopmanip.envs.tasks import TASKS
+
+        if data["task"] not in TASKS:
+            raise ScriptError(f"field 'task' = {data['task']!r} is not allowed; valid values: "
+                              f"{choices(TASKS)}")
+        kw["task"] = data["task"]
     if "description" in data:
         kw["description"] = str(data["description"]).strip()
     if "seed" in data:
