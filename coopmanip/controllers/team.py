@@ -28,6 +28,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -63,11 +64,13 @@ class Estimate:
         bases: each base's estimated 4x4 pose (the same as ``state.base_poses``).
         tracking: the worst tracker status over the bases: ``'tracked'``, ``'bridged'`` or
             ``'lost'``.
+        raw: each base's estimate as the localiser gave it (its ``status`` and ``age_s``).
     """
 
     state: TeamState
     bases: dict[str, np.ndarray]
     tracking: str
+    raw: dict[str, Any]
 
 
 @dataclass
@@ -206,9 +209,10 @@ class TeamController:
         if key == self._est_key and self._est_val is not None:
             return self._est_val
         bases: dict[str, np.ndarray] = {}
+        raw: dict[str, Any] = {}
         worst = "tracked"
         for name, body in self._base_bodies.items():
-            est = self.localiser.estimate(body)
+            est = raw[name] = self.localiser.estimate(body)
             bases[name] = pose_from_estimate(est.pos, est.quat)
             if _RANK[est.status] > _RANK[worst]:
                 worst = est.status
@@ -220,7 +224,7 @@ class TeamController:
         # TeamState applies to user input
         state = TeamState._unchecked(bases, ees, pose_from_estimate(obj.pos, obj.quat),
                                      frozenset(n for n, g in zip(self.names, grasped) if g))
-        out = Estimate(state, bases, worst)
+        out = Estimate(state, bases, worst, raw)
         self._est_key, self._est_val = key, out
         return out
 
@@ -298,7 +302,7 @@ class TeamController:
                     gains = dataclasses.replace(gains, holonomic=False)
                 ctrl = self._formation[f] = FormationController(gains)
             T_f = est.state.base_poses[f]
-            status = self.localiser.estimate(self._base_bodies[f]).status
+            status = est.raw[f].status
             res = ctrl.track(np.asarray(desired, dtype=float),
                              np.array([T_f[0, 3], T_f[1, 3], yaw_of_mat(T_f)]), twists[f],
                              self.control_dt, status)
@@ -322,7 +326,7 @@ class TeamController:
             if not np.any(tw):
                 planned[n] = est.bases[n]
                 continue
-            e = self.localiser.estimate(self._base_bodies[n])
+            e = est.raw[n]
             # a tracked pose is the measurement of age_s ago; a bridged one is predicted to now
             age = e.age_s if e.status == "tracked" else 0.0
             planned[n] = advance_by_planar_twist(est.bases[n], tw,
