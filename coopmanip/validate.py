@@ -126,4 +126,17 @@ def check_interval(owner: str, name: str, value: object, lo: float = -math.inf,
     return a, b
 
 
-__all__ = ["allowed", "check_bool", "check_int", "check_interval", "check_real"]
+__all__ = ["allowed", "check_bool", "check_int", "check_interval", "check_real", "positive_int"]
+
+
+def positive_int(text: str) -> int:
+    """An ``argparse`` type: ``text`` as an integer >= 1 (the CLI's counts: steps, episodes)."""
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v

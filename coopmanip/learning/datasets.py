@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
+from coopmanip.validate import positive_int
 
 #: the dataset formats ``record`` knows; only ``'minari'`` is written yet
 FORMATS = ("minari", "lerobot")
@@ -412,16 +413,6 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return v
-
-
 def add_cli(subparsers: Any) -> None:
     """Register the ``record`` sub-command (``func``: args -> exit code)."""
     p = subparsers.add_parser(
@@ -434,7 +425,7 @@ def add_cli(subparsers: Any) -> None:
                         "one from a source you do not trust: model files hold pickles)")
     p.add_argument("--task", required=True, help="transport, carry, reorient (a registered "
                                                  "task with a Gymnasium id)")
-    p.add_argument("--episodes", type=_positive, required=True)
+    p.add_argument("--episodes", type=positive_int, required=True)
     p.add_argument("--format", choices=FORMATS, default="minari",
                    help="minari (default; HDF5). lerobot is not implemented yet: it is "
                         "refused with an error")
@@ -445,7 +436,7 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--dataset-id", default=None,
                    help="Minari id (default coopmanip/TASK/OPERATOR-FIDELITY-vK, the first "
                         "free K)")
-    p.add_argument("--episode-steps", type=_positive, default=None,
+    p.add_argument("--episode-steps", type=positive_int, default=None,
                    help="time limit [control steps] (default: the task id's)")
     p.set_defaults(func=_cmd_record)
 

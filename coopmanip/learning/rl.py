@@ -59,6 +59,7 @@ from coopmanip.policies.agents import (
     read_spec,
     save_model,
 )
+from coopmanip.validate import positive_int
 
 ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
            "transport": "coopmanip/Transport-v0"}
@@ -659,16 +660,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return v
-
-
 def add_cli(subparsers: Any) -> None:
     """Register the ``train`` and ``eval`` sub-commands on an argparse subparsers object.
 
@@ -682,14 +673,14 @@ def add_cli(subparsers: Any) -> None:
                    help="ppo, sac (stable-baselines3) or bc (behaviour cloning from --dataset)")
     p.add_argument("--dataset", default=None, metavar="DIR",
                    help="bc: a dataset folder written by coopmanip record")
-    p.add_argument("--bc-steps", type=_positive, default=3000,
+    p.add_argument("--bc-steps", type=positive_int, default=3000,
                    help="bc: gradient steps per fit (default 3000)")
     p.add_argument("--dagger", type=int, default=0, metavar="ROUNDS",
                    help="bc: DAgger rounds with the scripted expert as the teacher (default 0)")
-    p.add_argument("--dagger-episodes", type=_positive, default=8,
+    p.add_argument("--dagger-episodes", type=positive_int, default=8,
                    help="bc: learner episodes per DAgger round (default 8)")
-    p.add_argument("--steps", type=_positive, default=100_000, help="env steps (default 1e5)")
-    p.add_argument("--n-envs", type=_positive, default=2, help="parallel envs (default 2)")
+    p.add_argument("--steps", type=positive_int, default=100_000, help="env steps (default 1e5)")
+    p.add_argument("--n-envs", type=positive_int, default=2, help="parallel envs (default 2)")
     p.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default="ideal")
     p.add_argument("--out", required=True, help="folder for the model, checkpoints and logs")
     p.add_argument("--seed", type=int, default=0)
@@ -699,10 +690,10 @@ def add_cli(subparsers: Any) -> None:
                         + "; discrete also chooses the mode)")
     p.add_argument("--eval-every", type=int, default=25_000,
                    help="evaluate every N steps (0: never; default 25000)")
-    p.add_argument("--eval-episodes", type=_positive, default=10)
+    p.add_argument("--eval-episodes", type=positive_int, default=10)
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (the model is still saved)")
-    p.add_argument("--episode-steps", type=_positive, default=None,
+    p.add_argument("--episode-steps", type=positive_int, default=None,
                    help="cut training episodes at N control steps (default: 400 carry, "
                         "200 reorient)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -715,7 +706,7 @@ def add_cli(subparsers: Any) -> None:
                    help="a model .zip written by `coopmanip train` (never one from a source "
                         "you do not trust: model files hold pickles), or scripted, random, or "
                         "linear (carry: an untrained linear rule in PPO's place)")
-    e.add_argument("--episodes", type=_positive, default=50)
+    e.add_argument("--episodes", type=positive_int, default=50)
     e.add_argument("--task", choices=EVAL_TASKS, default=None,
                    help="the task (required for scripted, random and linear)")
     e.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default=None,
@@ -723,7 +714,7 @@ def add_cli(subparsers: Any) -> None:
     e.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")
     e.add_argument("--video", default=None, metavar="FILE", help="mp4 of the first episode")
     e.add_argument("--json", default=None, metavar="FILE", help="write every episode as JSON")
-    e.add_argument("--episode-steps", type=_positive, default=None,
+    e.add_argument("--episode-steps", type=positive_int, default=None,
                    help="time limit [control steps] (default: the env id's)")
     e.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
     e.add_argument("--verbose", action="store_true", help="one line per episode")
