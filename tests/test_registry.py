@@ -39,6 +39,12 @@ def test_a_user_task_is_one_decorated_class():
 
     env = gym.make("coopmanip-tests/Lift-v0", scene="fixed-pair", localisation="ground-truth")
     assert env.unwrapped.task.name == "test-lift" and isinstance(env.unwrapped.task, Lift)
+    from coopmanip.envs.session import Session
+
+    assert Lift.env_id == "coopmanip-tests/Lift-v0"
+    wrapped = Session(scene="fixed-pair", task="test-lift").make_env(wrap=True)
+    assert wrapped.spec.id == "coopmanip-tests/Lift-v0" and wrapped.spec.max_episode_steps == 7
+    wrapped.close()
     env.reset(seed=0)
     bimanual = next(m.id for m in env.unwrapped.modes if m.group == 4)
     up = {"mode": bimanual, "axes": np.array([0, 0, 1, 0, 0, 0], np.float32),

@@ -8,7 +8,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from coopmanip.errors import ConfigError
+from coopmanip.errors import ConfigError, UnknownNameError
 
 
 @dataclass(frozen=True)
@@ -77,21 +77,19 @@ class Session:
         kw = self.env_kwargs()
         if wrap:
             import gymnasium as gym
-            from gymnasium.envs.registration import registry
 
-            import coopmanip  # noqa: F401  (registers the ids)
+            from coopmanip.envs.tasks import TASKS
 
-            ids = [i for i, s in registry.items()
-                   if s.entry_point == "coopmanip.envs.teleop_env:CoopManipEnv"
-                   and s.kwargs.get("task") == self.task]
-            if not ids:
+            if self.task not in TASKS:
+                raise UnknownNameError("task", self.task, TASKS)
+            env_id = TASKS[self.task].env_id
+            if env_id is None:
                 raise ConfigError(f"task {self.task!r} has no Gymnasium id (register_task(..., "
                                   "env_id=...))")
-            task = kw.pop("task")
-            del task
+            kw.pop("task")
             if self.max_episode_steps is not None:
                 kw["max_episode_steps"] = int(self.max_episode_steps)
-            return gym.make(sorted(ids)[0], **kw)
+            return gym.make(env_id, **kw)
         from coopmanip.envs.teleop_env import CoopManipEnv
 
         if self.max_episode_steps is not None:

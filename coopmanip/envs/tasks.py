@@ -151,6 +151,7 @@ def register_task(name: str, *, env_id: str | None = None,
             raise ConfigError(f"task {name!r} is already registered ({TASKS[name].__name__}); "
                               f"registered: {', '.join(sorted(TASKS))}")
         cls.name = name
+        cls.env_id = env_id
         TASKS[name] = cls
         if env_id is not None:
             from gymnasium.envs.registration import register, registry
@@ -180,6 +181,8 @@ class Task:
     """
 
     name = "teleop"
+    #: the Gymnasium id :func:`register_task` gave the task (``None``: none)
+    env_id: str | None = None
     #: the dataclass of this task's ``task_params`` (``None``: the task takes none)
     params_type: type | None = None
     tracker_volume: Volume | None = None

@@ -41,6 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip import ENV_IDS as _PACKAGE_ENV_IDS
 from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.models.config import BASE_FIDELITIES
@@ -61,8 +62,8 @@ from coopmanip.policies.agents import (
 )
 from coopmanip.validate import positive_int
 
-ENV_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
-           "transport": "coopmanip/Transport-v0"}
+#: task -> Gymnasium id, for the tasks this module trains or evaluates (from the package's table)
+ENV_IDS = {task: env_id for env_id, (task, _) in _PACKAGE_ENV_IDS.items() if task != "teleop"}
 #: the tasks ``eval`` runs the scripted baseline on: the trainable ones (their policy specs,
 #: :data:`~coopmanip.policies.agents.TASKS`) and Transport, which has a scripted expert
 #: (:mod:`coopmanip.policies.transport_expert`) and no policy spec yet
