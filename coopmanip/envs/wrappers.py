@@ -10,21 +10,16 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, InvalidAction
 from coopmanip.validate import check_real
 
 
-def _base(env: gym.Env) -> Any:
-    return env.unwrapped
-
-
 def _mode_id(env: gym.Env, mode: int | str) -> int:
-    modes = _base(env).modes
+    modes = coop_env(env).modes
     if isinstance(mode, str):
         for m in modes:
             if m.label == mode:
@@ -48,7 +43,7 @@ class SingleMode(gym.ActionWrapper):
     def __init__(self, env: gym.Env, mode: int | str, grip: np.ndarray | None = None) -> None:
         super().__init__(env)
         self.mode = _mode_id(env, mode)
-        n = _base(env).action_space["grip"].n
+        n = coop_env(env).n_robots
         self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
         if self.grip.shape != (n,):
             raise ConfigError(f"grip must have shape ({n},), got {self.grip.shape}")
@@ -74,14 +69,14 @@ class DiscreteCommands(gym.ActionWrapper):
     def __init__(self, env: gym.Env, modes: list[int | str] | None = None,
                  magnitude: float = 1.0, grip: np.ndarray | None = None) -> None:
         super().__init__(env)
-        all_modes = _base(env).modes
+        all_modes = coop_env(env).modes
         self.modes = ([_mode_id(env, m) for m in modes] if modes is not None
                       else [m.id for m in all_modes])
         if not self.modes:
             raise ConfigError("DiscreteCommands needs at least one mode")
         self.magnitude = check_real("DiscreteCommands", "magnitude", magnitude, 0.0, 1.0,
                                     lo_open=True)
-        n = _base(env).action_space["grip"].n
+        n = coop_env(env).n_robots
         self.grip = np.ones(n, np.int8) if grip is None else np.asarray(grip, np.int8)
         self._space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])
         self.action_space = self._space
