@@ -419,7 +419,7 @@ class CoopManipEnv(gym.Env):
         self._steps = 0
         self._reset_done = True
         # every key of a step's info (INFO_KEYS), with nothing to report yet
-        info = {"grasp_events": [], "notes": [], "mode_refused": "",
+        info: dict[str, Any] = {"grasp_events": [], "notes": [], "mode_refused": "",
                 "mode_label": self.mode.label, "internal_force": 0.0, "formation_error": {},
                 "tracking_residual": {}, "ee_targets": dict.fromkeys(self._names),
                 "tracking_status": worst, "reward_terms": {},
