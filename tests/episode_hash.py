@@ -4,8 +4,9 @@ slip. A refactor that must not change behaviour keeps them bit for bit.
 
     python tests/episode_hash.py --record   # rewrite tests/data/episode_hashes.json
 
-The fingerprints depend on the floating-point stack, so the file records the MuJoCo and NumPy
-versions and the machine they were taken on; elsewhere the test is skipped with that reason.
+The fingerprints depend on the floating-point stack, so the file records the versions of the
+packages an episode computes with (:data:`PACKAGES`) and the machine they were taken on;
+elsewhere the test is skipped with that reason.
 """
 
 from __future__ import annotations
@@ -28,9 +29,20 @@ FIDELITIES = ("gait", "ideal")
 AXES = np.array([0.6, -0.4, 0.5, 0.3, -0.3, 0.8], np.float32)
 
 
+#: the packages whose arithmetic an episode goes through (physics, IK and its QP solver)
+PACKAGES = ("mujoco", "numpy", "mink", "qpsolvers", "daqp", "scipy")
+
+
 def stack() -> dict[str, str]:
-    return {"mujoco": mujoco.__version__, "numpy": np.__version__,
-            "machine": platform.machine(), "python": platform.python_version()}
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "absent"
+    return {**out, "machine": platform.machine(), "python": platform.python_version()}
 
 
 def _feed(h: hashlib._Hash, obs: dict, reward: float, terminated: bool, truncated: bool,
