@@ -104,6 +104,9 @@ class TrackerConfig:
             floor area, 2.5 m high, centred on the world origin, its long side along x (the line
             on which the preset scenes place their robots).
         dropouts: scripted losses, :class:`Dropout` each.
+        frame_loss: the fraction of frames in which each body is not seen, each body and frame
+            drawn independently (a marker occluded for a frame), in [0, 0.5]; drawn from a
+            stream of its own, so that the noise stays the same at any loss rate.
         max_loss_s: how long a body may go unseen before its pose is ``'lost'`` (before that it
             is ``'bridged'``) [s], in (0, 60].
         velocity_window_s: span of the newest samples fitted for the bridging twist [s], at
@@ -118,6 +121,7 @@ class TrackerConfig:
     volume: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
         (-2.25, 2.25), (-1.5, 1.5), (0.0, 2.5))
     dropouts: tuple[Dropout, ...] = ()
+    frame_loss: float = 0.0
     max_loss_s: float = 1.0
     velocity_window_s: float = 0.1
     seed: int = 0
@@ -129,6 +133,7 @@ class TrackerConfig:
         check_real(o, "pos_noise_m", self.pos_noise_m, 0.0, 0.1, unit="[m]")
         check_real(o, "rot_noise_deg", self.rot_noise_deg, 0.0, 10.0, unit="[deg]")
         check_real(o, "max_loss_s", self.max_loss_s, 0.0, 60.0, lo_open=True, unit="[s]")
+        check_real(o, "frame_loss", self.frame_loss, 0.0, 0.5, unit="(fraction of frames)")
         period = 1.0 / float(self.rate_hz)
         check_real(o, "velocity_window_s", self.velocity_window_s, 2 * period, 2.0,
                      unit="[s] (2 sample periods .. 2 s)")
@@ -167,6 +172,7 @@ class PoseEstimate:
             ``time_s``), ``'bridged'`` (predicted to now) or ``'lost'`` (the prediction held
             at ``time_s + max_loss_s``; ``nan`` if the body was never measured).
         reason: why the body is unseen (``'outside capture volume'``, ``'scripted dropout'``,
+            ``'frame lost'`` (:attr:`TrackerConfig.frame_loss`),
             ``'never measured'`` with one of those); empty while tracked.
     """
 
@@ -460,14 +466,14 @@ class _Sample:
     __slots__ = ("due", "t", "vis", "dropped", "_qpos", "_kin", "_pos", "_quat", "_noise",
                  "_views")
 
-    def __init__(self, due: float, t: float, vis: tuple[bool, ...], dropped: tuple[bool, ...],
+    def __init__(self, due: float, t: float, vis: tuple[bool, ...], dropped: tuple[int, ...],
                  qpos: list[float] | None, kin: _PrivateKinematics,
                  pos: np.ndarray | None, quat: np.ndarray | None,
                  noise: tuple[np.ndarray, np.ndarray, int] | None) -> None:
         self.due = due  # delivery time [s]
         self.t = t  # measurement time [s]
         self.vis = vis  # body seen
-        self.dropped = dropped  # body hidden by a scripted dropout
+        self.dropped = dropped  # body hidden by a dropout: 1 scripted, 2 a random frame loss
         self._qpos = qpos  # free bodies: qpos at t, until measured() reads the poses from it
         self._kin = kin
         self._pos = pos  # (n, 3) [m], true until measured() adds the noise (a copy of our own)
@@ -559,6 +565,8 @@ class OptiTrack:
         self._queue_max = hist + int(math.ceil(cfg.latency_s * cfg.rate_hz)) + 2
         self._seed = int(cfg.seed if seed is None else seed)
         self._rng = np.random.default_rng(self._seed)
+        self._loss = float(cfg.frame_loss)
+        self._loss_rng = np.random.default_rng([self._seed, 1])
         self._noise_k = _NOISE_BATCH
         self._odometry: list[np.ndarray | None] = [None] * self._n
         self._bridge: list[_Bridge | None] = [None] * self._n
@@ -581,6 +589,7 @@ class OptiTrack:
         if seed is not None:
             self._seed = int(seed)
             self._rng = np.random.default_rng(self._seed)
+            self._loss_rng = np.random.default_rng([self._seed, 1])
             self._noise_k = _NOISE_BATCH  # drop noise drawn from the old stream
         n = self._n
         t = float(data.time)
@@ -683,7 +692,8 @@ class OptiTrack:
         last, latest = self._last[i], self._latest
         reason = ""
         if latest is not None and not latest.vis[i]:
-            reason = "scripted dropout" if latest.dropped[i] else "outside capture volume"
+            reason = ("frame lost" if latest.dropped[i] == 2 else "scripted dropout"
+                      if latest.dropped[i] else "outside capture volume")
         if last is None:
             return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
                                   "lost", f"never measured ({reason})" if reason else
@@ -763,7 +773,7 @@ class OptiTrack:
         for k in starts:
             seen.append(xl <= p[k] <= xh and yl <= p[k + 1] <= yh and zl <= p[k + 2] <= zh)
         vis = self._all if all(seen) else tuple(seen)
-        dropped = self._none
+        dropped: tuple[int, ...] = self._none
         if self._dropouts:
             drop = [False] * self._n
             for i, start, end in self._dropouts:
@@ -772,6 +782,13 @@ class OptiTrack:
             if any(drop):
                 dropped = tuple(drop)
                 vis = tuple([a and not b for a, b in zip(vis, dropped, strict=True)])
+        if self._loss > 0.0:
+            lost = (self._loss_rng.random(self._n) < self._loss).tolist()
+            if any(lost):
+                # 2: lost at random (1, True: a scripted dropout)
+                dropped = tuple([a or (2 if b else False)
+                                 for a, b in zip(dropped, lost, strict=True)])
+                vis = tuple([a and not b for a, b in zip(vis, lost, strict=True)])
         noise = None
         if self._noisy:
             if self._noise_k >= _NOISE_BATCH:

@@ -26,73 +26,13 @@ import numpy as np
 
 from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError
+from coopmanip.policies.features import encode, observation_layout
 from coopmanip.policies.operator import PolicyOperator
 
 SPEC_FILE = "bc.json"
 WEIGHTS_FILE = "policy.pt"
 FORMAT = "coopmanip-bc"
-FORMAT_VERSION = 1
-
-
-# ------------------------------------------------------------------------------- observations
-
-
-def _in_base_frames(base_pose: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """World vectors, one per robot (n, 3), in each robot's base heading frame (the frame the
-    group-1 arm axes and the base axes are read in)."""
-    yaw = base_pose[:, 2]
-    c, s = np.cos(yaw), np.sin(yaw)
-    x, y = vectors[:, 0], vectors[:, 1]
-    return np.stack([c * x + s * y, -s * x + c * y, vectors[:, 2]], axis=1)
-
-
-def _relative_features(obs: dict[str, Any]) -> list[np.ndarray]:
-    """Goal-relative features the task's observation allows (estimates only): each arm's grasp
-    site relative to its EE, in the world and in that robot's base frame; the goal relative to
-    the object, in the world and in each base frame."""
-    out = []
-    base = np.asarray(obs["base_pose"], float) if "base_pose" in obs else None
-    if "grasp_sites" in obs and "ee_pos" in obs:
-        rel = np.asarray(obs["grasp_sites"], float) - np.asarray(obs["ee_pos"], float)
-        out.append(rel.ravel())
-        if base is not None:
-            out.append(_in_base_frames(base, rel).ravel())
-    if "goal" in obs and "object_pos" in obs:
-        g = np.asarray(obs["goal"], float).ravel()
-        d = g[:3] - np.asarray(obs["object_pos"], float).ravel()[:3]
-        out.append(d)
-        if base is not None:
-            out.append(_in_base_frames(base, np.tile(d, (len(base), 1))).ravel())
-    return out
-
-
-def observation_layout(observation_space: Any) -> list[tuple[str, str, int]]:
-    """``(key, kind, size)`` per observation entry, sorted by key: ``kind`` is ``'onehot'``
-    (a Discrete entry) or ``'real'``."""
-    import gymnasium as gym
-
-    layout = []
-    for k in sorted(observation_space.spaces):
-        s = observation_space.spaces[k]
-        if isinstance(s, gym.spaces.Discrete):
-            layout.append((k, "onehot", int(s.n)))
-        else:
-            layout.append((k, "real", int(np.prod(s.shape or ()))))
-    return layout
-
-
-def encode(layout: Sequence[Sequence[Any]], obs: dict[str, Any]) -> np.ndarray:
-    """The flat float32 vector of ``obs`` (the layout's entries, then the relative features)."""
-    parts = []
-    for key, kind, size in layout:
-        if kind == "onehot":
-            one = np.zeros(int(size), np.float32)
-            one[int(obs[key])] = 1.0
-            parts.append(one)
-        else:
-            parts.append(np.asarray(obs[key], np.float32).ravel())
-    parts += [p.astype(np.float32) for p in _relative_features(obs)]
-    return np.concatenate(parts)
+FORMAT_VERSION = 2
 
 
 # ------------------------------------------------------------------------------- data
@@ -164,10 +104,18 @@ def collect(env: Any, operator: Any, episodes: int, seed: int = 0,
                           episodes, kept)
 
 
-def from_dataset(path: str | Path, env: Any, only_successes: bool = True) -> Demonstrations:
+def from_dataset(path: str | Path, env: Any, only_successes: bool = True,
+                 episodes: int | None = None) -> Demonstrations:
     """Demonstrations from a Minari dataset folder written by ``coopmanip record`` (every step's
     observation and the command sent; the episodes that reached the goal unless
-    ``only_successes`` is off). ``env`` is the task's env (its observation layout)."""
+    ``only_successes`` is off). ``env`` is the task's env (its observation layout).
+
+    Args:
+        episodes: read only the dataset's first ``episodes`` episodes (default: all).
+    """
+    if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int)
+                                 or episodes < 1):
+        raise ConfigError(f"episodes must be an integer >= 1 or None, got {episodes!r}")
     from coopmanip.learning.datasets import load
 
     ds = load(path)
@@ -178,6 +126,8 @@ def from_dataset(path: str | Path, env: Any, only_successes: bool = True) -> Dem
     G: list[np.ndarray] = []
     n_ep = ok = 0
     for ep in ds.iterate_episodes():
+        if episodes is not None and n_ep >= episodes:
+            break
         n_ep += 1
         success = bool(np.asarray(ep.infos["is_success"])[-1])
         if only_successes and not success:
@@ -304,13 +254,16 @@ class BCResult:
     axes_rmse: float
 
 
-def train_bc(demos: Demonstrations, env: Any, out: str | Path, *, steps: int = 3000,
+def train_bc(demos: Demonstrations, env: Any, out: str | Path, *, steps: int = 10000,
              batch_size: int = 256, lr: float = 1e-3, hidden: Sequence[int] = (256, 256),
-             seed: int = 0, progress: Callable[[int, float], None] | None = None) -> BCResult:
+             seed: int = 0, axes_weight: float = 10.0,
+             progress: Callable[[int, float], None] | None = None) -> BCResult:
     """Fit a hybrid policy to ``demos`` (from :func:`collect`) and write it to ``out``.
 
-    The loss is the mode's cross-entropy, plus the axes' squared error, plus each grip's binary
-    cross-entropy.
+    The loss is the mode's cross-entropy, plus ``axes_weight`` times the axes' squared error,
+    plus each grip's binary cross-entropy. The axes' weight is large because the commands that
+    matter most are small ones: the last centimetres of an approach are driven at a tenth of
+    full stick, and an unweighted squared error leaves them at zero (the arm stalls short).
     """
     import torch
 
@@ -346,7 +299,7 @@ def train_bc(demos: Demonstrations, env: Any, out: str | Path, *, steps: int = 3
         idx = torch.as_tensor(rng.integers(0, n, min(batch_size, n)))
         logits, axes, grip = net(X[idx])
         lm, la, lg = ce(logits, M[idx]), ((axes - A[idx]) ** 2).mean(), bce(grip, G[idx])
-        loss = lm + la + lg
+        loss = lm + float(axes_weight) * la + lg
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -360,6 +313,7 @@ def train_bc(demos: Demonstrations, env: Any, out: str | Path, *, steps: int = 3
         grip_acc = float(((grip > 0).float() == G).float().mean())
         rmse = float(torch.sqrt(((axes - A) ** 2).mean()))
     spec.train = {"steps": steps, "batch_size": batch_size, "lr": lr, "seed": seed,
+                  "axes_weight": float(axes_weight),
                   "demo_steps": n, "demo_episodes": demos.episodes,
                   "demo_successes": demos.successes, "wall_s": wall, "final_loss": losses,
                   "mode_accuracy": mode_acc, "grip_accuracy": grip_acc, "axes_rmse": rmse}

@@ -64,10 +64,9 @@ from coopmanip.validate import positive_int
 
 #: task -> Gymnasium id, for the tasks this module trains or evaluates (from the package's table)
 ENV_IDS = {task: env_id for env_id, (task, _) in _PACKAGE_ENV_IDS.items() if task != "teleop"}
-#: the tasks ``eval`` runs the scripted baseline on: the trainable ones (their policy specs,
-#: :data:`~coopmanip.policies.agents.TASKS`) and Transport, which has a scripted expert
-#: (:mod:`coopmanip.policies.transport_expert`) and no policy spec yet
-EVAL_TASKS = (*TASKS, "transport")
+#: the tasks ``eval`` scores: every task with a policy spec
+#: (:data:`~coopmanip.policies.agents.TASKS`; each has a scripted baseline)
+EVAL_TASKS = TASKS
 #: the operators ``eval`` scores by name: the task's scripted rule, a random policy, and (Carry
 #: only) :class:`~coopmanip.policies.baselines.LinearCarry`, an untrained linear rule on the
 #: learned policy's own observation and action
@@ -122,6 +121,9 @@ class EpisodeRecord:
         ret: the summed reward.
         peak_force: the largest internal force between the hands [N].
         termination: the env's reason (``''``: success or time limit).
+        modes: control steps per phase and mode: ``{phase: {mode label: steps}}``, the phase
+            being ``info['phase']`` at the step (``'all'`` for a task without phases) and the
+            mode the one the team ran in after the step.
     """
 
     seed: int
@@ -131,6 +133,7 @@ class EpisodeRecord:
     ret: float
     peak_force: float
     termination: str
+    modes: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def fell(self) -> bool:
@@ -174,6 +177,20 @@ class EvalResult:
     def falls(self) -> int:
         return sum(e.fell for e in self.episodes)
 
+    @property
+    def drops(self) -> int:
+        return sum(e.termination.startswith("drop") for e in self.episodes)
+
+    def mode_histogram(self) -> dict[str, dict[str, int]]:
+        """Control steps per phase and mode, summed over the episodes."""
+        out: dict[str, dict[str, int]] = {}
+        for e in self.episodes:
+            for phase, per in e.modes.items():
+                acc = out.setdefault(phase, {})
+                for label, k in per.items():
+                    acc[label] = acc.get(label, 0) + int(k)
+        return out
+
     def terminations(self) -> dict[str, int]:
         """Episodes by how they ended: success, time limit, or the termination's kind."""
         out: dict[str, int] = {}
@@ -190,7 +207,8 @@ class EvalResult:
                 "base_fidelity": self.base_fidelity, "episodes": len(self.episodes),
                 "success_rate": self.success_rate, "time_to_goal_s": ttg,
                 "time_to_goal_sd_s": ttg_sd, "peak_force_mean_N": pf, "peak_force_max_N": pf_max,
-                "falls": self.falls, "outcomes": self.terminations()}
+                "falls": self.falls, "drops": self.drops, "outcomes": self.terminations(),
+                "modes": self.mode_histogram()}
 
     def to_dict(self) -> dict[str, Any]:
         """The summary and the records, as strict JSON allows (no success: time ``None``)."""
@@ -254,9 +272,14 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
         record_video = video is not None and i == 0
         if record_video:
             frames.append(np.asarray(env.render()))
-        ret, peak, steps, info = 0.0, 0.0, 0, {}
+        ret, peak, steps = 0.0, 0.0, 0
+        modes: dict[str, dict[str, int]] = {}
         while True:
+            phase = str(info.get("phase", "all"))
             obs, r, term, trunc, info = env.step(operator.act(obs).action)
+            label = str(info.get("mode_label", ""))
+            per = modes.setdefault(phase, {})
+            per[label] = per.get(label, 0) + 1
             ret += float(r)
             steps += 1
             peak = max(peak, float(info.get("internal_force", 0.0)))
@@ -266,7 +289,7 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
                 break
         rec = EpisodeRecord(seed=int(seed) + i, success=bool(info.get("is_success", False)),
                             steps=steps, time_s=steps * dt, ret=ret, peak_force=peak,
-                            termination=str(info.get("termination", "")))
+                            termination=str(info.get("termination", "")), modes=modes)
         records.append(rec)
         if progress is not None:
             progress(rec)
@@ -624,7 +647,7 @@ def _cmd_train_bc(args: argparse.Namespace) -> int:
                           "folder written by coopmanip record)")
     env = make_env(args.task, args.base_fidelity, args.episode_steps)
     try:
-        demos = bc.from_dataset(args.dataset, env)
+        demos = bc.from_dataset(args.dataset, env, episodes=args.demos)
         print(f"demonstrations: {demos.episodes} episode(s), {len(demos)} steps", flush=True)
         steps = args.bc_steps
         res = bc.train_bc(demos, env, args.out, steps=steps, seed=args.seed)
@@ -669,13 +692,15 @@ def add_cli(subparsers: Any) -> None:
     """
     p = subparsers.add_parser("train", help="train a policy with stable-baselines3 (extra rl)")
     p.add_argument("--task", choices=EVAL_TASKS, required=True,
-                   help="the task (transport: --algo bc only, for now)")
+                   help="the task (transport: ppo or sac with the hybrid action, or bc)")
     p.add_argument("--algo", choices=(*ALGOS, "bc"), default="ppo",
                    help="ppo, sac (stable-baselines3) or bc (behaviour cloning from --dataset)")
     p.add_argument("--dataset", default=None, metavar="DIR",
                    help="bc: a dataset folder written by coopmanip record")
-    p.add_argument("--bc-steps", type=positive_int, default=3000,
-                   help="bc: gradient steps per fit (default 3000)")
+    p.add_argument("--bc-steps", type=positive_int, default=10000,
+                   help="bc: gradient steps per fit (default 10000)")
+    p.add_argument("--demos", type=positive_int, default=None, metavar="N",
+                   help="bc: learn from the dataset's first N episodes (default: all)")
     p.add_argument("--dagger", type=int, default=0, metavar="ROUNDS",
                    help="bc: DAgger rounds with the scripted expert as the teacher (default 0)")
     p.add_argument("--dagger-episodes", type=positive_int, default=8,

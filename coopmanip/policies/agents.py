@@ -14,7 +14,15 @@ A trained agent reads the environment's Dict observation and returns the action 
   three axes (roll, pitch, yaw) of the group-4 mode in which every arm moves the object;
   ``'axes'``: all six axes of one mode;
   ``'discrete'``: the agent also chooses the mode, ``MultiDiscrete([T, 7, 2])`` = (mode, axis
-  or none, sign), like a d-pad.
+  or none, sign), like a d-pad;
+  ``'hybrid'``: the whole command in one box, ``T + 6 + n`` numbers in [-1, 1]: the mode is the
+  largest of the first ``T`` (its logits), then the six axes, then one number per gripper
+  (closed above 0). It is the mode-choosing action of Transport, where the agent must also
+  grip and release.
+
+Transport's observation (``'features'``) is :func:`coopmanip.policies.features.encode`'s vector:
+the whole Dict observation flattened, with the goal-relative features the behaviour-cloned
+operators read.
 
 Model files. A model is the zip that stable-baselines3 writes, with one more entry,
 ``coopmanip.json``, that holds the spec. stable-baselines3 stores some fields as *pickles*, and
@@ -41,15 +49,18 @@ import numpy as np
 from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import rotation_error, se2_relative, wrap_angle, yaw_of_quat
+from coopmanip.policies.features import encode as encode_features
 from coopmanip.policies.operator import Operator, PolicyOperator
 from coopmanip.validate import check_int, check_real
 
-TASKS = ("carry", "reorient")
+TASKS = ("carry", "reorient", "transport")
 ALGOS = ("ppo", "sac")
-ACTIONS = ("object", "formation", "bimanual", "axes", "discrete")
-OBSERVATIONS = ("goal",)
+ACTIONS = ("object", "formation", "bimanual", "axes", "discrete", "hybrid")
+OBSERVATIONS = ("goal", "features")
 #: the action each task trains with unless told otherwise
-DEFAULT_ACTION = {"carry": "object", "reorient": "bimanual"}
+DEFAULT_ACTION = {"carry": "object", "reorient": "bimanual", "transport": "hybrid"}
+#: the observation each task's policies read
+TASK_OBSERVATION = {"carry": "goal", "reorient": "goal", "transport": "features"}
 SPEC_ENTRY = "coopmanip.json"
 SPEC_VERSION = 1
 #: training state that SB3 pickles into a model file; a policy needs none of it
@@ -66,7 +77,7 @@ class PolicySpec:
     """What a policy sees and sends, and what it was trained on (stored in the model zip).
 
     Attributes:
-        task: ``'carry'`` or ``'reorient'``.
+        task: one of :data:`TASKS`.
         action: one of :data:`ACTIONS`.
         mode: the mode label that ``object``/``formation``/``bimanual``/``axes`` drive
             (``''`` for ``discrete``).
@@ -75,7 +86,7 @@ class PolicySpec:
         algo: ``'ppo'`` or ``'sac'``.
         base_fidelity: the fidelity it was trained on (``'ideal'`` or ``'gait'``).
         scene: the preset it was trained in.
-        observation: one of :data:`OBSERVATIONS`.
+        observation: one of :data:`OBSERVATIONS` (the task's, :data:`TASK_OBSERVATION`).
         net_arch: hidden layer sizes of the networks.
         leader: ``object``: the index of the formation's leader in the robot order.
         base_limits: ``object``: the base rate limits (vx [m/s], vy [m/s], yaw rate [rad/s])
@@ -107,6 +118,12 @@ class PolicySpec:
         if self.version != SPEC_VERSION:
             raise ConfigError(f"PolicySpec.version {self.version!r} is not supported; this "
                               f"coopmanip reads version {SPEC_VERSION}")
+        if self.observation != TASK_OBSERVATION[self.task]:
+            raise ConfigError(f"PolicySpec.observation {self.observation!r} is not task "
+                              f"{self.task!r}'s; allowed: {TASK_OBSERVATION[self.task]!r}")
+        if self.task == "transport" and self.action != "hybrid":
+            raise ConfigError(f"a transport policy chooses modes and grips: action 'hybrid', "
+                              f"not {self.action!r}")
         if self.action == "object" and not 0 <= self.leader < self.n_robots:
             raise ConfigError(f"PolicySpec.leader must index a robot (0..{self.n_robots - 1}) "
                               f"for the 'object' action, got {self.leader!r}")
@@ -123,8 +140,11 @@ class PolicySpec:
     def obs_size(self) -> int:
         """Length of the encoded observation."""
         n = self.n_robots
+        if self.task == "transport":
+            return len(encode_features(transport_layout(n, self.n_modes),
+                                       _zero_observation(n, self.n_modes)))
         size = 3 + 5 * n if self.task == "carry" else 7 + 4 * n
-        return size + (self.n_modes if self.action == "discrete" else 0)
+        return size + (self.n_modes if self.action in ("discrete", "hybrid") else 0)
 
     def observation_space(self) -> gym.spaces.Box:
         return gym.spaces.Box(-np.inf, np.inf, (self.obs_size,), np.float32)
@@ -132,6 +152,8 @@ class PolicySpec:
     def action_space(self) -> gym.spaces.Space:
         if self.action == "discrete":
             return gym.spaces.MultiDiscrete([self.n_modes, 7, 2])
+        if self.action == "hybrid":
+            return gym.spaces.Box(-1.0, 1.0, (self.n_modes + 6 + self.n_robots,), np.float32)
         return gym.spaces.Box(-1.0, 1.0, (6 if self.action == "axes" else 3,), np.float32)
 
     def to_json(self) -> str:
@@ -153,6 +175,26 @@ class PolicySpec:
             return cls(**raw)
         except TypeError as exc:
             raise ConfigError(f"{SPEC_ENTRY}: {exc}") from None
+
+
+def transport_layout(n_robots: int, n_modes: int) -> list[tuple[str, str, int]]:
+    """The observation layout (:func:`coopmanip.policies.features.observation_layout`) of a
+    Transport env with ``n_robots`` robots and ``n_modes`` modes."""
+    from coopmanip.envs.transport import PHASES
+
+    n = int(n_robots)
+    return [("base_pose", "real", 3 * n), ("ee_pos", "real", 3 * n), ("ee_quat", "real", 4 * n),
+            ("goal", "real", 4), ("grasp_sites", "real", 3 * n), ("grasped", "real", n),
+            ("mode", "onehot", int(n_modes)), ("object_pos", "real", 3),
+            ("object_quat", "real", 4), ("phase", "onehot", len(PHASES))]
+
+
+def _zero_observation(n_robots: int, n_modes: int) -> dict[str, Any]:
+    n = int(n_robots)
+    return {"base_pose": np.zeros((n, 3)), "ee_pos": np.zeros((n, 3)),
+            "ee_quat": np.tile([1.0, 0, 0, 0], (n, 1)), "goal": np.zeros(4),
+            "grasp_sites": np.zeros((n, 3)), "grasped": np.zeros(n), "mode": 0,
+            "object_pos": np.zeros(3), "object_quat": np.array([1.0, 0, 0, 0]), "phase": 0}
 
 
 def _modes(env: gym.Env) -> tuple:
@@ -202,10 +244,14 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
         label = mode or (formation_mode(env) if task == "carry" else bimanual_mode(env))
     else:
         label = ""
+    if task == "transport" and action != "hybrid":
+        raise ConfigError(f"a transport policy chooses modes and grips: action 'hybrid', not "
+                          f"{action!r}")
     if label and label not in [m.label for m in base.modes]:
         raise UnknownNameError("mode label", label, [m.label for m in base.modes])
     extra: dict[str, Any] = {}
     fields.setdefault("scene", base.cfg.name)
+    fields.setdefault("observation", TASK_OBSERVATION[task])
     fields.setdefault("base_fidelity", base.cfg.base_fidelity)
     if action == "object":
         mode_ = next(m for m in base.modes if m.label == label)
@@ -230,8 +276,12 @@ def encode_observation(spec: PolicySpec, obs: dict[str, Any]) -> np.ndarray:
     reorient, shape (7 + 4 n,): the rotation vector to the goal (world [rad]); the object's
     quaternion (w >= 0); every EE's position relative to the object [m]; the grasp flags.
     ``discrete`` appends the one-hot current mode.
+    transport: :func:`coopmanip.policies.features.encode` of the whole observation.
     """
     try:
+        if spec.task == "transport":
+            out = encode_features(transport_layout(spec.n_robots, spec.n_modes), obs)
+            return np.clip(out, -10.0, 10.0)
         if spec.task == "carry":
             q = np.asarray(obs["object_quat"], dtype=float)
             gd = np.asarray(obs["goal_delta"], dtype=float)
@@ -248,7 +298,7 @@ def encode_observation(spec: PolicySpec, obs: dict[str, Any]) -> np.ndarray:
             obj = np.asarray(obs["object_pos"], dtype=float)
             parts.append((np.asarray(obs["ee_pos"], dtype=float) - obj).ravel())
         parts.append(np.asarray(obs["grasped"], dtype=float).ravel())
-        if spec.action == "discrete":
+        if spec.action in ("discrete", "hybrid"):
             one = np.zeros(spec.n_modes)
             one[int(obs["mode"])] = 1.0
             parts.append(one)
@@ -313,6 +363,14 @@ def decode_action(spec: PolicySpec, action: np.ndarray, mode_id: int,
         if a[1] < 6:
             axes[a[1]] = 1.0 if a[2] == 1 else -1.0
         mode = int(a[0])
+    elif spec.action == "hybrid":
+        a = np.clip(np.asarray(a, dtype=np.float32).ravel(), -1.0, 1.0)
+        T, n = spec.n_modes, spec.n_robots
+        if a.shape != (T + 6 + n,):
+            raise ConfigError(f"a hybrid action must have shape ({T + 6 + n},): {T} mode "
+                              f"logits, 6 axes, {n} grips; got {a.shape}")
+        return {"mode": int(np.argmax(a[:T])), "axes": a[T:T + 6].copy(),
+                "grip": (a[T + 6:] > 0.0).astype(np.int8)}
     else:
         a = np.clip(a.astype(np.float32).ravel(), -1.0, 1.0)
         n = 6 if spec.action == "axes" else 3
@@ -338,7 +396,7 @@ def decode_action(spec: PolicySpec, action: np.ndarray, mode_id: int,
 
 
 def _mode_id(env: gym.Env, spec: PolicySpec) -> int:
-    if spec.action == "discrete":
+    if spec.action in ("discrete", "hybrid"):
         return 0
     labels = [m.label for m in _modes(env)]
     if spec.mode not in labels:
@@ -357,6 +415,14 @@ def check_env(env: gym.Env, spec: PolicySpec) -> int:
     if base.task.name != spec.task:
         raise ConfigError(f"the policy was trained on task {spec.task!r}; this env's task is "
                           f"{base.task.name!r}")
+    if spec.task == "transport":
+        from coopmanip.policies.features import observation_layout
+
+        want = transport_layout(spec.n_robots, spec.n_modes)
+        have = observation_layout(base.observation_space)
+        if [tuple(x) for x in have] != want:
+            raise ConfigError(f"the policy reads a Transport observation laid out as {want}; "
+                              f"this env's is {have}")
     return _mode_id(env, spec)
 
 

@@ -76,7 +76,6 @@ class TransportExpert(PolicyOperator):
         self.grip = np.zeros(self.n, np.int8)
         self.count = 0
         self._G: np.ndarray | None = None
-        self._settled = 0
 
     def _act(self, mode: int, axes: np.ndarray | None = None) -> dict[str, Any]:
         a = np.zeros(6, np.float32) if axes is None else np.clip(axes, -1, 1).astype(np.float32)
@@ -164,13 +163,11 @@ class TransportExpert(PolicyOperator):
             e = goal[:2] - obj[:2]
             ey = wrap_angle(goal[3] - yaw_o)
             if np.linalg.norm(e) < 0.02 and abs(ey) < 0.03:
-                self._settled += 1  # held there a while: a walking team sways on stopping
-                if self._settled >= 10:
-                    self.stage, self.count = "place", 0
-                    self._enter_bimanual(obs)
-                    return self._act(self.bimanual.id)
-            else:
-                self._settled = 0
+                # there: the arms take out what the bases leave (a walking team sways on
+                # stopping; the place stage's correction absorbs it)
+                self.stage, self.count = "place", 0
+                self._enter_bimanual(obs)
+                return self._act(self.bimanual.id)
             v = self.gain * 0.75 * e
             w = self.yaw_gain * ey
             lim = self.limits
@@ -204,7 +201,7 @@ class TransportExpert(PolicyOperator):
 
         if self.stage == "release":
             self.grip[:] = 0
-            if not held.any() and self.count > 10:
+            if not held.any():
                 self.stage, self.count, self.arm = "retreat", 0, 0
             return self._act(self.arm_mode[0])
 
