@@ -18,7 +18,6 @@ import platform
 import sys
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
