@@ -13,13 +13,13 @@ or, inside a sentence, a bullet or a table cell, on one line::
 
 ``coopmanip publish`` rewrites every block from the JSON files in ``benchmarks/results/``
 (``bench.json``, ``rl.json``, ``formation.json``, ``locomotion.json``, ``soak.json``,
-``ring_force.json``); ``coopmanip publish --check`` writes nothing, lists each block whose text
-differs from what its results file gives (and blocks that are missing, unknown or unclosed) and
-exits with 1 if there is any. Each block is a function of :data:`BLOCKS`: a table from the
-benchmark's own table function (``coopmanip.bench``, ``coopmanip.learning.rl.format_table``),
-or a small template filled from the JSON. Text outside the blocks is typed: configuration
-(rates, limits, tolerances, model specs), bounds and targets, and prose without measured
-figures.
+``ring_force.json``, ``transport.json``); ``coopmanip publish --check`` writes nothing, lists
+each block whose text differs from what its results file gives (and blocks that are missing,
+unknown or unclosed) and exits with 1 if there is any. Each block is a function of
+:data:`BLOCKS`: a table from the benchmark's own table function (``coopmanip.bench``,
+``coopmanip.learning.rl.format_table``), or a small template filled from the JSON. Text outside
+the blocks is typed: configuration (rates, limits, tolerances, model specs), bounds and targets,
+and prose without measured figures.
 
 The internal force, everywhere it is published, is the env's ``info["internal_force"]``: the
 env computes it, and its slip test, on every fifth physics step (two samples per 50 ms control
@@ -731,43 +731,164 @@ def _rl_env_speed(res: Results) -> str:
 
 # ------------------------------------------------------------------------------ transport
 
-def _transport_runs(res: Results) -> list[dict[str, Any]]:
-    """transport.json's runs, less one whose episodes are the first of a longer run's (the
-    same operator and base: its rows would repeat the longer run's)."""
-    runs = res("transport")["runs"]
-
-    def covered(r: dict[str, Any]) -> bool:
-        a = r["result"]
-        return any(o is not r and o["result"]["operator"] == a["operator"]
-                   and o["result"]["base_fidelity"] == a["base_fidelity"]
-                   and len(o["result"]["records"]) > len(a["records"])
-                   and o["result"]["records"][:len(a["records"])] == a["records"] for o in runs)
-
-    return [r for r in runs if not covered(r)]
+#: the targets the Transport benchmark is held to: (row, base, least success)
+TRANSPORT_TARGETS = (("scripted", "ideal", 0.95), ("scripted", "gait", 0.90),
+                     ("bc-200", "ideal", 0.80), ("bc-200", "gait", 0.60))
+#: the most points of success the learned operator may lose in the tracker sweep
+TRANSPORT_SWEEP_COST = 5.0
 
 
-@_block("transport-expert")
-def _transport_expert(res: Results) -> str:
-    """README's Transport paragraph: the scripted expert's measured success, from
-    ``benchmarks/results/transport.json``."""
-    from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
+def _transport_rows(res: Results) -> list[dict[str, Any]]:
+    return list(res("transport")["rows"])
 
+
+def _transport_result(r: dict[str, Any]) -> Any:
+    from coopmanip.learning.rl import EpisodeRecord, EvalResult
+
+    return EvalResult(r["row"], r["task"], r["base_fidelity"],
+                      tuple(EpisodeRecord(**e) for e in r["records"]))
+
+
+def _transport_line(r: dict[str, Any], first: str) -> str:
+    s = _transport_result(r).summary()
+    ttg = ("-" if math.isnan(s["time_to_goal_s"])
+           else f"{s['time_to_goal_s']:.1f} ± {s['time_to_goal_sd_s']:.1f}")
+    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+    return (f"| {first} | {s['episodes']} | {100 * s['success_rate']:.0f}% | {ttg} | "
+            f"{s['peak_force_mean_N']:.0f} / {s['peak_force_max_N']:.0f} | {s['falls']} | "
+            f"{s['drops']} | {outcomes} |")
+
+
+def _transport_head(first: str) -> str:
+    return (f"| {first} | episodes | success | time to goal [s] | peak internal force mean / "
+            "max [N] | falls | drops | outcomes |\n|" + "---|" * 8)
+
+
+@_block("transport-table")
+def _transport_table(res: Results) -> str:
+    """Every Transport row: success, time to goal, peak force, falls, drops, outcomes."""
+    rows = [_transport_head("operator | base")]
+    for r in _transport_rows(res):
+        rows.append(_transport_line(r, f"{r['row']} | {r['base_fidelity']}"))
+    return "\n".join(rows)
+
+
+@_block("transport-setup")
+def _transport_setup(res: Results) -> str:
     d = res("transport")
-    runs = _transport_runs(res)
-    table = format_table([
-        EvalResult(f"{r['result']['operator']} (`TransportExpert`)", r["result"]["task"],
-                   r["result"]["base_fidelity"],
-                   tuple(EpisodeRecord(**e) for e in r["result"]["records"])) for r in runs])
-    sizes = sorted({len(r["result"]["records"]) for r in runs})
-    seeds = (f"{sizes[0]} episodes per row, reset seeds 0 to {sizes[0] - 1}" if len(sizes) == 1
-             else "a row of N episodes on reset seeds 0 to N - 1")
-    cmds = "; ".join(f"`{r['command']}`" for r in runs)
-    text = _wrap_prose(f"""
-Measured (`benchmarks/results/transport.json`, commit {d['commit'][:7]}, {d['date']}): the
-scripted expert on `paper-real` with OptiTrack, {seeds}, each episode cut at 1200 control
-steps (60 s), by {cmds}. The time to goal is the mean ± standard deviation over the successful
-episodes; the peak internal force is each episode's largest, {FORCE_SAMPLING}:""")
-    return text + "\n\n" + table
+    lo, hi = d["eval_seeds"]
+    dm = d["demos"]
+    tr = d["training"]
+    fits = "; ".join(f"{name}: {m['demo_episodes']} episodes, {_n(m['demo_steps'])} steps, "
+                     f"fit in {m['wall_s']:.0f} s to {100 * m['mode_accuracy']:.1f}% mode "
+                     f"accuracy" for name, m in tr.items() if "demo_steps" in m)
+    dag = tr.get("bc-200 + dagger", {}).get("rounds", [])
+    dag_text = ", ".join(f"{r['learner_successes']} of {r['learner_episodes']}" for r in dag)
+    ppo = d.get("ppo")
+    ppo_text = ""
+    if ppo:
+        t = ppo["train"]
+        ppo_text = (f" PPO trained from scratch for {t['wall_s'] / 60:.0f} minutes "
+                    f"({_n(t['timesteps'])} env steps, {t['steps_per_s']:.0f} steps/s on one "
+                    f"core beside the other runs) with the hybrid action on `ideal`.")
+    return _wrap_prose(f"""
+Measured by `{d['command']}` (`benchmarks/results/transport.json`, commit
+{str(d['commit'])[:7]}, {d['date']}, {d['machine']['cpus']} cores). Every row ran reset seeds
+{lo} to {hi}, which no demonstration or DAgger episode used. The demonstrations:
+{dm['episodes']} expert episodes at `ideal` (seeds {d['demo_seeds'][0]} to
+{d['demo_seeds'][1]}; {dm['successes']} reached the goal), recorded with `{dm['command']}`;
+the BC rows learned from the first N of them ({fits}). DAgger started from BC-200; in its
+rounds the learner drove and reached the goal in {dag_text or 'no'} episodes, labelled by the
+expert.{ppo_text} The peak internal force is each episode's largest, {FORCE_SAMPLING}.""")
+
+
+def _share(per: dict[str, int], top: int = 3) -> str:
+    total = sum(per.values())
+    if not total:
+        return "-"
+    items = sorted(per.items(), key=lambda kv: -kv[1])
+    parts = [f"{label} {100 * k / total:.0f}%" for label, k in items[:top]]
+    if len(items) > top:
+        parts.append(f"{len(items) - top} more")
+    return ", ".join(parts)
+
+
+@_block("transport-modes")
+def _transport_modes(res: Results) -> str:
+    """The modes each operator used in each phase (share of the phase's control steps)."""
+    from coopmanip.envs.transport import PHASES
+
+    phases = [p for p in PHASES if p != "done"]
+    rows = ["| operator | base | " + " | ".join(phases) + " |", "|" + "---|" * (2 + len(phases))]
+    for r in _transport_rows(res):
+        hist = _transport_result(r).mode_histogram()
+        cells = [_share(hist.get(p, {})) for p in phases]
+        rows.append(f"| {r['row']} | {r['base_fidelity']} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def _sweep_rows(res: Results) -> list[dict[str, Any]]:
+    return list(res("transport")["sweep"])
+
+
+@_block("transport-sweep")
+def _transport_sweep(res: Results) -> str:
+    sw = _sweep_rows(res)
+    base = _transport_result(sw[0]).success_rate
+    rows = [_transport_head("tracker (`ideal`) | change [points]")]
+    for r in sw:
+        pts = 100 * (_transport_result(r).success_rate - base)
+        rows.append(_transport_line(r, f"{r['condition']} | {pts:+.0f}"))
+    return (_wrap_prose(f"The operator is `{sw[0]['row']}` (`{sw[0]['model']}`), the best "
+                        "learned row at `ideal`; each condition changes the OptiTrack of the "
+                        "rows above as its name says:") + "\n\n" + "\n".join(rows))
+
+
+def _row(res: Results, name: str, fid: str) -> dict[str, Any] | None:
+    return next((r for r in _transport_rows(res)
+                 if r["row"] == name and r["base_fidelity"] == fid), None)
+
+
+@_block("transport-targets")
+def _transport_targets(res: Results) -> str:
+    rows = ["| target | measured | met |", "|---|---|---|"]
+    for name, fid, least in TRANSPORT_TARGETS:
+        r = _row(res, name, fid)
+        if r is None:
+            rows.append(f"| {name} at {fid} >= {100 * least:.0f}% | not run | no |")
+            continue
+        k = sum(e["success"] for e in r["records"])
+        rate = k / len(r["records"])
+        rows.append(f"| {name} at {fid} >= {100 * least:.0f}% | {100 * rate:.0f}% ({k} of "
+                    f"{len(r['records'])}) | {'yes' if rate >= least else 'no'} |")
+    sw = _sweep_rows(res)
+    base = _transport_result(sw[0]).success_rate
+    worst = min(sw[1:], key=lambda r: _transport_result(r).success_rate)
+    cost = 100 * (base - _transport_result(worst).success_rate)
+    rows.append(f"| tracker sweep costs `{sw[0]['row']}` <= {TRANSPORT_SWEEP_COST:.0f} points | "
+                f"{max(0.0, cost):.0f} points (worst: {worst['condition']}) | "
+                f"{'yes' if cost <= TRANSPORT_SWEEP_COST else 'no'} |")
+    return "\n".join(rows)
+
+
+@_block("transport-summary")
+def _transport_summary(res: Results) -> str:
+    """README's Transport rows: the expert and BC-200 at both bases."""
+    d = res("transport")
+    lo, hi = d["eval_seeds"]
+    rows = [_transport_head("operator | base")]
+    for name in ("scripted", "bc-200", "bc-200 + dagger"):
+        for fid in ("ideal", "gait"):
+            r = _row(res, name, fid)
+            if r is not None:
+                rows.append(_transport_line(r, f"{name} | {fid}"))
+    return (_wrap_prose(f"Measured (`benchmarks/results/transport.json`, commit "
+                        f"{str(d['commit'])[:7]}, {d['date']}) on `paper-real` with OptiTrack, "
+                        f"reset seeds {lo} to {hi}, which no demonstration used; BC-200 learned "
+                        "from 200 expert episodes at `ideal` and never ran on `gait` before. "
+                        "Every row, PPO and random included, the modes used per phase and the "
+                        "tracker sweep: [benchmarks/transport.md](benchmarks/transport.md).")
+            + "\n\n" + "\n".join(rows))
 
 
 # ------------------------------------------------------------------------------ rewrite

@@ -536,3 +536,39 @@ def test_reading_rarely_reports_what_reading_every_step_does():
                     np.testing.assert_allclose(r.pos, e.pos, rtol=0, atol=1e-12)
                     np.testing.assert_allclose(r.quat, e.quat, rtol=0, atol=1e-12)
     assert statuses == {"tracked", "bridged", "lost"}
+
+
+def test_random_frame_loss_hides_that_fraction_of_frames_and_keeps_the_noise_stream():
+    model, data = _scene()
+    model2, data2 = _scene()
+    lossy = OptiTrack(model, ["a", "b"], TrackerConfig(frame_loss=0.05), seed=3)
+    clean = OptiTrack(model2, ["a", "b"], TrackerConfig(), seed=3)
+    lossy.reset(data)
+    clean.reset(data2)
+    seen: dict[str, dict[float, np.ndarray]] = {"a": {}, "b": {}}
+    every: dict[str, dict[float, np.ndarray]] = {"a": {}, "b": {}}
+    reasons = set()
+    for _ in range(round(20.0 / model.opt.timestep)):  # 20 s: 2400 frames at 120 Hz
+        for m, d in ((model, data), (model2, data2)):
+            mujoco.mj_step(m, d)
+        lossy.update(data)
+        clean.update(data2)
+        for name in seen:
+            est, ref = lossy.estimate(name), clean.estimate(name)
+            assert ref.status == "tracked"
+            every[name][ref.time_s] = ref.pos
+            if est.status == "tracked":
+                seen[name][est.time_s] = est.pos
+            else:
+                assert est.status == "bridged"  # one frame lost is bridged, never lost
+                reasons.add(est.reason)
+    assert reasons == {"frame lost"}
+    for name in seen:
+        frames = len(every[name])
+        assert frames == pytest.approx(2400, abs=2)
+        assert 1.0 - len(seen[name]) / frames == pytest.approx(0.05, abs=0.015)
+        # a frame that is seen carries the noise it carries without the loss, bit for bit
+        assert all(np.array_equal(p, every[name][t]) for t, p in seen[name].items())
+    for bad in (0.7, -0.1, float("nan")):
+        with pytest.raises(ConfigError, match="frame_loss"):
+            TrackerConfig(frame_loss=bad)

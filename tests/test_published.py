@@ -153,21 +153,25 @@ def test_fisher_exact():
     assert publish._fisher_exact(3, 10, 9, 12) == pytest.approx(0.0835573095635015)
 
 
-def test_transport_table_lists_each_run_once():
-    """A run whose episodes are the first of a longer run's (same operator and base) is not a
-    row of its own; every other run of transport.json is."""
+def test_transport_rows_ran_the_held_out_seeds_and_targets_are_judged_on_records():
+    """Every Transport row ran the same held-out seeds (none a demonstration's), and the
+    targets table says 'yes' exactly where the records reach the bound."""
     res = publish.Results(RESULTS)
-    runs = res("transport")["runs"]
-    kept = publish._transport_runs(res)
-    text = publish.BLOCKS["transport-expert"](res)
-    rows = [ln for ln in text.splitlines() if ln.startswith("| scripted")]
-    assert len(rows) == len(kept) and 0 < len(kept) <= len(runs)
-    for r in runs:
-        if r not in kept:
-            longer = [k for k in kept if k["result"]["base_fidelity"]
-                      == r["result"]["base_fidelity"]]
-            n = len(r["result"]["records"])
-            assert any(k["result"]["records"][:n] == r["result"]["records"] for k in longer)
+    d = res("transport")
+    lo, hi = d["eval_seeds"]
+    seeds = list(range(lo, hi + 1))
+    assert len(seeds) == d["episodes_per_row"]
+    demo_lo, demo_hi = d["demo_seeds"]
+    assert hi < demo_lo or lo > demo_hi
+    for r in d["rows"] + d["sweep"]:
+        assert [e["seed"] for e in r["records"]] == seeds, r["row"]
+    text = publish.BLOCKS["transport-targets"](res)
+    for name, fid, least in publish.TRANSPORT_TARGETS:
+        row = next(r for r in d["rows"] if r["row"] == name and r["base_fidelity"] == fid)
+        k = sum(e["success"] for e in row["records"])
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {name} at {fid} "))
+        assert line.endswith("| yes |" if k / len(seeds) >= least else "| no |")
+        assert f"({k} of {len(seeds)})" in line
 
 
 def test_results_files_are_strict_json():
