@@ -1,5 +1,6 @@
 """Recording operators' episodes as Minari datasets (the ``datasets`` extra): what each step
-keeps, loading from a local folder, and the round trip through ``recover_environment``."""
+keeps, loading from a local folder, and the round trip through ``recover_environment``
+(LeRobot datasets: test_lerobot_dataset.py)."""
 
 from __future__ import annotations
 
@@ -121,9 +122,7 @@ def test_recovered_env_replays_the_recorded_observations_bit_for_bit(transport):
 
 
 def test_record_refuses_what_it_cannot_write(tmp_path):
-    with pytest.raises(ConfigError, match="lerobot.*not implemented yet"):
-        datasets.record("scripted", "transport", 1, tmp_path, fmt="lerobot")
-    with pytest.raises(UnknownNameError, match="format"):
+    with pytest.raises(UnknownNameError, match="format 'rlds'.*'minari', 'lerobot'"):
         datasets.record("scripted", "transport", 1, tmp_path, fmt="rlds")
     from coopmanip.models.config import scene_preset
 
@@ -164,11 +163,11 @@ def test_record_cli_prints_the_id_and_path_last(tmp_path):
     assert datasets.load(path).total_steps == 30
 
 
-def test_record_cli_refuses_lerobot_with_exit_code_2(tmp_path):
+def test_record_cli_refuses_an_unknown_format_with_exit_code_2(tmp_path):
     proc = _cli("record", "--operator", "scripted", "--task", "transport", "--episodes", "1",
-                "--format", "lerobot", "--out", str(tmp_path / "x"))
+                "--format", "rlds", "--out", str(tmp_path / "x"))
     assert proc.returncode == 2
-    assert "not implemented yet" in proc.stderr and "Traceback" not in proc.stderr
+    assert "invalid choice: 'rlds'" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "x").exists()
 
 
