@@ -141,10 +141,15 @@ def _teleop(args: argparse.Namespace) -> int:
     res = run_teleop(session, make, record=args.record, duration=duration,
                      viewer=None if headless else "passive",
                      realtime=not (args.device == "virtual" or args.fast),
-                     status=lambda line: print(line))
+                     status=lambda line: print(line), dataset=args.dataset,
+                     dataset_format=args.format,
+                     dataset_label=args.device if args.operator is None else "shared")
     print(f"{res.steps} control steps in {res.episodes} episode(s); {res.reason}")
     for f in res.files:
         print(f"wrote {f}")
+    if res.dataset is not None:
+        print(f"recorded {res.dataset.episodes} episode(s), {res.dataset.steps} steps")
+        print(f"{res.dataset.dataset_id} {res.dataset.path}")
     return 0
 
 
@@ -207,6 +212,11 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--operator", default=None, metavar="OP",
                    help="a policy that drives while the device's person can take over: "
                         "scripted, linear, random, a model zip or a BC model folder")
+    p.add_argument("--dataset", default=None, metavar="DIR",
+                   help="also write the session's episodes as a dataset in DIR, as coopmanip "
+                        "record does (extra datasets)")
+    p.add_argument("--format", default="minari", choices=("minari", "lerobot"),
+                   help="with --dataset: minari (default) or lerobot")
     p.add_argument("--release-steps", type=int, default=10,
                    help="with --operator: control steps without input before the policy "
                         "drives again (default 10)")

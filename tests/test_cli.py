@@ -142,3 +142,44 @@ def test_replay_scene_flag_supplies_a_missing_scene_and_wins_over_the_scripts(tm
     assert "--scene wins" in proc.stdout and "paper-sim" in proc.stdout
     assert json.loads((tmp_path / "c" / "named_metrics.json").read_text())["scene"] == \
         "fixed-pair"
+
+
+def test_teleop_session_written_as_a_dataset_replays_bit_for_bit(tmp_path):
+    """A person's session (a virtual gamepad) with --dataset is a Minari dataset like record's:
+    the recovered env, reset with the episode's seed and stepped with the recorded commands,
+    gives back the recorded observations bit for bit."""
+    import os
+
+    pytest.importorskip("minari")
+    events = tmp_path / "pad.yaml"
+    events.write_text("end: 1.0\nevents:\n  - {time: 0.1, tap: [a]}\n  - {time: 0.2, tap: [a]}\n"
+                      "  - {time: 0.3, set: {righty: -0.8, leftx: 0.6}}\n")
+    proc = _run("teleop", "--device", "virtual", "--input", str(events), "--task", "transport",
+                "--seed", "5", "--dataset", str(tmp_path / "ds"), "--format", "minari")
+    assert proc.returncode == 0, proc.stderr
+    did, path = proc.stdout.strip().splitlines()[-1].split()
+    assert did == "coopmanip/transport/virtual-gait-v0" and "20 control steps" in proc.stdout
+    from coopmanip.learning.datasets import load
+
+    ds = load(path)
+    ep = next(ds.iterate_episodes())
+    assert len(ep.rewards) == 20
+    modes = np.asarray(ep.actions["mode"])
+    assert len(set(modes.tolist())) > 1  # the taps switched modes
+    env = ds.recover_environment()
+    try:
+        seed = next(iter(ds.storage.get_episode_metadata([0])))["seed"]
+        assert seed == 5
+        obs, _ = env.reset(seed=seed)
+        for t in range(20):
+            for k, v in obs.items():
+                assert np.array_equal(np.asarray(ep.observations[k][t]), v), (t, k)
+            obs, *_ = env.step({"mode": modes[t], "axes": np.asarray(ep.actions["axes"][t]),
+                                "grip": np.asarray(ep.actions["grip"][t])})
+    finally:
+        env.close()
+    assert os.path.isdir(path)
+    # a format the session cannot write is refused before the session starts
+    bad = _run("teleop", "--device", "virtual", "--input", str(events), "--task", "transport",
+               "--dataset", str(tmp_path / "ds2"), "--format", "rlds")
+    assert bad.returncode == 2 and "rlds" in bad.stderr and "Traceback" not in bad.stderr

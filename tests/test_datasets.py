@@ -128,8 +128,11 @@ def test_record_refuses_what_it_cannot_write(tmp_path):
 
     with pytest.raises(ConfigError, match="preset name"):
         datasets.record("scripted", "transport", 1, tmp_path, scene=scene_preset("paper-real"))
-    with pytest.raises(ConfigError, match="neither 'scripted', 'random' nor a model"):
+    with pytest.raises(ConfigError, match="neither 'scripted', 'random', a model zip file "
+                                          "nor a BC model folder"):
         datasets.record("scriptd", "transport", 1, tmp_path)
+    with pytest.raises(ConfigError, match="teleop --device gamepad --task transport --dataset"):
+        datasets.record("gamepad", "transport", 1, tmp_path)
     with pytest.raises(UnknownNameError, match="task"):
         datasets.record("scripted", "transprot", 1, tmp_path)
     assert list(tmp_path.iterdir()) == []  # nothing written

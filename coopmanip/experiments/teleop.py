@@ -116,6 +116,7 @@ class TeleopResult:
     files: list[Path] = field(default_factory=list)
     trajectories: list[Trajectory] = field(default_factory=list, repr=False)
     reason: str = ""
+    dataset: Any = None  # the RecordResult of --dataset, if one was written
 
 
 def _episode_path(record: Path, episode: int) -> Path:
@@ -126,7 +127,9 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                record: str | Path | None = None, duration: float | None = None,
                viewer: Any = None, realtime: bool = True,
                status: Callable[[str], None] | None = None,
-               initial_mode: int = 0) -> TeleopResult:
+               initial_mode: int = 0, dataset: str | Path | None = None,
+               dataset_format: str = "minari",
+               dataset_label: str = "person") -> TeleopResult:
     """Drive the env with an operator until ``duration`` [s], the viewer closes or the operator
     quits.
 
@@ -144,10 +147,29 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
         status: called with one line on every episode end (default: nothing).
         initial_mode: the mode id the first episode starts in (later ones start in the mode
             of the last command).
+        dataset: also write the session's episodes as a dataset in this folder, as
+            ``coopmanip record`` does (:mod:`coopmanip.learning.datasets`; the ``datasets``
+            extra): every step's observation, the command sent, reward, termination and phase.
+            The folder, format and id are checked before the session starts.
+        dataset_format: ``'minari'`` or ``'lerobot'``.
+        dataset_label: the operator's part of the default dataset id.
     """
     record_path = Path(record) if record is not None else None
     if record_path is not None and record_path.suffix not in (".yaml", ".yml"):
         raise ConfigError(f"--record FILE must end in .yaml, got {str(record_path)!r}")
+    target = None
+    if dataset is not None:
+        from coopmanip.envs.teleop_env import coop_env
+        from coopmanip.learning.datasets import DatasetTarget
+
+        # the dataset stores the env's Gymnasium spec: checked on the registered env
+        spec_env = session.make_env(wrap=True)
+        try:
+            target = DatasetTarget(dataset, dataset_format, session.task, dataset_label,
+                                   coop_env(spec_env).cfg.base_fidelity)
+            target.check_env(spec_env)
+        finally:
+            spec_env.close()
     env = session.make_env()
     robots = tuple(r.name for r in env.layout.robots)
     operator = make_operator(env)
@@ -159,6 +181,10 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
         handle = mj_viewer.launch_passive(env.model, env.data, key_callback=key_cb)
     result = TeleopResult()
     logger = TrajectoryLogger(env)
+    from coopmanip.learning.datasets import EpisodeRecorder
+
+    episodes: list[Any] = []
+    ep_rec = EpisodeRecorder(env) if target is not None else None
 
     # an episode starts in the mode the operator was last in (a device keeps its mode across
     # a reset); the first one in ``initial_mode``
@@ -170,10 +196,16 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
         obs, info = env.reset(seed=session.seed, options={"mode": mode_id})
         operator.reset(obs, info)
         logger.reset(info)
+        if ep_rec is not None:
+            ep_rec.start(obs, info, session.seed)
         result.episodes += 1
         return Recorder(session, env.modes, robots, initial_mode=mode_id)
 
     def end_episode(rec: Recorder, why: str) -> None:
+        if ep_rec is not None:
+            ep = ep_rec.finish()
+            if ep is not None:
+                episodes.append(ep)
         if not rec.actions:
             return
         traj = logger.trajectory()
@@ -205,9 +237,11 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                 continue
             if handle is not None:
                 with handle.lock():
-                    obs, _, term, trunc, info = env.step(cmd.action)
+                    obs, reward, term, trunc, info = env.step(cmd.action)
             else:
-                obs, _, term, trunc, info = env.step(cmd.action)
+                obs, reward, term, trunc, info = env.step(cmd.action)
+            if ep_rec is not None:
+                ep_rec.step(cmd.action, obs, reward, term, trunc, info, tuple(cmd.events))
             rec.add(cmd.action)
             logger.step(cmd.action, info)
             result.steps += 1
@@ -237,6 +271,14 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
         if handle is not None:
             handle.close()
         env.close()
+        if target is not None and episodes:
+            # written whatever ended the session: a person's episodes are not lost
+            spec_env = session.make_env(wrap=True)
+            try:
+                result.dataset = target.write(episodes, spec_env, session.scene,
+                                              what=f"{len(episodes)} teleoperated episode(s)")
+            finally:
+                spec_env.close()
     return result
 
 

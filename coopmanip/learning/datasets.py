@@ -104,6 +104,8 @@ from coopmanip.validate import positive_int
 
 #: the dataset formats ``record`` writes
 FORMATS = ("minari", "lerobot")
+#: the devices a person drives with (recorded by ``coopmanip teleop --dataset``)
+DEVICES = ("gamepad", "keyboard", "virtual")
 #: what ``record`` writes (every format it knows)
 IMPLEMENTED_FORMATS = FORMATS
 #: the LeRobot dataset layout written (LeRobot's ``CODEBASE_VERSION``; LeRobot 0.4 and later)
@@ -590,24 +592,66 @@ class _Episode:
     reward_terms: list[dict[str, float]]  # N + 1, {} at reset
 
 
-def _run_episodes(env: Any, op: Any, episodes: int, seed: int, task_keys: tuple[str, ...],
+class EpisodeRecorder:
+    """Collects one episode step by step, as a dataset keeps it: what ``record`` and a teleop
+    session with ``--dataset`` both use.
+
+    ``start(obs, info, seed)`` at the reset, ``step(action, obs, reward, terminated, truncated,
+    info, events)`` after every ``env.step``, and :meth:`finish` for the episode (``None`` when
+    it has no step).
+    """
+
+    def __init__(self, env: Any) -> None:
+        from coopmanip.envs.teleop_env import coop_env
+
+        self.space = env.action_space
+        self.task_keys = tuple(k for k in getattr(coop_env(env).task, "info_keys", ()) or ()
+                               if k not in INFO_STRINGS)
+        self._ep: _Episode | None = None
+
+    def start(self, obs: dict[str, Any], info: dict[str, Any], seed: int) -> None:
+        self._ep = _Episode(int(seed), [obs], [], [], [], [],
+                            [_info_row(info, self.task_keys, ())],
+                            [dict(info.get("reward_terms") or {})])
+
+    def step(self, action: dict[str, Any], obs: dict[str, Any], reward: float,
+             terminated: bool, truncated: bool, info: dict[str, Any],
+             events: tuple[str, ...] = ()) -> None:
+        ep = self._ep
+        if ep is None:
+            raise ConfigError("EpisodeRecorder.step before start(obs, info, seed)")
+        ep.actions.append(_action(self.space, action))
+        ep.observations.append(obs)
+        ep.rows.append(_info_row(info, self.task_keys, tuple(events)))
+        ep.reward_terms.append(dict(info.get("reward_terms") or {}))
+        ep.rewards.append(float(reward))
+        ep.terminations.append(bool(terminated))
+        ep.truncations.append(bool(truncated))
+
+    def finish(self) -> _Episode | None:
+        """The episode so far (an unfinished one is marked truncated), or ``None`` if it has no
+        step; the recorder is then empty."""
+        ep, self._ep = self._ep, None
+        if ep is None or not ep.actions:
+            return None
+        if not (ep.terminations[-1] or ep.truncations[-1]):
+            ep.truncations[-1] = True  # a person quit mid-episode
+        return ep
+
+
+def _run_episodes(env: Any, op: Any, episodes: int, seed: int,
                   progress: Callable[[int, int, bool, str], None] | None) -> list[_Episode]:
     """Run ``op`` on ``env`` for up to ``episodes`` episodes (reset seeds ``seed + i``); stops
     early when the operator quits (a person's ``quit`` event); an episode quit mid-way is kept,
     truncated, one quit before its first step is not."""
     out: list[_Episode] = []
-    quit_ = False
+    rec = EpisodeRecorder(env)
     for i in range(episodes):
         s = int(seed) + i
         obs, info = env.reset(seed=s)
         op.reset(obs, info)
-        obs_list = [obs]
-        rows = [_info_row(info, task_keys, ())]
-        terms: list[dict[str, float]] = [dict(info.get("reward_terms") or {})]
-        acts: list[dict[str, Any]] = []
-        rewards: list[float] = []
-        terms_flags: list[bool] = []
-        truncs: list[bool] = []
+        rec.start(obs, info, s)
+        quit_ = False
         while True:
             cmd = op.act(obs)
             if "quit" in cmd.events:
@@ -615,23 +659,16 @@ def _run_episodes(env: Any, op: Any, episodes: int, seed: int, task_keys: tuple[
                 break
             action = _action(env.action_space, cmd.action)
             obs, r, term, trunc, info = env.step(action)
-            acts.append(action)
-            obs_list.append(obs)
-            rows.append(_info_row(info, task_keys, tuple(cmd.events)))
-            terms.append(dict(info.get("reward_terms") or {}))
-            rewards.append(float(r))
-            terms_flags.append(bool(term))
-            truncs.append(bool(trunc))
+            rec.step(action, obs, r, term, trunc, info, tuple(cmd.events))
             if term or trunc:
                 break
-        if not acts:
+        ep = rec.finish()
+        if ep is None:
             break
-        if not (terms_flags[-1] or truncs[-1]):
-            truncs[-1] = True  # a person quit mid-episode
-        out.append(_Episode(s, obs_list, acts, rewards, terms_flags, truncs, rows, terms))
-        ok = bool(rows[-1]["is_success"])
+        out.append(ep)
         if progress is not None:
-            progress(i, len(acts), ok, rows[-1]["termination"])
+            progress(i, len(ep.actions), bool(ep.rows[-1]["is_success"]),
+                     ep.rows[-1]["termination"])
         if quit_:
             break
     return out
@@ -725,68 +762,113 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
         raise ConfigError(f"scene must be a preset name, got {scene!r}")
     if isinstance(operator, (str, Path)):
         name = str(operator)
-        if name not in ("scripted", "random") and not Path(name).is_file():
-            raise ConfigError(f"operator {name!r} is neither 'scripted', 'random' nor a model "
-                              "zip file")
+        if name in DEVICES:
+            raise ConfigError(f"operator {name!r} is a person's device: record a person's "
+                              f"session with coopmanip teleop --device {name} --task {task} "
+                              f"--dataset DIR --format {fmt}")
+        if name not in ("scripted", "random") and not Path(name).is_file() \
+                and not (Path(name) / "bc.json").is_file():
+            raise ConfigError(f"operator {name!r} is neither 'scripted', 'random', a model "
+                              "zip file nor a BC model folder")
     elif not (callable(getattr(operator, "act", None))
               and callable(getattr(operator, "reset", None))):
         raise ConfigError(f"operator must be 'scripted', 'random', a model zip path or an "
                           f"Operator (reset(obs, info), act(obs) -> Command), got {operator!r}")
-    minari = _import_minari() if fmt == "minari" else None
-    if fmt == "lerobot":
-        _import_pyarrow()
-
-    out = Path(out_dir).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    if fmt == "minari":
-        did = _dataset_id(task, _label(operator), base_fidelity, out, dataset_id)
-    else:
-        did = _lerobot_repo_id(task, _label(operator), base_fidelity, out, dataset_id)
+    target = DatasetTarget(out_dir, fmt, task, _label(operator), base_fidelity, dataset_id)
     session = Session(scene=scene or "paper-real", task=task, base_fidelity=base_fidelity,
                       seed=int(seed), max_episode_steps=max_episode_steps)
     env = session.make_env(wrap=True)
     own_op = isinstance(operator, (str, Path))
     try:
-        spec = _json_spec(env)
-        from coopmanip.envs.teleop_env import coop_env
-
-        base = coop_env(env)
-        task_keys = tuple(k for k in getattr(base.task, "info_keys", ()) or ()
-                          if k not in INFO_STRINGS)
-        if fmt == "lerobot":
-            _lerobot_fps(float(base.control_dt))  # refused before any episode is run
+        target.check_env(env)  # refused before any episode is run
         if own_op:
             from coopmanip.learning.rl import make_operator
 
             op = make_operator(operator, env, seed=int(seed), deterministic=deterministic)
         else:
             op = operator
-        eps = _run_episodes(env, op, episodes, int(seed), task_keys, progress)
+        eps = _run_episodes(env, op, episodes, int(seed), progress)
         if not eps:
             raise ConfigError("the operator quit before the first step: nothing to record")
-        import mujoco
-
-        import coopmanip
-
-        description = (f"coopmanip {task} ({spec.id}), scene {scene or 'paper-real'}, "
-                       f"base fidelity {base_fidelity}, operator {_label(operator)}, "
-                       f"{len(eps)} episode(s) from reset seed {seed}. Actions are the "
-                       "operator's commands (mode id, axes, grips); infos hold the mode label, "
-                       "termination reason, phase and reward terms.")
-        requirements = [f"coopmanip=={coopmanip.__version__}", f"mujoco=={mujoco.__version__}"]
-        if fmt == "minari":
-            _write_minari(minari, out, did, eps, env, spec, description, _label(operator),
-                          author, requirements)
-        else:
-            _write_lerobot(out / did, eps, env.observation_space, float(base.control_dt),
-                           _task_text(task), task_keys, f"coopmanip {scene or 'paper-real'}")
+        desc = (f"{len(eps)} episode(s) from reset seed {seed}")
+        res = target.write(eps, env, scene or "paper-real", author=author, what=desc)
     finally:
         if own_op and "op" in locals():
             op.close()
         env.close()
-    successes = sum(bool(ep.rows[-1]["is_success"]) for ep in eps)
-    return RecordResult(did, out / did, out, len(eps), sum(len(ep.actions) for ep in eps),
-                        successes, tuple(ep.seed for ep in eps))
+    return res
+
+
+class DatasetTarget:
+    """Where and how a dataset is written (``record`` and a teleop session with
+    ``--dataset``): checked when made, so that nothing is run (and no person's session is
+    driven) into a dataset that cannot be written.
+
+    Args:
+        out_dir: the datasets folder (created).
+        fmt: ``'minari'`` or ``'lerobot'``.
+        task, label, base_fidelity: name the default dataset id.
+        dataset_id: an explicit id (refused if malformed or taken).
+
+    Raises:
+        ConfigError: an unknown format, the format's package missing, a malformed or taken id.
+    """
+
+    def __init__(self, out_dir: str | Path, fmt: str, task: str, label: str,
+                 base_fidelity: str, dataset_id: str | None = None) -> None:
+        if fmt not in FORMATS:
+            raise UnknownNameError("format", fmt, FORMATS)
+        self.fmt = fmt
+        self.minari = _import_minari() if fmt == "minari" else None
+        if fmt == "lerobot":
+            _import_pyarrow()
+        self.out = Path(out_dir).resolve()
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.task, self.label, self.base_fidelity = task, label, base_fidelity
+        if fmt == "minari":
+            self.did = _dataset_id(task, label, base_fidelity, self.out, dataset_id)
+        else:
+            self.did = _lerobot_repo_id(task, label, base_fidelity, self.out, dataset_id)
+
+    def check_env(self, env: Any) -> None:
+        """Refuse an env whose episodes this target cannot store (an env spec that JSON does
+        not hold, a control rate LeRobot cannot name)."""
+        from coopmanip.envs.teleop_env import coop_env
+
+        _json_spec(env)
+        if self.fmt == "lerobot":
+            _lerobot_fps(float(coop_env(env).control_dt))
+
+    def write(self, eps: list[_Episode], env: Any, scene: str, *, author: str | None = None,
+              what: str = "") -> RecordResult:
+        """Write the episodes; ``env`` is the wrapped env they ran in (its spec and spaces)."""
+        import mujoco
+
+        import coopmanip
+        from coopmanip.envs.teleop_env import coop_env
+
+        if not eps:
+            raise ConfigError("no episode with a step to write")
+        spec = _json_spec(env)
+        base = coop_env(env)
+        task_keys = tuple(k for k in getattr(base.task, "info_keys", ()) or ()
+                          if k not in INFO_STRINGS)
+        description = (f"coopmanip {self.task} ({spec.id}), scene {scene}, base fidelity "
+                       f"{self.base_fidelity}, operator {self.label}, {what}. Actions are the "
+                       "operator's commands (mode id, axes, grips); infos hold the mode label, "
+                       "termination reason, phase and reward terms.")
+        requirements = [f"coopmanip=={coopmanip.__version__}", f"mujoco=={mujoco.__version__}"]
+        if self.fmt == "minari":
+            _write_minari(self.minari, self.out, self.did, eps, env, spec, description,
+                          self.label, author, requirements)
+        else:
+            _write_lerobot(self.out / self.did, eps, env.observation_space,
+                           float(base.control_dt), _task_text(self.task), task_keys,
+                           f"coopmanip {scene}")
+        successes = sum(bool(ep.rows[-1]["is_success"]) for ep in eps)
+        return RecordResult(self.did, self.out / self.did, self.out, len(eps),
+                            sum(len(ep.actions) for ep in eps), successes,
+                            tuple(ep.seed for ep in eps))
 
 
 def load(path: str | Path) -> Any:
@@ -855,5 +937,6 @@ def add_cli(subparsers: Any) -> None:
     p.set_defaults(func=_cmd_record)
 
 
-__all__ = ["FORMATS", "IMPLEMENTED_FORMATS", "LEROBOT_CODEBASE_VERSION", "LeRobotFiles",
-           "RecordResult", "add_cli", "load", "load_lerobot", "record"]
+__all__ = ["DEVICES", "FORMATS", "IMPLEMENTED_FORMATS", "LEROBOT_CODEBASE_VERSION",
+           "DatasetTarget", "EpisodeRecorder", "LeRobotFiles", "RecordResult", "add_cli", "load",
+           "load_lerobot", "record"]
