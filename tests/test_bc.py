@@ -114,13 +114,20 @@ def test_record_train_eval_loop_as_processes(tmp_path):
     try:
         direct = bc.collect(env, scripted_operator(env), 2, seed=0)
         loaded = bc.from_dataset(dataset, env)
+        one = bc.from_dataset(dataset, env, episodes=1)
     finally:
         env.close()
     assert np.array_equal(direct.obs, loaded.obs) and np.array_equal(direct.mode, loaded.mode)
     assert np.array_equal(direct.axes, loaded.axes) and np.array_equal(direct.grip, loaded.grip)
     out = cli("train", "--task", "transport", "--algo", "bc", "--dataset", dataset,
-              "--out", str(tmp_path / "run"), "--bc-steps", "300")
+              "--out", str(tmp_path / "run"), "--bc-steps", "300", "--demos", "1")
     assert out[-1].startswith("trained BC") and "mode accuracy" in out[-1]
+    first = next(ln for ln in out if ln.startswith("demonstrations:"))
+    assert first == f"demonstrations: 1 episode(s), {len(one)} steps" and len(one) < len(loaded)
+    # the trained model records as an operator, like any other
+    rec = cli("record", "--operator", str(tmp_path / "run"), "--task", "transport",
+              "--episodes", "1", "--episode-steps", "20", "--out", str(tmp_path / "ds2"))
+    assert rec[-1].split()[0] == "coopmanip/transport/run-ideal-v0"
     table = "\n".join(cli("eval", str(tmp_path / "run"), "--episodes", "1",
                           "--episode-steps", "40"))
     assert "| bc | transport | ideal | 1 |" in table
