@@ -602,7 +602,13 @@ class OptiTrack:
         self._odometry = [None] * n
         self._now = t
         self._ready = True
-        self._sample(data, t)
+        # the reset frame stands for the tracker having run before the episode: never lost at
+        # random (a scripted dropout or the volume may still hide a body there)
+        loss, self._loss = self._loss, 0.0
+        try:
+            self._sample(data, t)
+        finally:
+            self._loss = loss
         self._deliver(self._queue.popleft())
         # next sample on the nominal grid k / rate_hz strictly after t
         self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period

@@ -572,3 +572,11 @@ def test_random_frame_loss_hides_that_fraction_of_frames_and_keeps_the_noise_str
     for bad in (0.7, -0.1, float("nan")):
         with pytest.raises(ConfigError, match="frame_loss"):
             TrackerConfig(frame_loss=bad)
+
+
+def test_the_reset_frame_is_never_lost_at_random():
+    model, data = _scene()
+    tr = OptiTrack(model, ["a", "b"], TrackerConfig(frame_loss=0.5))
+    for seed in range(50):
+        tr.reset(data, seed=seed)
+        assert tr.estimate("a").status == tr.estimate("b").status == "tracked"
