@@ -8,17 +8,19 @@ the simulated OptiTrack (operators see estimates only):
 - ``bc-N``: behaviour cloning (:mod:`coopmanip.learning.bc`) of the first N of 200 expert
   episodes recorded at ``ideal`` as a Minari dataset (``coopmanip record``), then
   ``coopmanip train --algo bc --demos N``; it never saw the evaluation seeds, nor the gait;
+- ``bc-200 (randomised tracker)``: BC of 200 expert episodes on the same seeds, 50 under each
+  tracker of :data:`DEMO_TRACKERS` (noise injection);
 - ``bc-200 + dagger``: the BC-200 policy, then DAgger rounds: the learner drives, the expert
   labels what it sees, the policy is refitted on all the labels;
 - ``ppo``: PPO from scratch with the mode-choosing hybrid action, trained by ``coopmanip train
   --task transport --algo ppo --max-minutes M`` (``--ppo RUN`` gives the run folder);
 - ``random``: uniformly random commands.
 
-Then a tracker sweep: the best learned operator at ``ideal`` with more tracker noise, more
-latency, lost frames and all three at once. Writes ``benchmarks/results/transport.json`` and
-``benchmarks/results/transport_curves.png``, and the learned models under
-``benchmarks/results/transport_models/``; ``coopmanip publish`` writes the tables into
-``benchmarks/transport.md`` and README.
+Then a tracker sweep: BC-200 and its randomised-tracker twin at ``ideal`` with more tracker
+noise, more latency, lost frames and all three at once. Writes
+``benchmarks/results/transport.json`` and ``benchmarks/results/transport_curves.png``, and the
+learned models under ``benchmarks/results/transport_models/``; ``coopmanip publish`` writes the
+tables into ``benchmarks/transport.md`` and README.
 
     OPENBLAS_NUM_THREADS=1 coopmanip train --task transport --algo ppo --n-envs 1 \\
         --max-minutes 60 --steps 50000000 --eval-every 0 --out runs/ppo_transport
@@ -54,6 +56,12 @@ DEMO_SIZES = (50, 100, 200)
 EVAL_SEED = 100_000
 DAGGER_SEED = 50_000
 FIDELITIES = ("ideal", "gait")
+#: the trackers the randomised demonstrations were recorded with, 50 episodes each
+DEMO_TRACKERS = ({}, {"pos_noise_m": 0.001, "rot_noise_deg": 1.0},
+                 {"latency_s": 0.02, "frame_loss": 0.05},
+                 {"pos_noise_m": 0.001, "rot_noise_deg": 1.0, "latency_s": 0.02,
+                  "frame_loss": 0.05})
+RANDOMISED = "bc-200 (randomised tracker)"
 #: the tracker sweep's conditions: TrackerConfig fields over the default OptiTrack
 SWEEP = (("optitrack (default)", {}),
          ("noise 1 mm / 1 deg", {"pos_noise_m": 0.001, "rot_noise_deg": 1.0}),
@@ -147,8 +155,12 @@ def train_models(demos: dict[str, Any], dagger_rounds: int, dagger_episodes: int
     limit_threads()
     done = WORK / "models.json"
     if done.exists():
-        return json.loads(done.read_text())
-    out: dict[str, Any] = {}
+        out = json.loads(done.read_text())
+        if RANDOMISED not in out:
+            out[RANDOMISED] = train_randomised(steps)
+            done.write_text(json.dumps(out))
+        return out
+    out = {}
     env = _env("ideal")
     try:
         for n in DEMO_SIZES:
@@ -188,8 +200,44 @@ def train_models(demos: dict[str, Any], dagger_rounds: int, dagger_episodes: int
                        f"--dagger-episodes {dagger_episodes}"}
     finally:
         env.close()
+    out[RANDOMISED] = train_randomised(steps)
     done.write_text(json.dumps(out))
     return out
+
+
+def train_randomised(steps: int) -> dict[str, Any]:
+    """BC of 200 expert episodes, 50 under each of :data:`DEMO_TRACKERS` (reset seeds 0..199,
+    the starts of the other BC rows): noise injection, so that the learner has seen the
+    observations a noisier, slower or lossy tracker gives."""
+    from coopmanip.learning import bc
+    from coopmanip.policies.baselines import scripted_operator
+
+    parts = []
+    t0 = time.monotonic()
+    for k, tracker in enumerate(DEMO_TRACKERS):
+        env = _env("ideal", tracker)
+        try:
+            parts.append(bc.collect(env, scripted_operator(env), 50, seed=50 * k))
+        finally:
+            env.close()
+    data = bc.merge(*parts)
+    dest = MODELS / "bc200_randomised"
+    env = _env("ideal")
+    try:
+        curve: list[tuple[int, float]] = []
+        res = bc.train_bc(data, env, dest, steps=steps, seed=0,
+                          progress=lambda k, loss: curve.append((k, loss)))
+    finally:
+        env.close()
+    print(f"{RANDOMISED}: {data.successes} of {data.episodes} demonstrations reached the goal, "
+          f"{len(data)} steps, fit in {res.wall_s:.0f} s", flush=True)
+    return {"model": str(dest), "demo_episodes": data.episodes, "demo_steps": len(data),
+            "demo_successes": data.successes, "trackers": list(DEMO_TRACKERS),
+            "collect_wall_s": time.monotonic() - t0 - res.wall_s, "wall_s": res.wall_s,
+            "mode_accuracy": res.mode_accuracy, "grip_accuracy": res.grip_accuracy,
+            "axes_rmse": res.axes_rmse, "loss_curve": curve,
+            "command": "bc.collect(env, TransportExpert, 50 episodes per tracker of "
+                       "DEMO_TRACKERS), then bc.train_bc (benchmarks/transport.py)"}
 
 
 def ppo_info(run: Path | None) -> dict[str, Any] | None:
@@ -270,10 +318,10 @@ def plot(data: dict[str, Any], path: Path) -> None:
             ax.axhline(100 * by[("scripted", fid)]["success_rate"], ls=":", lw=1,
                        color="tab:green" if fid == "ideal" else "tab:olive",
                        label=f"scripted expert at {fid}")
-        dk = ("bc-200 + dagger", fid)
-        if dk in by:
-            ax.plot([200], [100 * by[dk]["success_rate"]], "*", ms=12,
-                    label=f"bc-200 + dagger at {fid}")
+        for name, marker in (("bc-200 + dagger", "*"), (RANDOMISED, "D")):
+            if (name, fid) in by:
+                ax.plot([200], [100 * by[(name, fid)]["success_rate"]], marker, ms=9,
+                        label=f"{name} at {fid}")
     ax.set_xlabel("demonstrations (expert episodes at ideal)")
     ax.set_ylabel(f"success over {data['episodes_per_row']} held-out seeds [%]")
     ax.set_ylim(-3, 103)
@@ -328,9 +376,9 @@ def main() -> None:
     models = train_models(demos, a.dagger, a.dagger_episodes, a.bc_steps)
     ppo = ppo_info(a.ppo)
     rows = evaluate_rows(models, ppo, a.episodes, a.jobs)
-    learned = [r for r in rows if r["base_fidelity"] == "ideal" and r["row"].startswith("bc")]
-    best = max(learned, key=lambda r: (r["success_rate"], r["row"] == "bc-200 + dagger"))
-    sw = sweep(best["model"], best["row"], a.episodes, a.jobs)
+    sw = []
+    for name in ("bc-200", RANDOMISED):
+        sw += sweep(models[name]["model"], name, a.episodes, a.jobs)
     for m in models.values():
         m["model"] = _rel(m["model"])
     if ppo is not None:

@@ -781,7 +781,17 @@ def _transport_setup(res: Results) -> str:
     tr = d["training"]
     fits = "; ".join(f"{name}: {m['demo_episodes']} episodes, {_n(m['demo_steps'])} steps, "
                      f"fit in {m['wall_s']:.0f} s to {100 * m['mode_accuracy']:.1f}% mode "
-                     f"accuracy" for name, m in tr.items() if "demo_steps" in m)
+                     f"accuracy" for name, m in tr.items()
+                     if "demo_steps" in m and "trackers" not in m)
+    rnd = next(((name, m) for name, m in tr.items() if "trackers" in m), None)
+    rnd_text = ""
+    if rnd is not None:
+        name, m = rnd
+        rnd_text = (f" `{name}` learned from {m['demo_episodes']} expert episodes on the same "
+                    f"seeds, {m['demo_episodes'] // len(m['trackers'])} under each of "
+                    f"{len(m['trackers'])} trackers (the default; 1 mm / 1 deg of noise; 20 ms "
+                    f"of latency with 5% of frames lost; all three), {m['demo_successes']} of "
+                    f"which reached the goal ({_n(m['demo_steps'])} steps): noise injection.")
     dag = tr.get("bc-200 + dagger", {}).get("rounds", [])
     dag_text = ", ".join(f"{r['learner_successes']} of {r['learner_episodes']}" for r in dag)
     ppo = d.get("ppo")
@@ -797,7 +807,7 @@ Measured by `{d['command']}` (`benchmarks/results/transport.json`, commit
 {lo} to {hi}, which no demonstration or DAgger episode used. The demonstrations:
 {dm['episodes']} expert episodes at `ideal` (seeds {d['demo_seeds'][0]} to
 {d['demo_seeds'][1]}; {dm['successes']} reached the goal), recorded with `{dm['command']}`;
-the BC rows learned from the first N of them ({fits}). DAgger started from BC-200; in its
+the BC rows learned from the first N of them ({fits}).{rnd_text} DAgger started from BC-200; in its
 rounds the learner drove and reached the goal in {dag_text or 'no'} episodes, labelled by the
 expert.{ppo_text} The peak internal force is each episode's largest, {FORCE_SAMPLING}.""")
 
@@ -831,17 +841,25 @@ def _sweep_rows(res: Results) -> list[dict[str, Any]]:
     return list(res("transport")["sweep"])
 
 
+def _sweep_groups(res: Results) -> list[list[dict[str, Any]]]:
+    """The sweep's rows, one list per operator, its default tracker first."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in _sweep_rows(res):
+        groups.setdefault(r["row"], []).append(r)
+    return list(groups.values())
+
+
 @_block("transport-sweep")
 def _transport_sweep(res: Results) -> str:
-    sw = _sweep_rows(res)
-    base = _transport_result(sw[0]).success_rate
-    rows = [_transport_head("tracker (`ideal`) | change [points]")]
-    for r in sw:
-        pts = 100 * (_transport_result(r).success_rate - base)
-        rows.append(_transport_line(r, f"{r['condition']} | {pts:+.0f}"))
-    return (_wrap_prose(f"The operator is `{sw[0]['row']}` (`{sw[0]['model']}`), the best "
-                        "learned row at `ideal`; each condition changes the OptiTrack of the "
-                        "rows above as its name says:") + "\n\n" + "\n".join(rows))
+    rows = [_transport_head("operator | tracker (`ideal`) | change [points]")]
+    for group in _sweep_groups(res):
+        base = _transport_result(group[0]).success_rate
+        for r in group:
+            pts = 100 * (_transport_result(r).success_rate - base)
+            rows.append(_transport_line(r, f"{r['row']} | {r['condition']} | {pts:+.0f}"))
+    return (_wrap_prose("Each condition changes the OptiTrack of the rows above as its name "
+                        "says; the change is against the same operator on the default "
+                        "tracker:") + "\n\n" + "\n".join(rows))
 
 
 def _row(res: Results, name: str, fid: str) -> dict[str, Any] | None:
@@ -861,13 +879,13 @@ def _transport_targets(res: Results) -> str:
         rate = k / len(r["records"])
         rows.append(f"| {name} at {fid} >= {100 * least:.0f}% | {100 * rate:.0f}% ({k} of "
                     f"{len(r['records'])}) | {'yes' if rate >= least else 'no'} |")
-    sw = _sweep_rows(res)
-    base = _transport_result(sw[0]).success_rate
-    worst = min(sw[1:], key=lambda r: _transport_result(r).success_rate)
-    cost = 100 * (base - _transport_result(worst).success_rate)
-    rows.append(f"| tracker sweep costs `{sw[0]['row']}` <= {TRANSPORT_SWEEP_COST:.0f} points | "
-                f"{max(0.0, cost):.0f} points (worst: {worst['condition']}) | "
-                f"{'yes' if cost <= TRANSPORT_SWEEP_COST else 'no'} |")
+    for group in _sweep_groups(res):
+        base = _transport_result(group[0]).success_rate
+        worst = min(group[1:], key=lambda r: _transport_result(r).success_rate)
+        cost = 100 * (base - _transport_result(worst).success_rate)
+        rows.append(f"| tracker sweep costs `{group[0]['row']}` <= "
+                    f"{TRANSPORT_SWEEP_COST:.0f} points | {max(0.0, cost):.0f} points (worst: "
+                    f"{worst['condition']}) | {'yes' if cost <= TRANSPORT_SWEEP_COST else 'no'} |")
     return "\n".join(rows)
 
 
@@ -877,7 +895,7 @@ def _transport_summary(res: Results) -> str:
     d = res("transport")
     lo, hi = d["eval_seeds"]
     rows = [_transport_head("operator | base")]
-    for name in ("scripted", "bc-200", "bc-200 + dagger"):
+    for name in ("scripted", "bc-200", "bc-200 (randomised tracker)", "bc-200 + dagger"):
         for fid in ("ideal", "gait"):
             r = _row(res, name, fid)
             if r is not None:
