@@ -333,13 +333,14 @@ def plot(data: dict[str, Any], path: Path) -> None:
         ep = np.array(ppo["episodes"], dtype=float)
         n = min(50, len(ep))
         kern = np.ones(n) / n
-        ax.plot(ep[n - 1:, 0], np.convolve(ep[:, 2], kern, "valid"), color="tab:red")
+        ax.plot(ep[n - 1:, 0] / 1e3, np.convolve(ep[:, 2], kern, "valid"), color="tab:red")
         ax.set_ylabel("training episode return (mean of 50)", color="tab:red")
         ax2 = ax.twinx()
-        ax2.plot(ep[n - 1:, 0], 100 * np.convolve(ep[:, 1], kern, "valid"), color="tab:blue")
+        ax2.plot(ep[n - 1:, 0] / 1e3, 100 * np.convolve(ep[:, 1], kern, "valid"),
+                 color="tab:blue")
         ax2.set_ylabel("training episode success (mean of 50) [%]", color="tab:blue")
         ax2.set_ylim(-3, 103)
-    ax.set_xlabel("env steps")
+    ax.set_xlabel("env steps [thousands]")
     ax.set_title("ppo from scratch (hybrid mode-choosing action)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -760,8 +760,9 @@ def _transport_line(r: dict[str, Any], first: str) -> str:
 
 
 def _transport_head(first: str) -> str:
+    cols = first.count("|") + 1 + 7
     return (f"| {first} | episodes | success | time to goal [s] | peak internal force mean / "
-            "max [N] | falls | drops | outcomes |\n|" + "---|" * 8)
+            "max [N] | falls | drops | outcomes |\n|" + "---|" * cols)
 
 
 @_block("transport-table")
@@ -817,7 +818,8 @@ def _share(per: dict[str, int], top: int = 3) -> str:
     if not total:
         return "-"
     items = sorted(per.items(), key=lambda kv: -kv[1])
-    parts = [f"{label} {100 * k / total:.0f}%" for label, k in items[:top]]
+    parts = [f"{label} {100 * k / total:.0f}%" if 100 * k / total >= 0.5 else f"{label} <1%"
+             for label, k in items[:top]]
     if len(items) > top:
         parts.append(f"{len(items) - top} more")
     return ", ".join(parts)
