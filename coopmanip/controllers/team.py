@@ -45,6 +45,12 @@ from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_
 from coopmanip.models.scene import CompiledScene
 
 #: an arm further than this from its IK target gets a note saying why [m], [rad]
+#: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
+#: heading loop steers out (it cannot move sideways; a larger need scales the command down)
+SKID_LATERAL_SLACK = 0.05
+#: the share of a follower's sideways rate limit its feed-forward may take (its slowest
+#: direction); the rest is the formation loop's, to correct its error while it keeps up
+FEEDFORWARD_SHARE = 0.8
 UNREACHED_M = 0.01
 UNREACHED_RAD = math.radians(5.0)
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
@@ -243,6 +249,9 @@ class TeamController:
         formation_err: dict[str, tuple[float, float]] = {}
         if est.tracking == "lost":
             refused = refused or "tracking lost: the bases are stopped"
+        scaled_note = ""
+        if not refused and self._captured is not None and mode.followers:
+            axes, scaled_note = self._feasible_formation_axes(mode, axes)
         if not refused and self._captured is not None:
             out = couple(mode, axes, self.control_dt, est.state, self._captured,
                          self.rate_limits)
@@ -252,7 +261,8 @@ class TeamController:
             formation_err = self._formations(out.follower_targets, est, twists)
         self._set_holding(data)
         ik_res = self._plan_arms(est, twists, targets)
-        notes = self._unreached_notes(ik_res)
+        notes = [scaled_note] if scaled_note else []
+        notes += self._unreached_notes(ik_res)
         notes += self._drive(twists)
         return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
 
@@ -289,6 +299,49 @@ class TeamController:
             except CoopManipError as exc:
                 return str(exc)
         return ""
+
+    def _feasible_formation_axes(self, mode: Mode, axes: np.ndarray) -> tuple[np.ndarray, str]:
+        """Groups 5 and 6: the leader's axes scaled so that every follower's feed-forward twist
+        is within the bases' rate limits (a follower at distance r from the leader must move
+        sideways at r times the turn rate; a skid-steer follower not at all), and the note
+        that says so; the axes unchanged (and ``''``) when the command is feasible as sent.
+
+        All three axes are scaled together, so the team keeps the path the stick asks for and
+        goes as fast as its slowest member can follow."""
+        assert self._captured is not None
+        lim = self.rate_limits
+        a = np.asarray(axes, dtype=float)
+        vx, vy, w = a[0] * lim.base_vx, a[1] * lim.base_vy, a[5] * lim.base_yaw_rate
+        if vx == 0.0 and vy == 0.0 and w == 0.0:
+            return axes, ""
+        scale, why = 1.0, ""
+        rel = self._captured.relative_bases
+        for f in mode.followers:
+            x, y, yaw = (float(v) for v in rel[f])
+            ux, uy = vx - w * y, vy + w * x
+            c, s = math.cos(yaw), math.sin(yaw)
+            need = (c * ux + s * uy, -s * ux + c * uy, w)
+            holo = self._holonomic[f]
+            caps = (lim.base_vx,
+                    FEEDFORWARD_SHARE * lim.base_vy if holo else SKID_LATERAL_SLACK,
+                    lim.base_yaw_rate)
+            for k, (v, cap) in enumerate(zip(need, caps)):
+                if abs(v) > cap + 1e-12 and abs(v) > 1e-9:
+                    k_scale = cap / abs(v)
+                    if k_scale < scale:
+                        scale = k_scale
+                        unit = "rad/s" if k == 2 else "m/s"
+                        what = ("forward", "sideways", "turning")[k]
+                        why = (f"{f} would need {abs(v):.2f} {unit} {what}, over its limit "
+                               f"{cap:.2f} {unit}" + ("" if holo or k != 1 else
+                                                      " (a skid-steer base)"))
+        if scale >= 1.0:
+            return axes, ""
+        out = np.asarray(axes, dtype=np.float64).copy()
+        out[[0, 1, 5]] *= scale
+        note = (f"formation command scaled to {math.floor(100 * scale)}%: {why}; the team moves "
+                "as fast as its slowest member can follow")
+        return out, note
 
     def _formations(self, follower_targets: Mapping[str, np.ndarray], est: Estimate,
                     twists: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
