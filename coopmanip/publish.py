@@ -562,7 +562,7 @@ def _rl_linear(res: Results) -> str:
              f"{pi['peak_force_max_N']:.0f} and {pg['peak_force_max_N']:.0f} N")
     what = ("its one failure" if len(fails) == 1 else f"its {len(fails)} failures")
     force = (f" Where they differ: {what}, {', '.join(fails)}, and {peaks}." if fails else
-             f" The rule never fails; {peaks}.")
+             f" The rule never fails; where they differ is {peaks}.")
     return _wrap_prose(f"""
 **What the comparison shows:** the untrained linear rule (`LinearCarry`: `clip({gx} dx, {gy} dy,
 {gw} dyaw)` of the goal offset in PPO's own observation, sent as PPO's own `object` action; no
