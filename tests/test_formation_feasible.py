@@ -68,3 +68,44 @@ def test_group5_holds_the_formation_at_full_stick_forward_turning_and_random(sce
         assert any("would need" in n and "sideways" in n for n in notes)
     finally:
         env.close()
+
+
+def _fence_run(limits):
+    from coopmanip.envs.teleop_env import CoopManipEnv
+
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait", limits=limits)
+    try:
+        e = coop_env(env)
+        mode = next(i for i, m in enumerate(e.modes) if m.group == 5 and len(m.bases) == 2)
+        env.reset(seed=0, options={"mode": mode})
+        volume = e.team.localiser.config.volume
+        xs, notes, term = [], [], ""
+        for _ in range(300):  # 15 s at full forward stick: the team walks 4.5 m at 0.3 m/s
+            axes = np.array([1.0, 0, 0, 0, 0, 0], np.float32)
+            _, _, terminated, _, info = env.step({"mode": mode, "axes": axes,
+                                                  "grip": np.ones(2, np.int8)})
+            xs.append(max(_true_planar(e, n)[0] for n in ("r1", "r2")))
+            notes += info["notes"]
+            if terminated:
+                term = info["termination"]
+                break
+        return volume, xs, notes, term
+    finally:
+        env.close()
+
+
+def test_the_tracking_fence_stops_the_team_inside_the_capture_volume():
+    from coopmanip.envs.tasks import Limits
+    from coopmanip.errors import ConfigError
+
+    volume, xs, notes, term = _fence_run(Limits())
+    edge = volume[0][1]
+    assert term == "" and len(xs) == 300  # no tracking loss at full stick
+    assert max(xs) <= edge - Limits().fence_margin + 0.05  # true trunk origins, from physics
+    assert xs[-1] >= edge - Limits().fence_margin - 0.1  # it got there, and stopped there
+    assert any("tracking fence" in n for n in notes)
+    # with the fence off, the same stick walks the team out of the volume
+    _, xs_off, _, term_off = _fence_run(Limits(fence_margin=None))
+    assert term_off.startswith("tracking lost") and max(xs_off) > edge
+    with pytest.raises(ConfigError, match="fence_margin"):
+        Limits(fence_margin=-1.0)

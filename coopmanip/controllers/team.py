@@ -48,6 +48,9 @@ from coopmanip.models.scene import CompiledScene
 #: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
 #: heading loop steers out (it cannot move sideways; a larger need scales the command down)
 SKID_LATERAL_SLACK = 0.05
+#: the fence slows a base heading for the capture volume's edge so that it covers what is left
+#: to the margin in no less than this [s] (it stops at the margin)
+FENCE_HORIZON_S = 1.0
 #: the share of a follower's sideways rate limit its feed-forward may take (its slowest
 #: direction); the rest is the formation loop's, to correct its error while it keeps up
 FEEDFORWARD_SHARE = 0.8
@@ -164,6 +167,9 @@ class TeamController:
         self._timestep = float(model.opt.timestep)
         self._base_bodies = {rl.name: rl.base_body for rl in layout.robots}
         self._holonomic = {rl.name: rl.kind != "skid_steer" for rl in layout.robots}
+        #: ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) of the capture volume and the margin
+        #: [m] inside it that commands stop the bases at; ``None``: no fence (set by the env)
+        self.fence: tuple[Any, float] | None = None
         self._arm_qadr = {rl.name: np.array([model.joint(j).qposadr[0] for j in rl.arm_joints])
                           for rl in layout.robots}
         self._arm_ranges = {
@@ -249,9 +255,12 @@ class TeamController:
         formation_err: dict[str, tuple[float, float]] = {}
         if est.tracking == "lost":
             refused = refused or "tracking lost: the bases are stopped"
-        scaled_note = ""
+        scaled_note = fence_note = ""
         if not refused and self._captured is not None and mode.followers:
             axes, scaled_note = self._feasible_formation_axes(mode, axes)
+        if not refused and self._captured is not None and self.fence is not None \
+                and mode.bases and mode.group != 4:
+            axes, fence_note = self._fenced_axes(mode, axes, est)
         if not refused and self._captured is not None:
             out = couple(mode, axes, self.control_dt, est.state, self._captured,
                          self.rate_limits)
@@ -261,7 +270,7 @@ class TeamController:
             formation_err = self._formations(out.follower_targets, est, twists)
         self._set_holding(data)
         ik_res = self._plan_arms(est, twists, targets)
-        notes = [scaled_note] if scaled_note else []
+        notes = [n for n in (scaled_note, fence_note) if n]
         notes += self._unreached_notes(ik_res)
         notes += self._drive(twists)
         return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
@@ -299,6 +308,49 @@ class TeamController:
             except CoopManipError as exc:
                 return str(exc)
         return ""
+
+    def _fenced_axes(self, mode: Mode, axes: np.ndarray, est: Estimate
+                     ) -> tuple[np.ndarray, str]:
+        """The base axes scaled so that no driven base (the leader, and its followers' feed-
+        forward) heads out of the capture volume faster than it can stop at the fence margin;
+        the note that says so (``''``: unchanged)."""
+        assert self.fence is not None and self._captured is not None
+        (xl, xh), (yl, yh), _ = self.fence[0]
+        margin = self.fence[1]
+        lim = self.rate_limits
+        a = np.asarray(axes, dtype=float)
+        vx, vy, w = a[0] * lim.base_vx, a[1] * lim.base_vy, a[5] * lim.base_yaw_rate
+        if vx == 0.0 and vy == 0.0 and w == 0.0:
+            return axes, ""
+        lead = mode.bases[0]
+        T_l = est.state.base_poses[lead]
+        c, s = T_l[0, 0], T_l[1, 0]
+        v_lead = np.array([c * vx - s * vy, s * vx + c * vy])
+        p_lead = T_l[:2, 3]
+        scale, why = 1.0, ""
+        for name in (lead, *mode.followers):
+            p = est.state.base_poses[name][:2, 3]
+            r = p - p_lead
+            v = v_lead + w * np.array([-r[1], r[0]])  # a follower moves rigidly with the leader
+            for k, (lo, hi) in enumerate(((xl, xh), (yl, yh))):
+                if v[k] > 1e-9:
+                    room = hi - margin - p[k]
+                elif v[k] < -1e-9:
+                    room = p[k] - (lo + margin)
+                else:
+                    continue
+                allowed = max(room, 0.0) / FENCE_HORIZON_S
+                if abs(v[k]) > allowed and allowed / abs(v[k]) < scale:
+                    scale = allowed / abs(v[k])
+                    edge = hi if v[k] > 0 else lo
+                    why = (f"{name} is {abs(edge - p[k]):.2f} m from the capture volume's "
+                           f"{'xy'[k]} = {edge:+.2f} m edge")
+        if scale >= 1.0:
+            return axes, ""
+        out = np.asarray(axes, dtype=np.float64).copy()
+        out[[0, 1, 5]] *= scale
+        return out, (f"base command scaled to {math.floor(100 * scale)}% at the tracking fence: "
+                     f"{why}; bases stop {margin:.2f} m inside it (Limits.fence_margin)")
 
     def _feasible_formation_axes(self, mode: Mode, axes: np.ndarray) -> tuple[np.ndarray, str]:
         """Groups 5 and 6: the leader's axes scaled so that every follower's feed-forward twist

@@ -19,7 +19,7 @@ from coopmanip.controllers.team import TeamStatus
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import quat_angle, quat_from_axis_angle, quat_mul, se2_relative, wrap_angle
 from coopmanip.models.config import SceneConfig
-from coopmanip.validate import check_interval
+from coopmanip.validate import check_interval, check_real
 
 if TYPE_CHECKING:
     from coopmanip.models.scene import CompiledScene
@@ -61,6 +61,10 @@ class Limits:
     Attributes:
         drop_height: the object below this height [m] is dropped.
         stop_on_slip: a grasp slipping over its force limit ends the episode.
+        fence_margin: with the optical tracker, base commands are scaled so that no tracked
+            base comes closer than this to the edge of the capture volume [m] (its origin; it
+            slows down over the last metre and stops there), so a person at full stick stops
+            inside the volume instead of losing tracking; ``None`` turns the fence off.
 
     A fall is not a field here: a legged base at ``gait`` fidelity has fallen when its trunk is
     below half its standing height or tilted over 45 degrees (the gait controller's own test,
@@ -70,6 +74,11 @@ class Limits:
 
     drop_height: float = 0.15
     stop_on_slip: bool = True
+    fence_margin: float | None = 0.3
+
+    def __post_init__(self) -> None:
+        if self.fence_margin is not None:
+            check_real("Limits", "fence_margin", self.fence_margin, 0.0, 5.0, unit="[m]")
 
 
 @dataclass(frozen=True)

@@ -152,6 +152,9 @@ class CoopManipEnv(gym.Env):
         self.team = TeamController(self.scene, localiser, self.modes, self.control_dt,
                                    rate_limits=rate_limits, ik=ik, servo=servo, grasp=grasp,
                                    formation=formation)
+        volume = getattr(getattr(localiser, "config", None), "volume", None)
+        if volume is not None and self.limits.fence_margin is not None:
+            self.team.fence = (volume, float(self.limits.fence_margin))
         self.task = task_obj
         self.task.bind(self.scene)
 

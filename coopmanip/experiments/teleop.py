@@ -254,6 +254,8 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
                     extra["recording"] = str(record_path)
                 if info.get("mode_refused"):
                     extra["refused"] = info["mode_refused"][:80]
+                if info.get("notes"):  # a scaled command (tracking fence, formation limits)
+                    extra["note"] = str(info["notes"][0])[:80]
                 left, right = hud_text(env.modes[mode_id], cmd.action["axes"],
                                        cmd.action["grip"], robots, extra)
                 handle.set_texts((None, None, left, right))
