@@ -36,7 +36,14 @@ import numpy as np
 from coopmanip.controllers.arm_ik import ArmIK, IKConfig, IKResult
 from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
 from coopmanip.controllers.bases import make_driver
-from coopmanip.controllers.coupling import Captured, RateLimits, TeamState, capture, couple
+from coopmanip.controllers.coupling import (
+    Captured,
+    RateLimits,
+    TeamState,
+    capture,
+    couple,
+    follower_twist,
+)
 from coopmanip.controllers.formation import FormationController, FormationGains
 from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
@@ -132,6 +139,13 @@ class TeamStatus:
     finite: bool
     internal_force: float
 
+
+
+def _scale_base_axes(axes: np.ndarray, scale: float) -> np.ndarray:
+    """A copy of ``axes`` with the three base axes (x, y, yaw) times ``scale``."""
+    out = np.asarray(axes, dtype=np.float64).copy()
+    out[[0, 1, 5]] *= scale
+    return out
 
 class TeamController:
     """The control pipeline of one team, from an operator command to actuator set-points.
@@ -318,8 +332,7 @@ class TeamController:
         (xl, xh), (yl, yh), _ = self.fence[0]
         margin = self.fence[1]
         lim = self.rate_limits
-        a = np.asarray(axes, dtype=float)
-        vx, vy, w = a[0] * lim.base_vx, a[1] * lim.base_vy, a[5] * lim.base_yaw_rate
+        vx, vy, w = lim.base_twist(np.asarray(axes, dtype=float)).tolist()
         if vx == 0.0 and vy == 0.0 and w == 0.0:
             return axes, ""
         lead = mode.bases[0]
@@ -347,10 +360,9 @@ class TeamController:
                            f"{'xy'[k]} = {edge:+.2f} m edge")
         if scale >= 1.0:
             return axes, ""
-        out = np.asarray(axes, dtype=np.float64).copy()
-        out[[0, 1, 5]] *= scale
-        return out, (f"base command scaled to {math.floor(100 * scale)}% at the tracking fence: "
-                     f"{why}; bases stop {margin:.2f} m inside it (Limits.fence_margin)")
+        return _scale_base_axes(axes, scale), (
+            f"base command scaled to {math.floor(100 * scale)}% at the tracking fence: {why}; "
+            f"bases stop {margin:.2f} m inside it (Limits.fence_margin)")
 
     def _feasible_formation_axes(self, mode: Mode, axes: np.ndarray) -> tuple[np.ndarray, str]:
         """Groups 5 and 6: the leader's axes scaled so that every follower's feed-forward twist
@@ -362,17 +374,14 @@ class TeamController:
         goes as fast as its slowest member can follow."""
         assert self._captured is not None
         lim = self.rate_limits
-        a = np.asarray(axes, dtype=float)
-        vx, vy, w = a[0] * lim.base_vx, a[1] * lim.base_vy, a[5] * lim.base_yaw_rate
+        lead_twist = lim.base_twist(np.asarray(axes, dtype=float))
+        vx, vy, w = lead_twist.tolist()
         if vx == 0.0 and vy == 0.0 and w == 0.0:
             return axes, ""
         scale, why = 1.0, ""
         rel = self._captured.relative_bases
         for f in mode.followers:
-            x, y, yaw = (float(v) for v in rel[f])
-            ux, uy = vx - w * y, vy + w * x
-            c, s = math.cos(yaw), math.sin(yaw)
-            need = (c * ux + s * uy, -s * ux + c * uy, w)
+            need = follower_twist(lead_twist, rel[f]).tolist()
             holo = self._holonomic[f]
             caps = (lim.base_vx,
                     FEEDFORWARD_SHARE * lim.base_vy if holo else SKID_LATERAL_SLACK,
@@ -389,11 +398,9 @@ class TeamController:
                                                       " (a skid-steer base)"))
         if scale >= 1.0:
             return axes, ""
-        out = np.asarray(axes, dtype=np.float64).copy()
-        out[[0, 1, 5]] *= scale
-        note = (f"formation command scaled to {math.floor(100 * scale)}%: {why}; the team moves "
-                "as fast as its slowest member can follow")
-        return out, note
+        return _scale_base_axes(axes, scale), (
+            f"formation command scaled to {math.floor(100 * scale)}%: {why}; the team moves as "
+            "fast as its slowest member can follow")
 
     def _formations(self, follower_targets: Mapping[str, np.ndarray], est: Estimate,
                     twists: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
