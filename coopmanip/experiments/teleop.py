@@ -272,15 +272,13 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
         operator.close()
         if handle is not None:
             handle.close()
-        env.close()
-        if target is not None and episodes:
-            # written whatever ended the session: a person's episodes are not lost
-            spec_env = session.make_env(wrap=True)
-            try:
-                result.dataset = target.write(episodes, spec_env, session.scene,
+        try:
+            if target is not None and episodes:
+                # written whatever ended the session: a person's episodes are not lost
+                result.dataset = target.write(episodes, env, session.scene,
                                               what=f"{len(episodes)} teleoperated episode(s)")
-            finally:
-                spec_env.close()
+        finally:
+            env.close()
     return result
 
 

@@ -592,6 +592,14 @@ class _Episode:
     reward_terms: list[dict[str, float]]  # N + 1, {} at reset
 
 
+def _task_keys(env: Any) -> tuple[str, ...]:
+    """The task's own info keys that a dataset keeps as strings (``phase`` for Transport)."""
+    from coopmanip.envs.teleop_env import coop_env
+
+    return tuple(k for k in getattr(coop_env(env).task, "info_keys", ()) or ()
+                 if k not in INFO_STRINGS)
+
+
 class EpisodeRecorder:
     """Collects one episode step by step, as a dataset keeps it: what ``record`` and a teleop
     session with ``--dataset`` both use.
@@ -602,11 +610,9 @@ class EpisodeRecorder:
     """
 
     def __init__(self, env: Any) -> None:
-        from coopmanip.envs.teleop_env import coop_env
 
         self.space = env.action_space
-        self.task_keys = tuple(k for k in getattr(coop_env(env).task, "info_keys", ()) or ()
-                               if k not in INFO_STRINGS)
+        self.task_keys = _task_keys(env)
         self._ep: _Episode | None = None
 
     def start(self, obs: dict[str, Any], info: dict[str, Any], seed: int) -> None:
@@ -825,6 +831,7 @@ class DatasetTarget:
         self.out = Path(out_dir).resolve()
         self.out.mkdir(parents=True, exist_ok=True)
         self.task, self.label, self.base_fidelity = task, label, base_fidelity
+        self.spec: Any = None
         if fmt == "minari":
             self.did = _dataset_id(task, label, base_fidelity, self.out, dataset_id)
         else:
@@ -832,16 +839,18 @@ class DatasetTarget:
 
     def check_env(self, env: Any) -> None:
         """Refuse an env whose episodes this target cannot store (an env spec that JSON does
-        not hold, a control rate LeRobot cannot name)."""
+        not hold, a control rate LeRobot cannot name); keep its spec for :meth:`write`.
+        ``env`` is the registered (wrapped) env: the dataset stores its Gymnasium spec."""
         from coopmanip.envs.teleop_env import coop_env
 
-        _json_spec(env)
+        self.spec = _json_spec(env)
         if self.fmt == "lerobot":
             _lerobot_fps(float(coop_env(env).control_dt))
 
     def write(self, eps: list[_Episode], env: Any, scene: str, *, author: str | None = None,
               what: str = "") -> RecordResult:
-        """Write the episodes; ``env`` is the wrapped env they ran in (its spec and spaces)."""
+        """Write the episodes; ``env`` is the env they ran in, wrapped or not (its spaces and
+        task; the spec is the one :meth:`check_env` kept, or ``env``'s)."""
         import mujoco
 
         import coopmanip
@@ -849,10 +858,11 @@ class DatasetTarget:
 
         if not eps:
             raise ConfigError("no episode with a step to write")
-        spec = _json_spec(env)
+        if self.spec is None:
+            self.check_env(env)
+        spec = self.spec
         base = coop_env(env)
-        task_keys = tuple(k for k in getattr(base.task, "info_keys", ()) or ()
-                          if k not in INFO_STRINGS)
+        task_keys = _task_keys(env)
         description = (f"coopmanip {self.task} ({spec.id}), scene {scene}, base fidelity "
                        f"{self.base_fidelity}, operator {self.label}, {what}. Actions are the "
                        "operator's commands (mode id, axes, grips); infos hold the mode label, "
