@@ -362,8 +362,8 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
             raise ConfigError(f"model {name!r} was trained on task {spec.task!r}, not {task!r}")
         task = spec.task
         fid = base_fidelity or spec.base_fidelity
-    if task not in (EVAL_TASKS if name in (*BASELINES, "bc") else TASKS):
-        raise UnknownNameError("task", task, EVAL_TASKS if name in BASELINES else TASKS)
+    if task not in EVAL_TASKS:
+        raise UnknownNameError("task", task, EVAL_TASKS)
     env = make_env(task, fid, max_episode_steps,
                    render_mode="rgb_array" if video is not None else None)
     try:
