@@ -29,6 +29,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from run_info import git_head, machine  # noqa: E402  (this folder's)
 
 from coopmanip.learning.rl import json_safe  # noqa: E402
 
@@ -93,16 +94,6 @@ def _physics() -> dict:
     return {"timestep_s": SceneConfig.timestep, "gait_hz": LeggedDriver.CONTROL_HZ}
 
 
-def _git_head() -> str | None:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip() or None
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
                work: Path = Path("/tmp/coopmanip_rl_reeval")) -> dict:
     """Evaluate the shipped model and the baselines on the current physics, without training.
@@ -117,7 +108,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
     """
     from coopmanip.learning.rl import EpisodeRecord, EvalResult, format_table
 
-    physics, head = _physics(), _git_head()  # the commit the evaluation starts from
+    physics, head = _physics(), git_head(ROOT)  # the commit the evaluation starts from
     work.mkdir(parents=True, exist_ok=True)
     todo, done = [], {}
     for name, what, fid in ROWS:
@@ -157,8 +148,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
         "physics": physics, "seed": seed, "episodes_per_row": episodes,
         "commit": head, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "row_commits": {f"{r['row']} on {r['base_fidelity']}": r.get("commit") for r in table},
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                    "platform": platform.platform(), "load_avg": list(os.getloadavg())},
+        "machine": machine(),
         "results": [{k: v for k, v in r.items()
                      if k not in ("records", "physics", "seed", "commit")}
                     for r in table],

@@ -35,9 +35,7 @@ import csv
 import hashlib
 import json
 import os
-import platform
 import shutil
-import subprocess
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -46,6 +44,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from run_info import git_head, machine  # noqa: E402  (this folder's)
 
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
@@ -347,14 +346,6 @@ def plot(data: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def _git_head() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip() or None
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--phase", choices=("all", "report"), default="all")
@@ -372,7 +363,7 @@ def main() -> None:
         print(f"wrote {RESULTS / 'transport_curves.png'}")
         return
     t0 = time.monotonic()
-    head = _git_head()
+    head = git_head(ROOT)
     demos = record_demos()
     models = train_models(demos, a.dagger, a.dagger_episodes, a.bc_steps)
     ppo = ppo_info(a.ppo)
@@ -392,8 +383,7 @@ def main() -> None:
                 "scripted expert, behaviour cloning from its demonstrations, DAgger, PPO from "
                 "scratch and random, on the same held-out reset seeds",
         "commit": head, "date": time.strftime("%Y-%m-%d"),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                    "platform": platform.platform(), "load_avg": list(os.getloadavg())},
+        "machine": machine(),
         "episodes_per_row": a.episodes, "eval_seeds": [EVAL_SEED, EVAL_SEED + a.episodes - 1],
         "demo_seeds": [0, DEMOS - 1], "dagger_seed": DAGGER_SEED,
         "demos": {k: v for k, v in demos.items() if k != "path"},

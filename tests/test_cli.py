@@ -9,14 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_harness import run_cli as _run
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "coopmanip.cli", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_render_scene_writes_a_png_of_the_team(tmp_path):

@@ -4,9 +4,6 @@ keeps, loading from a local folder, and the round trip through ``recover_environ
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +15,7 @@ pytest.importorskip("h5py", reason="Minari's HDF5 storage needs h5py: "
                                    "pip install -e '.[datasets]'")
 
 import minari  # noqa: E402
+from cli_harness import run_cli as _cli  # noqa: E402
 
 from coopmanip.envs.session import Session  # noqa: E402
 from coopmanip.envs.transport import PHASES  # noqa: E402
@@ -136,13 +134,6 @@ def test_record_refuses_what_it_cannot_write(tmp_path):
     with pytest.raises(UnknownNameError, match="task"):
         datasets.record("scripted", "transprot", 1, tmp_path)
     assert list(tmp_path.iterdir()) == []  # nothing written
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), OPENBLAS_NUM_THREADS="1")
-    env.pop("MINARI_DATASETS_PATH", None)
-    return subprocess.run([sys.executable, "-m", "coopmanip.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_record_cli_prints_the_id_and_path_last(tmp_path):

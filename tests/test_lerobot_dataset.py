@@ -19,6 +19,7 @@ pytest.importorskip("pyarrow", reason="the datasets extra is not installed: "
 
 import pyarrow.compute as pc  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
+from cli_harness import run_cli as _cli  # noqa: E402
 
 from coopmanip.envs.session import Session  # noqa: E402
 from coopmanip.envs.teleop_env import coop_env  # noqa: E402
@@ -27,7 +28,6 @@ from coopmanip.errors import ConfigError  # noqa: E402
 from coopmanip.learning import datasets  # noqa: E402
 from coopmanip.policies.baselines import scripted_operator  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 SEEDS = (0, 1)
 
 
@@ -223,12 +223,6 @@ def test_lerobot_loads_it_with_its_own_loader(recorded):
     row = files.frames.slice(3, 1).to_pydict()
     assert np.allclose(got["action"], row["action"][0])
     assert got["phase"] == row["phase"][0] and (got["episode_index"], got["index"]) == (0, 3)
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "coopmanip.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_record_cli_writes_lerobot_and_prints_the_id_and_path_last(tmp_path):
