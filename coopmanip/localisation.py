@@ -604,11 +604,7 @@ class OptiTrack:
         self._ready = True
         # the reset frame stands for the tracker having run before the episode: never lost at
         # random (a scripted dropout or the volume may still hide a body there)
-        loss, self._loss = self._loss, 0.0
-        try:
-            self._sample(data, t)
-        finally:
-            self._loss = loss
+        self._sample(data, t, lose=False)
         self._deliver(self._queue.popleft())
         # next sample on the nominal grid k / rate_hz strictly after t
         self._next_sample = (math.floor(t / self._period + _EPS_T) + 1) * self._period
@@ -762,7 +758,8 @@ class OptiTrack:
         self._nrot = quat_right_matrix(quat_exp(axis * angle), out=np.empty((b, n, 4, 4)))
         self._noise_k = 0
 
-    def _sample(self, data: mujoco.MjData, t: float) -> None:
+    def _sample(self, data: mujoco.MjData, t: float, lose: bool = True) -> None:
+        """Take the frame at ``t`` into the queue (``lose``: its random frame loss applies)."""
         kin = self._kin
         if self._free:
             # free bodies: positions straight from qpos, orientations when (if) the frame is read
@@ -788,7 +785,7 @@ class OptiTrack:
             if any(drop):
                 dropped = tuple(drop)
                 vis = tuple([a and not b for a, b in zip(vis, dropped, strict=True)])
-        if self._loss > 0.0:
+        if lose and self._loss > 0.0:
             lost = (self._loss_rng.random(self._n) < self._loss).tolist()
             if any(lost):
                 # 2: lost at random (1, True: a scripted dropout)
