@@ -50,6 +50,7 @@ from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import rotation_error, se2_relative, wrap_angle, yaw_of_quat
 from coopmanip.policies.features import encode as encode_features
+from coopmanip.policies.features import observation_layout
 from coopmanip.policies.operator import Operator, PolicyOperator
 from coopmanip.validate import check_int, check_real
 
@@ -244,9 +245,6 @@ def make_spec(env: gym.Env, task: str, action: str | None = None, mode: str | No
         label = mode or (formation_mode(env) if task == "carry" else bimanual_mode(env))
     else:
         label = ""
-    if task == "transport" and action != "hybrid":
-        raise ConfigError(f"a transport policy chooses modes and grips: action 'hybrid', not "
-                          f"{action!r}")
     if label and label not in [m.label for m in base.modes]:
         raise UnknownNameError("mode label", label, [m.label for m in base.modes])
     extra: dict[str, Any] = {}
@@ -416,8 +414,6 @@ def check_env(env: gym.Env, spec: PolicySpec) -> int:
         raise ConfigError(f"the policy was trained on task {spec.task!r}; this env's task is "
                           f"{base.task.name!r}")
     if spec.task == "transport":
-        from coopmanip.policies.features import observation_layout
-
         want = transport_layout(spec.n_robots, spec.n_modes)
         have = observation_layout(base.observation_space)
         if [tuple(x) for x in have] != want:
