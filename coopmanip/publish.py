@@ -750,10 +750,10 @@ def _transport_result(r: dict[str, Any]) -> Any:
 
 
 def _transport_line(r: dict[str, Any], first: str) -> str:
+    from coopmanip.learning.rl import summary_cells
+
     s = _transport_result(r).summary()
-    ttg = ("-" if math.isnan(s["time_to_goal_s"])
-           else f"{s['time_to_goal_s']:.1f} ± {s['time_to_goal_sd_s']:.1f}")
-    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+    ttg, outcomes = summary_cells(s)
     return (f"| {first} | {s['episodes']} | {100 * s['success_rate']:.0f}% | {ttg} | "
             f"{s['peak_force_mean_N']:.0f} / {s['peak_force_max_N']:.0f} | {s['falls']} | "
             f"{s['drops']} | {outcomes} |")

@@ -231,6 +231,14 @@ def _seconds(t: float) -> str:
     return "- (no success)" if math.isnan(t) else f"{t:.1f} s"
 
 
+def summary_cells(s: dict[str, Any]) -> tuple[str, str]:
+    """The time-to-goal cell (mean ± sd [s], ``-`` without a success) and the outcomes cell
+    (``kind count`` by kind) of a summary's table row (:meth:`EvalResult.summary`)."""
+    ttg = ("-" if math.isnan(s["time_to_goal_s"])
+           else f"{s['time_to_goal_s']:.1f} ± {s['time_to_goal_sd_s']:.1f}")
+    return ttg, ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+
+
 def format_table(results: list[EvalResult]) -> str:
     """A Markdown table of evaluation summaries."""
     head = ("| operator | task | base | episodes | success | time to goal [s] | "
@@ -238,9 +246,7 @@ def format_table(results: list[EvalResult]) -> str:
     rows = [head, "|" + "---|" * 9]
     for r in results:
         s = r.summary()
-        ttg = ("-" if math.isnan(s["time_to_goal_s"])
-               else f"{s['time_to_goal_s']:.1f} ± {s['time_to_goal_sd_s']:.1f}")
-        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
+        ttg, outcomes = summary_cells(s)
         rows.append(f"| {r.operator} | {r.task} | {r.base_fidelity} | {s['episodes']} | "
                     f"{100 * s['success_rate']:.0f}% | {ttg} | {s['peak_force_mean_N']:.0f} / "
                     f"{s['peak_force_max_N']:.0f} | {s['falls']} | {outcomes} |")
@@ -763,5 +769,6 @@ __all__ = [
     "make_env",
     "make_operator",
     "run_episodes",
+    "summary_cells",
     "train",
 ]
