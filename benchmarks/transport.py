@@ -55,19 +55,18 @@ DEMO_SIZES = (50, 100, 200)
 EVAL_SEED = 100_000
 DAGGER_SEED = 50_000
 FIDELITIES = ("ideal", "gait")
+#: tracker changes over the default OptiTrack (TrackerConfig fields), at the bounds the sweep
+#: is held to
+NOISE = {"pos_noise_m": 0.001, "rot_noise_deg": 1.0}
+LATENCY = {"latency_s": 0.02}
+LOSS = {"frame_loss": 0.05}
+ALL_THREE = {**NOISE, **LATENCY, **LOSS}
 #: the trackers the randomised demonstrations were recorded with, 50 episodes each
-DEMO_TRACKERS = ({}, {"pos_noise_m": 0.001, "rot_noise_deg": 1.0},
-                 {"latency_s": 0.02, "frame_loss": 0.05},
-                 {"pos_noise_m": 0.001, "rot_noise_deg": 1.0, "latency_s": 0.02,
-                  "frame_loss": 0.05})
+DEMO_TRACKERS = ({}, NOISE, {**LATENCY, **LOSS}, ALL_THREE)
 RANDOMISED = "bc-200 (randomised tracker)"
-#: the tracker sweep's conditions: TrackerConfig fields over the default OptiTrack
-SWEEP = (("optitrack (default)", {}),
-         ("noise 1 mm / 1 deg", {"pos_noise_m": 0.001, "rot_noise_deg": 1.0}),
-         ("latency 20 ms", {"latency_s": 0.02}),
-         ("5% of frames lost", {"frame_loss": 0.05}),
-         ("all three", {"pos_noise_m": 0.001, "rot_noise_deg": 1.0, "latency_s": 0.02,
-                        "frame_loss": 0.05}))
+#: the tracker sweep's conditions
+SWEEP = (("optitrack (default)", {}), ("noise 1 mm / 1 deg", NOISE), ("latency 20 ms", LATENCY),
+         ("5% of frames lost", LOSS), ("all three", ALL_THREE))
 
 
 def _env(fid: str, tracker: dict[str, Any] | None = None) -> Any:
