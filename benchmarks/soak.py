@@ -11,8 +11,8 @@ keeps what it did). Options: ``--sim-seconds`` per preset (default 3600), ``--pr
 The operator is random but valid (the action space's rules, README "Action"): every
 ``U(0.5, 3)`` s a new mode, with probability 0.9 one of the cooperative modes (groups 2 to 6,
 which keep every holding arm on the object) and else any mode of the scene (group 1 drives one
-arm or base alone: with the object held by both hands it pulls the grasp apart, and the episode
-ends on the force limit, as it should); each of the six axes zero with probability 1/2, else
+arm or base alone: on a robot that holds the object with others the controller holds such a
+command, and says so); each of the six axes zero with probability 1/2, else
 uniform in [-1, 1]; grippers stay closed, except that with probability 0.02 per command one
 gripper opens for that command (a real operator's slip of the finger; a held object may then
 drop). Modes that need a grasp the team lacks are refused by

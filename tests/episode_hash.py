@@ -74,6 +74,7 @@ def run_case(name: str) -> str:
     import gymnasium as gym
 
     import coopmanip  # noqa: F401
+    from coopmanip.controllers.grasp import GraspConfig
     from coopmanip.envs.teleop_env import Limits
     from coopmanip.localisation import Dropout, TrackerConfig
 
@@ -86,8 +87,10 @@ def run_case(name: str) -> str:
         cmds = [{"mode": 9, "axes": np.array([0.5, 0, 0, 0, 0, 0.2], np.float32),
                  "grip": np.ones(2, np.int8)} for _ in range(STEPS)]
     elif name == "slip":
+        # the bar lifted at full stick with grasps that hold 4 N: each hand carries ~5 N
         preset, fid = "fixed-pair", "gait"
-        cmds = [{"mode": 0, "axes": np.array([1.0, 0, 0, 0, 0, 0], np.float32),
+        kw["grasp"] = GraspConfig(force_limit=4.0)
+        cmds = [{"mode": 2, "axes": np.array([0, 0, 1.0, 0, 0, 0], np.float32),
                  "grip": np.ones(2, np.int8)} for _ in range(STEPS)]
     else:
         preset, fid = name.split(":")

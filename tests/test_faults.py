@@ -13,9 +13,10 @@ asserts is the documented behaviour (README, Limits, "Faults and what they do"):
 | a 100 N, 0.1 s push on a walking follower | recovers its place | (ground truth) |
 | a 400 N, 0.3 s push (gait) | ends | 'fall: r2 fell' |
 | the same push (ideal bases) | shoves the base; ends on the grasp | 'force limit: ...' |
-| a grasp over its force limit | ends (default) | 'force limit: ...' |
+| a grasp over its force limit (the bar pulled) | ends (default) | 'force limit: ...' |
 | the same, ``Limits(stop_on_slip=False)`` | recovers on one hand | ``grasp_events`` |
-| an arm driven past its joint limits | recovers: held at the limits | ``tracking_residual`` |
+| an arm driven past its reach | held at the boundary; moves back at once | ``notes`` |
+| one arm moved alone (group 1) while both hold | held: nothing is pulled apart | ``notes`` |
 
 (quoted reasons are ``info['termination']``; names are other ``info`` keys)
 
@@ -249,21 +250,34 @@ def test_an_ideal_base_cannot_fall_the_same_push_tears_the_grasp_instead():
 
 # ================================================================= a grasp that slips
 
-def _pull_apart(env: CoopManipEnv, steps: int):
-    """r1's arm alone (group 1) pulls back, away from the bar r2 still holds. The operator
-    lets go of the grip button of a hand that slipped (else it would grasp again)."""
-    m = _mode(env, label="1 arm r1")
+def _pull_apart(env: CoopManipEnv, steps: int, force_n: float = 40.0):
+    """Someone pulls the held bar sideways (+y) by r1's end with ``force_n`` while the team
+    holds still (group 4, zero axes), and lets go of it once a hand has slipped (r1's, which
+    takes the pull). The operator lets go of the grip button of a hand that slipped (else it
+    would grasp again)."""
+    m = _mode(env, group=4)
+    obj = env.model.body(env.layout.object_body).id
+    d = env.data
+    ee1 = d.site_xpos[env.model.site(env.layout.robot("r1").ee_site).id]
     out = []
     grip = np.ones(len(env.layout.robots), np.int8)
+    pulling = True
     for _ in range(steps):
-        obs, _, terminated, _, info = env.step(_act(env, m, (-1.0, 0, 0, 0, 0, 0), grip))
+        env.data.xfrc_applied[obj, :] = 0.0
+        if pulling:  # the force at r1's hand, as a force and a moment at the bar's centre
+            arm = ee1 - d.xpos[obj]
+            d.xfrc_applied[obj, :3] = (0.0, force_n, 0.0)
+            d.xfrc_applied[obj, 3:] = np.cross(arm, (0.0, force_n, 0.0))
+        obs, _, terminated, _, info = env.step(_act(env, m, grip=grip))
         assert _finite(obs)
         out.append((obs, terminated, info))
         for e in info["grasp_events"]:
             if e.kind == "slipped":
                 grip[env.layout.robots.index(env.layout.robot(e.robot))] = 0
+                pulling = False
         if terminated:
             break
+    env.data.xfrc_applied[obj, :] = 0.0
     return out
 
 
@@ -276,11 +290,10 @@ def test_a_grasp_over_its_force_limit_slips_and_ends_the_episode_with_the_reason
     assert terminated
     assert info["termination"].startswith("force limit: grasp force")
     assert "exceeded the limit 20 N" in info["termination"]
-    # a symmetric pull: which hand goes first is the physics' choice, but only one goes (the
-    # other's load falls when it lets go) and the other still holds
+    # the pulled hand goes (the episode ends on it) and the other still holds
     slipped = [e for e in info["grasp_events"] if e.kind == "slipped"]
-    assert len(slipped) == 1 and slipped[0].robot in ("r1", "r2")
-    assert obs["grasped"].tolist() == ([0, 1] if slipped[0].robot == "r1" else [1, 0])
+    assert [e.robot for e in slipped] == ["r1"], slipped
+    assert obs["grasped"].tolist() == [0, 1]
     assert info["internal_force"] > 20.0
     # the slip needs the limit exceeded for slip_after_s (0.1 s): not in the first step
     assert len(run) >= 2
@@ -299,8 +312,10 @@ def test_with_stop_on_slip_off_the_team_runs_on_one_hand_and_says_so():
     assert "exceeded the limit 20 N" in events[0].reason
     obs = run[-1][0]
     assert obs["grasped"].tolist() == ([0, 1] if gone == "r1" else [1, 0])
-    # the other hand alone holds the 1 kg bar up (well above the drop height)
-    assert obs["object_pos"][2] > 0.7
+    # the other hand alone holds the 1 kg bar: a one-handed hold of its end swings down (its
+    # wrist cannot hold the bar level: from 0.80 m to 0.38 m over 2 s, measured), and stays
+    # above the drop height
+    assert env.limits.drop_height + 0.1 < obs["object_pos"][2] < 0.8
     # a mode that needs both hands is now refused, with the reason, and nothing raises
     bimanual = _mode(env, group=4)
     obs, _, terminated, _, info = env.step(_act(env, bimanual, (0, 0, 0.5, 0, 0, 0)))
@@ -310,7 +325,7 @@ def test_with_stop_on_slip_off_the_team_runs_on_one_hand_and_says_so():
 
 # ================================================================= an arm pinned at its limits
 
-def test_an_arm_driven_past_its_joint_limits_is_held_there_and_recovers_on_mode_entry():
+def test_an_arm_driven_past_its_reach_is_held_at_the_boundary_and_moves_back_at_once():
     env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", start="free")
     env.reset(seed=0)
     m = env.model
@@ -318,33 +333,50 @@ def test_an_arm_driven_past_its_joint_limits_is_held_there_and_recovers_on_mode_
     joints = [m.joint(j) for j in rl.arm_joints]
     lo = np.array([j.range[0] for j in joints])
     hi = np.array([j.range[1] for j in joints])
-    arm1, arm2 = _mode(env, label="1 arm r1"), _mode(env, label="1 arm r2")
+    arm1 = _mode(env, label="1 arm r1")
     open_grip = np.zeros(2, np.int8)
-    residual = []
-    for _ in range(100):  # 5 s at 0.1 m/s: the target ends 0.5 m behind r1's reach
+    residual, held, last_held = [], 0, []
+    for _ in range(100):  # 5 s at full stick backwards: 0.5 m, far behind r1's reach
         obs, _, terminated, _, info = env.step(_act(env, arm1, (-1.0, 0, 0, 0, 0, 0), open_grip))
         assert not terminated, info["termination"]
         assert _finite(obs)
         residual.append(info["tracking_residual"]["r1"])
+        h = any(n.startswith("command held at r1's reach") for n in info["notes"])
+        held += h
+        last_held = (last_held + [h])[-10:]
     q = np.array([env.data.qpos[j.qposadr[0]] for j in joints])
     at_limit = {j.name.rsplit("/", 1)[-1]: ("lo" if abs(v - a) < 0.02 else "hi")
                 for j, v, a, b in zip(joints, q, lo, hi) if min(abs(v - a), abs(v - b)) < 0.02}
     assert at_limit.get("shoulder") == "lo", at_limit  # folded back as far as it goes
     assert np.all(q >= lo - 0.01) and np.all(q <= hi + 0.01)  # held at, not through, them
-    # the residual reports what the arm cannot do, and grows while the target runs away
-    assert residual[-1] > 0.1 and residual[-1] > residual[50] > residual[10]
-    # and a note says why, naming the joint held at its limit
-    notes = [n for n in info["notes"] if n.startswith("r1: EE target not reached")]
+    # the target stops at the boundary instead of running away: the arm stays within the
+    # reach margin (1 cm) of it all along, and the command is held for most of the 5 s
+    assert max(residual) <= 0.011, max(residual)
+    assert held >= 20 and all(h for h in last_held), (held, last_held)
+    notes = [n for n in info["notes"] if n.startswith("command held at r1's reach")]
     assert len(notes) == 1 and "joints at their limits" in notes[0] and "shoulder" in notes[0]
-    assert f"{100 * residual[-1]:.1f} cm" in notes[0]
-    # leaving and re-entering the mode recaptures the target where the EE is: recovered
-    env.step(_act(env, arm2, grip=open_grip))
-    for _ in range(5):
-        obs, _, terminated, _, info = env.step(_act(env, arm1, grip=open_grip))
-    assert not terminated and info["tracking_residual"]["r1"] < 1e-3
-    assert not any(n.startswith("r1: EE target not reached") for n in info["notes"])
-    # and the arm moves off its limits again when commanded forward
+    # the stick forward moves the arm off its limits at once (no mode change needed)
+    ee0 = env.data.site_xpos[m.site(rl.ee_site).id].copy()
     for _ in range(10):
         obs, _, _, _, info = env.step(_act(env, arm1, (1.0, 0, 0, 0, 0, 0), open_grip))
+        assert not any(n.startswith("command held") for n in info["notes"])
     assert info["tracking_residual"]["r1"] < 5e-3
+    # 0.5 s at 0.1 m/s along r1's forward axis (+x): the EE moved about 5 cm (ground truth)
+    assert 0.035 < env.data.site_xpos[m.site(rl.ee_site).id][0] - ee0[0] < 0.06
+    env.close()
+
+
+def test_one_arm_moved_alone_while_both_hold_the_object_is_held_and_says_so():
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal")
+    env.reset(seed=0)
+    arm1 = _mode(env, label="1 arm r1")
+    for _ in range(40):  # 2 s of a full stick backwards on r1's arm
+        obs, _, terminated, _, info = env.step(_act(env, arm1, (-1.0, 0, 0, 0, 0, 0)))
+        assert not terminated, info["termination"]
+    notes = [n for n in info["notes"] if n.startswith("command held: r1 holds the object")]
+    assert len(notes) == 1 and "r2" in notes[0] and "cooperative mode" in notes[0]
+    # nothing was pulled apart: both still hold and the grasps carry only the bar (ground
+    # truth from the constraint forces: measured under 10 N)
+    assert obs["grasped"].tolist() == [1, 1]
+    assert info["internal_force"] < 20.0
     env.close()

@@ -240,28 +240,27 @@ def test_wrenches_carry_the_weight_and_the_internal_force_is_small_when_held_sti
     assert loop.grasp.internal_force({"r1": w["r1"]}) == 0.0
 
 
-def test_the_wrenches_add_up_to_the_constraint_force_on_the_object_pad_contacts_included():
-    """On ``trio`` two of the grippers cannot rest on the disc's faces (no hold set-point), so
-    their pads keep their contacts with it while the welds hold. Every hand's wrench, weld and
-    pads, moved to the object's origin, adds up to the constraint force on its free joint."""
+def test_the_wrenches_add_up_to_the_constraint_force_on_the_disc_held_by_three():
+    """On ``trio`` every gripper pinches the disc's rim across its thickness and rests on its
+    faces (a hold set-point each), so the welds alone hold it: every hand's wrench, moved to
+    the object's origin, adds up to the constraint force on its free joint, and the hands
+    share the disc's weight instead of fighting (their pads once closed on a chord of the
+    whole disc, 2.5 cm inside it, and pushed ~190 N against the welds)."""
     env = CoopManipEnv(scene="trio", base_fidelity="ideal")
     env.reset(seed=0)
     m, d, grasp = env.model, env.data, env.grasp
     names = [r.name for r in env.layout.robots]
-    live = [r for r in names if grasp.hold_setpoint(r) is None]
-    assert live and len(live) < len(names)  # both kinds of hand
+    assert all(grasp.hold_setpoint(r) is not None for r in names)
     obj = m.body(OBJECT_BODY).id
     dof = m.jnt_dofadr[m.body_jntadr[obj]]
-    pads = {m.geom(f"{r}/arm/{p}").id for r in live for p in ("left_pad", "right_pad")}
     hold = {"mode": 0, "axes": np.zeros(6, np.float32), "grip": np.ones(len(names), np.int8)}
+    weight = float(m.body_subtreemass[obj]) * 9.81
     for _ in range(3):
         env.step(hold)
         assert grasp.grasped(d).all()
-        # the object touches nothing but the pads of the hands without a hold set-point
-        touching = [int(g) for i in range(d.ncon) for g in d.contact.geom[i]
-                    if obj in m.geom_bodyid[d.contact.geom[i]]
-                    and m.geom_bodyid[g] != obj]
-        assert touching and set(touching) <= pads, touching
+        # the object touches nothing: the welds hold it
+        touching = [i for i in range(d.ncon) if obj in m.geom_bodyid[d.contact.geom[i]]]
+        assert not touching, touching
         w = grasp.wrenches(d)
         assert set(w) == set(names)
         c = d.xpos[obj]
@@ -269,17 +268,13 @@ def test_the_wrenches_add_up_to_the_constraint_force_on_the_object_pad_contacts_
         moment = sum(x.torque + np.cross(d.site_xpos[m.site(env.layout.robot(r).ee_site).id]
                                          - c, x.force) for r, x in w.items())
         q = d.qfrc_constraint[dof:dof + 6]
-        # (the welds and pads of one hand pull and push with ~190 N against each other)
-        scale = max(float(np.abs(x.force).max()) for x in w.values())
-        np.testing.assert_allclose(force, q[:3], atol=1e-9 * scale)
+        np.testing.assert_allclose(force, q[:3], atol=1e-9 * weight)
         # the free joint's angular dofs are in the object's frame
-        np.testing.assert_allclose(d.xmat[obj].reshape(3, 3).T @ moment, q[3:], atol=1e-9 * scale)
-        # and the pads' contacts carry load of their own (so the pad term is needed above)
-        contact = np.where(d.efc_type >= int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS),
-                           d.efc_force, 0.0)
-        on_dofs = np.zeros(m.nv)
-        mujoco.mj_mulJacTVec(m, d, on_dofs, contact)
-        assert np.linalg.norm(on_dofs[dof:dof + 3]) > 10.0
+        np.testing.assert_allclose(d.xmat[obj].reshape(3, 3).T @ moment, q[3:],
+                                   atol=1e-9 * weight)
+        # each hand carries about its share of the weight, and no more than the weight
+        assert max(float(np.linalg.norm(x.force)) for x in w.values()) < weight
+        assert grasp.internal_force(w) < 5.0
 
 
 def _pull_apart(loop: ArmLoop, dist: float):

@@ -131,12 +131,14 @@ def test_a_registered_legged_part_walks_with_its_gait():
     trunk = base.model.body("r1/trunk").id
     x0 = float(base.data.xpos[trunk][0])
     walk = next(m.id for m in base.modes if m.label == "1 base r1")
-    for _ in range(40):  # 2 s at half stick forward
-        _, _, term, _, info = env.step({"mode": walk, "axes": np.array([0.5, 0, 0, 0, 0, 0],
+    # 2 s at half stick backwards, away from the bar on its stand (forward, its open hand
+    # would meet the bar within 0.14 m and the command is held there)
+    for _ in range(40):
+        _, _, term, _, info = env.step({"mode": walk, "axes": np.array([-0.5, 0, 0, 0, 0, 0],
                                                                       np.float32),
                                         "grip": np.zeros(2, np.int8)})
         assert not term, info["termination"]
     heading = np.sign(np.cos(cfg.robots[0].yaw))
-    assert heading * (float(base.data.xpos[trunk][0]) - x0) > 0.15  # it walked forward
+    assert heading * (x0 - float(base.data.xpos[trunk][0])) > 0.15  # it walked back
     assert float(base.data.xpos[trunk][2]) > 0.2  # and stands
     env.close()

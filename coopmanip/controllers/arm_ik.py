@@ -72,7 +72,7 @@ class IKConfig:
     posture_cost: float = 1e-3
     lm_damping: float = 1.0
     damping: float = 1e-5
-    iterations: int = 1
+    iterations: int = 2
     refine: bool = True
     refine_below: float = 0.005
     refine_damping: float = 1e-6
@@ -585,6 +585,14 @@ class ArmIK:
                 q[self._qadr[name]] = values
         self.configuration.update(q)
 
+    def snapshot(self) -> np.ndarray:
+        """The IK's configuration (every joint of its model), for :meth:`restore`."""
+        return self.configuration.q.copy()
+
+    def restore(self, q: np.ndarray) -> None:
+        """Go back to a configuration from :meth:`snapshot` (a solve that is not used)."""
+        self.configuration.update(np.asarray(q, dtype=float))
+
     def sync(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Reset the IK's arm joints from a simulation's measured joint angles."""
         arm_q = {}
@@ -836,11 +844,13 @@ class ArmIK:
             np.minimum(np.maximum(q, self._q_lo, out=q), self._q_hi, out=q)
             cfg.update(q)
 
-    def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float) -> IKResult:
+    def solve(self, ee_targets: dict[str, np.ndarray | None], dt: float,
+              iterations: int | None = None) -> IKResult:
         """Move the IK's arms toward the world-frame EE targets (4x4) over ``dt`` [s].
 
         Robots missing from ``ee_targets`` (or mapped to ``None``) hold their joints. Returns
-        the new joint targets and the residual error of each arm.
+        the new joint targets and the residual error of each arm. ``iterations``: QP solves
+        for this call (``None``: ``IKConfig.iterations``).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidState(f"dt must be a positive finite time [s], got {dt!r}")
@@ -878,8 +888,9 @@ class ArmIK:
         failed: list[str] = []
         if targets:
             names = list(targets)
-            sub_dt = dt / self.config.iterations
-            for _ in range(self.config.iterations):
+            its = self.config.iterations if iterations is None else max(1, int(iterations))
+            sub_dt = dt / its
+            for _ in range(its):
                 try:
                     vel = self._solve_qp(names, sub_dt, limits, constraints)
                 except (mink.NoSolutionFound, ValueError):

@@ -80,6 +80,22 @@ class Wrench:
     torque: np.ndarray
 
 
+def _half_extents(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    """A primitive geom's half extents along its own x, y, z axes [m] (a mesh: its bounding
+    box's). ``geom_size`` alone is not that: a cylinder's is (radius, half height, 0)."""
+    t = int(model.geom_type[geom])
+    s = model.geom_size[geom]
+    if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.array([s[0], s[0], s[0]])
+    if t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return np.array([s[0], s[0], s[1]])
+    if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return np.array([s[0], s[0], s[1] + s[0]])
+    if t in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+        return np.array(s[:3], dtype=float)
+    return np.array(model.geom_aabb[geom][3:6], dtype=float)
+
+
 class GraspManager:
     """Attaches and releases the robots' hands on the object and reads their wrenches.
 
@@ -216,7 +232,7 @@ class GraspManager:
         width = 0.0
         for g in np.flatnonzero(self._object_mask):
             rel = np.abs(r_site.T @ d.geom_xmat[g].reshape(3, 3))
-            width = max(width, 2.0 * float(rel[1] @ m.geom_size[g]))
+            width = max(width, 2.0 * float(rel[1] @ _half_extents(m, int(g))))
         jnts = [m.joint(j) for j in r.finger_joints]
         lo = max(float(j.range[0]) for j in jnts)
         hi = min(float(j.range[1]) for j in jnts)
@@ -231,7 +247,7 @@ class GraspManager:
             for g in self._pad_ids[r.name]:
                 ys.append(float(r_tcp[:, 1] @ (d.geom_xpos[g] - d.site_xpos[tcp])))
                 rel = np.abs(r_tcp.T @ d.geom_xmat[g].reshape(3, 3))
-                halves.append(float(rel[1] @ m.geom_size[g]))
+                halves.append(float(rel[1] @ _half_extents(m, int(g))))
             i, k = int(np.argmax(ys)), int(np.argmin(ys))
             return ys[i] - ys[k] - halves[i] - halves[k], float(d.actuator_length[act])
 

@@ -24,6 +24,7 @@ needs to judge the step (:class:`TeamStatus`). The environment owns the physics 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from collections.abc import Mapping
@@ -63,6 +64,32 @@ FENCE_HORIZON_S = 1.0
 FEEDFORWARD_SHARE = 0.8
 UNREACHED_M = 0.01
 UNREACHED_RAD = math.radians(5.0)
+#: a command is held at an arm's reach when it would leave the arm further than this from its
+#: target [m], [rad] and further than at the last step by more than the slack [m], [rad]
+REACH_MARGIN_M = 0.01
+REACH_MARGIN_RAD = math.radians(3.0)
+#: the same for an arm that holds the object with others: a rigid grasp turns every
+#: millimetre an arm falls short into internal force, so it stops sooner [m], [rad]
+REACH_MARGIN_HELD_M = 0.003
+REACH_MARGIN_HELD_RAD = math.radians(1.5)
+REACH_SLACK_M = 0.001
+REACH_SLACK_RAD = math.radians(0.5)
+#: station keeping: a mobile base that no command moves holds the pose it stopped at; it
+#: steps back when pushed further than HOLD_START_M / HOLD_START_RAD from it, until within
+#: HOLD_STOP_M / HOLD_STOP_RAD, at HOLD_GAIN [1/s] times the error, at most HOLD_MAX_V [m/s]
+#: and HOLD_MAX_W [rad/s]
+HOLD_START_M = 0.015
+HOLD_START_RAD = math.radians(2.0)
+HOLD_STOP_M = 0.004
+HOLD_STOP_RAD = math.radians(0.5)
+HOLD_GAIN = 1.5
+HOLD_MAX_V = 0.1
+HOLD_MAX_W = 0.2
+#: how far ahead a command that moves a base is tested for reach, per base driver [s]: about
+#: the time the base runs on after its command stops (a planar base stops at once); and what
+#: the look-ahead adds to the reach margins [m]
+STOP_TIME_S = {"planar": 0.0, "fixed": 0.0, "wheels": 0.2, "gait": 0.3}
+REACH_AHEAD_EXTRA_M = 0.002
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -141,6 +168,40 @@ class TeamStatus:
 
 
 
+#: an arm whose target is further from its shoulder than this share of its longest reach is
+#: stretched (near its singular, straight pose)
+STRETCHED = 0.85
+
+
+def _arm_reaches(model: mujoco.MjModel, layout: Any
+                 ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """Each arm's shoulder (its first joint's body) in its base's frame [m], and its longest
+    reach [m]: the largest shoulder-to-EE distance over its joint ranges (sampled; the
+    straight pose included)."""
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    shoulders, reaches = {}, {}
+    for rl in layout.robots:
+        joints = [model.joint(j) for j in rl.arm_joints]
+        adr = [int(j.qposadr[0]) for j in joints]
+        lo = np.array([j.range[0] if model.jnt_limited[j.id] else -math.pi for j in joints])
+        hi = np.array([j.range[1] if model.jnt_limited[j.id] else math.pi for j in joints])
+        body = int(joints[0].bodyid[0])
+        site = model.site(rl.ee_site).id
+        best = 0.0
+        samples = [np.clip(np.zeros(len(adr)), lo, hi)] + [rng.uniform(lo, hi)
+                                                          for _ in range(300)]
+        for q in samples:
+            data.qpos[adr] = q
+            mujoco.mj_kinematics(model, data)
+            best = max(best, float(np.linalg.norm(data.site_xpos[site] - data.xpos[body])))
+        mujoco.mj_kinematics(model, data)
+        b = model.body(rl.base_body).id
+        shoulders[rl.name] = data.xmat[b].reshape(3, 3).T @ (data.xpos[body] - data.xpos[b])
+        reaches[rl.name] = best
+    return shoulders, reaches
+
+
 def _scale_base_axes(axes: np.ndarray, scale: float) -> np.ndarray:
     """A copy of ``axes`` with the three base axes (x, y, yaw) times ``scale``."""
     out = np.asarray(axes, dtype=np.float64).copy()
@@ -200,6 +261,28 @@ class TeamController:
         self._est_val: Estimate | None = None
         self._internal_max = 0.0
         self._slips: list[GraspEvent] = []
+        #: station keeping: each resting mobile base's held planar pose (x, y, yaw), and
+        #: whether it is stepping back to it
+        self._anchor: dict[str, np.ndarray] = {}
+        self._returning: set[str] = set()
+        self._mobile = {drv.robot: drv.fidelity != "fixed" for drv in self.drivers}
+        #: per resting base: [count, position sum, quaternion sum, reference quaternion]
+        self._mount: dict[str, list] = {}
+        #: per arm: its shoulder body (the first arm joint's) and its longest reach [m]
+        #: per arm: where its shoulder (the first arm joint's body) sits in its base's frame
+        #: [m], and its longest reach [m]
+        self._shoulder_in_base, self._reach = _arm_reaches(model, layout)
+        #: the arms that hold the object with others (tighter reach margins)
+        self._holders: frozenset[str] = frozenset()
+        #: the coupling's object target of this step (``None``: none, or the mode refused)
+        self._object_target: np.ndarray | None = None
+        self._driver = {drv.robot: drv for drv in self.drivers}
+        cfg = getattr(localiser, "config", None)
+        noise_p = float(getattr(cfg, "pos_noise_m", 0.0))
+        noise_r = math.radians(float(getattr(cfg, "rot_noise_deg", 0.0)))
+        #: how far a resting base's measurement may be from its mean [m], [rad]: the noise's
+        #: 4 sigma (position: of its 3-D norm)
+        self._rest_gate = (4.0 * math.sqrt(3.0) * noise_p, 4.0 * noise_r)
 
     @property
     def mode(self) -> Mode:
@@ -220,6 +303,9 @@ class TeamController:
         self._captured = None
         self._formation = {}
         self._grip = self.grasp.grasped(data).astype(np.int8)
+        self._anchor = {}
+        self._returning = set()
+        self._mount = {}
         est = self.estimate(data)
         self.ik.set_bases(est.bases, est.state.object_pose)
         return est
@@ -239,7 +325,11 @@ class TeamController:
         worst = "tracked"
         for name, body in self._base_bodies.items():
             est = raw[name] = self.localiser.estimate(body)
-            bases[name] = pose_from_estimate(est.pos, est.quat)
+            if est.status == "tracked" and not np.any(self._driver[name].twist):
+                bases[name] = self._rest_pose(name, est.pos, est.quat)
+            else:
+                self._mount.pop(name, None)
+                bases[name] = pose_from_estimate(est.pos, est.quat)
             if _RANK[est.status] > _RANK[worst]:
                 worst = est.status
         q = data.qpos
@@ -254,6 +344,32 @@ class TeamController:
         self._est_key, self._est_val = key, out
         return out
 
+    def _rest_pose(self, name: str, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        """A resting base's pose (a fixed mount, or a mobile base with no twist): the mean of
+        the tracker's measurements since it came to rest. Frame-to-frame tracker noise on a
+        base that does not move would move its arm's EE and, on a held object, squeeze it; a
+        mount is calibrated, not re-measured. A measurement further from the mean than the
+        tracker's noise allows (the base was pushed, or sways on its legs) starts the mean
+        again from it."""
+        acc = self._mount.get(name)
+        q = np.asarray(quat, dtype=float)
+        p = np.asarray(pos, dtype=float)
+        if acc is not None:
+            if float(q @ acc[3]) < 0.0:  # the same rotation, one hemisphere
+                q = -q
+            mean_p = acc[1] / acc[0]
+            mean_q = acc[2] / np.linalg.norm(acc[2])
+            cos_half = min(1.0, abs(float(q @ mean_q)))
+            if float(np.linalg.norm(p - mean_p)) > self._rest_gate[0] or \
+                    2.0 * math.acos(cos_half) > self._rest_gate[1]:
+                acc = None
+        if acc is None:
+            acc = self._mount[name] = [0, np.zeros(3), np.zeros(4), q.copy()]
+        acc[0] += 1
+        acc[1] += p
+        acc[2] += q
+        return pose_from_estimate(acc[1] / acc[0], acc[2] / np.linalg.norm(acc[2]))
+
     # ------------------------------------------------------------------ control step
 
     def command(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
@@ -262,32 +378,244 @@ class TeamController:
         :attr:`modes`), ``axes`` (6,) in [-1, 1] and ``grip`` (n,) of 0/1."""
         events = self._grips(data, grip)
         est = self.estimate(data)
+        g = est.state.grasping
+        self._holders = g if len(g) >= 2 else frozenset()
         refused = self._enter(model, data, mode_id, est)
         mode = self.mode
         twists = {n: np.zeros(3) for n in self.names}
         targets: dict[str, np.ndarray | None] = dict.fromkeys(self.names)
+        self._object_target = None
         formation_err: dict[str, tuple[float, float]] = {}
         if est.tracking == "lost":
             refused = refused or "tracking lost: the bases are stopped"
-        scaled_note = fence_note = ""
+        scaled_note = fence_note = alone_note = reach_note = ""
         if not refused and self._captured is not None and mode.followers:
             axes, scaled_note = self._feasible_formation_axes(mode, axes)
         if not refused and self._captured is not None and self.fence is not None \
                 and mode.bases and mode.group != 4:
             axes, fence_note = self._fenced_axes(mode, axes, est)
-        if not refused and self._captured is not None:
-            out = couple(mode, axes, self.control_dt, est.state, self._captured,
-                         self.rate_limits)
-            self._captured = out.captured
-            twists = {n: np.asarray(v, dtype=float).copy() for n, v in out.base_twists.items()}
-            targets = dict(out.ee_targets)
-            formation_err = self._formations(out.follower_targets, est, twists)
+        if not refused and self._captured is not None and mode.group == 1:
+            axes, alone_note = self._alone_axes(mode, axes, est)
         self._set_holding(data)
-        ik_res = self._plan_arms(est, twists, targets)
-        notes = [n for n in (scaled_note, fence_note) if n]
+        before = self._captured
+        if not refused and before is not None:
+            saved = copy.deepcopy(self._formation) if mode.followers else self._formation
+            snap = self.ik.snapshot()
+            twists, targets, formation_err = self._couple(mode, axes, est, before)
+            ik_res = self._plan_arms(est, twists, targets)
+            ahead = ""
+            if np.any(axes) and any(np.any(t) for t in twists.values()):
+                ahead = self._out_of_reach_ahead(mode, axes, est, before, ik_res, twists)
+            if ahead or (np.any(axes) and self._beyond_margin(ik_res)):
+                # compare with this step held still: a command is held at the reach boundary
+                # when it leaves an arm further from its target than holding would
+                moved = (self._captured, self._formation, self.ik.snapshot(), twists,
+                         targets, formation_err, ik_res)
+                self._formation = copy.deepcopy(saved) if mode.followers else saved
+                self.ik.restore(snap)
+                twists, targets, formation_err = self._couple(mode, np.zeros(6), est, before)
+                ik_res = self._plan_arms(est, twists, targets)
+                planned = (self._planned_bases(est, moved[3]), self._planned_bases(est, twists))
+                reach_note = (self._out_of_reach(moved[6], ik_res, moved[4], targets, planned)
+                              or ahead)
+                if not reach_note:  # the command is within reach: take it
+                    (self._captured, self._formation, q, twists, targets, formation_err,
+                     ik_res) = moved
+                    self.ik.restore(q)
+        else:
+            if est.tracking != "lost":
+                self._keep_stations(mode, est, twists)
+            ik_res = self._plan_arms(est, twists, targets)
+        self.servo.set_targets(ik_res.q, self.control_dt)
+        notes = [n for n in (scaled_note, fence_note, alone_note, reach_note) if n]
         notes += self._unreached_notes(ik_res)
         notes += self._drive(twists)
         return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
+
+    def _couple(self, mode: Mode, axes: np.ndarray, est: Estimate, captured: Captured
+                ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray | None],
+                           dict[str, tuple[float, float]]]:
+        """The coupling of ``axes`` from ``captured`` (kept as the mode's new state), with the
+        followers' closed-loop twists: base twists, EE targets and formation errors."""
+        out = couple(mode, axes, self.control_dt, est.state, captured, self.rate_limits)
+        self._captured = out.captured
+        self._object_target = out.object_target
+        twists = {n: np.asarray(v, dtype=float).copy() for n, v in out.base_twists.items()}
+        targets: dict[str, np.ndarray | None] = dict(out.ee_targets)
+        errors = self._formations(out.follower_targets, est, twists)
+        self._keep_stations(mode, est, twists)
+        if any(np.any(t) for t in twists.values()):
+            # the EE targets where the bases will be when the arms get there: a target in a
+            # moving base's frame (an object carried in it, a free arm) moves with it; the
+            # twists and the followers' places stay those of the bases as they are now
+            st = est.state
+            ahead = TeamState._unchecked(self._planned_bases(est, twists), dict(st.ee_poses),
+                                         st.object_pose, st.grasping)
+            out = couple(mode, axes, self.control_dt, ahead, captured, self.rate_limits)
+            targets = dict(out.ee_targets)
+            self._object_target = out.object_target
+        return twists, targets, errors
+
+    def _keep_stations(self, mode: Mode, est: Estimate, twists: dict[str, np.ndarray]) -> None:
+        """Station keeping (written into ``twists``): a mobile base that the mode does not
+        move (a zero twist, not a follower) holds the pose it came to rest at, so that the
+        arms' loads do not push a standing robot away from what they hold; a skid-steer base
+        corrects its heading and its distance along it only."""
+        followers = set(mode.followers)
+        for n in self.names:
+            if not self._mobile[n] or n in followers or np.any(twists[n]):
+                self._anchor.pop(n, None)
+                self._returning.discard(n)
+                continue
+            T = est.bases[n]
+            pose = np.array([T[0, 3], T[1, 3], yaw_of_mat(T)])
+            anchor = self._anchor.get(n)
+            if anchor is None or est.raw[n].status != "tracked":
+                if anchor is None:
+                    self._anchor[n] = pose
+                self._returning.discard(n)
+                continue
+            c, s_ = math.cos(pose[2]), math.sin(pose[2])
+            dx, dy = anchor[0] - pose[0], anchor[1] - pose[1]
+            ex, ey = c * dx + s_ * dy, -s_ * dx + c * dy  # in the base's heading frame
+            ew = math.remainder(anchor[2] - pose[2], math.tau)
+            if not self._holonomic[n]:
+                ey = 0.0
+            dist = math.hypot(ex, ey)
+            if n in self._returning:
+                if dist < HOLD_STOP_M and abs(ew) < HOLD_STOP_RAD:
+                    self._returning.discard(n)
+                    continue
+            elif dist > HOLD_START_M or abs(ew) > HOLD_START_RAD:
+                self._returning.add(n)
+            else:
+                continue
+            v = HOLD_GAIN * np.array([ex, ey])
+            speed = float(np.linalg.norm(v))
+            if speed > HOLD_MAX_V:
+                v *= HOLD_MAX_V / speed
+            w = max(-HOLD_MAX_W, min(HOLD_MAX_W, HOLD_GAIN * ew))
+            twists[n] = np.array([v[0], v[1], w])
+
+    def _margins(self, name: str) -> tuple[float, float]:
+        """The reach margins of ``name``'s arm [m], [rad]: tighter while it holds the object
+        with others."""
+        if name in self._holders:
+            return REACH_MARGIN_HELD_M, REACH_MARGIN_HELD_RAD
+        return REACH_MARGIN_M, REACH_MARGIN_RAD
+
+    def _beyond_margin(self, res: IKResult) -> bool:
+        """Whether an arm ends this step further than its reach margins from its target."""
+        for n in self.names:
+            mp, mr = self._margins(n)
+            if res.pos_error.get(n, 0.0) > mp or res.rot_error.get(n, 0.0) > mr:
+                return True
+        return False
+
+    def _folds_back(self, name: str, moved: np.ndarray | None, held: np.ndarray | None,
+                    base_moved: np.ndarray, base_held: np.ndarray) -> bool:
+        """Whether ``name``'s arm is stretched (its target further from its shoulder than
+        :data:`STRETCHED` of its longest reach) and the command brings the target closer
+        than holding would (``base_*``: the base poses the IK planned each on): near full
+        stretch the IK needs a few steps to bend the elbow back, and such a command must not
+        be held there."""
+        if moved is None or held is None:
+            return False
+        off = self._shoulder_in_base[name]
+        d_moved = float(np.linalg.norm(np.asarray(moved)[:3, 3] - base_moved[:3, :3] @ off
+                                       - base_moved[:3, 3]))
+        d_held = float(np.linalg.norm(np.asarray(held)[:3, 3] - base_held[:3, :3] @ off
+                                      - base_held[:3, 3]))
+        return d_held > STRETCHED * self._reach[name] and d_moved < d_held - 1e-4
+
+    def _out_of_reach(self, moved: IKResult, held: IKResult,
+                      targets: Mapping[str, np.ndarray | None],
+                      held_targets: Mapping[str, np.ndarray | None],
+                      planned: tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray]]
+                      ) -> str:
+        """Why the command (its IK result ``moved``) would take an arm out of its reach
+        (``''``: it would not): it leaves the arm further than its margins
+        (:data:`REACH_MARGIN_M`, or :data:`REACH_MARGIN_HELD_M` for an arm that holds the
+        object with others) from its target, and further than holding still (``held``) would,
+        by more than the slack; a command that brings a target back is always taken."""
+        for n in self.names:
+            if targets.get(n) is None:
+                continue
+            mp, mr = self._margins(n)
+            p, r = moved.pos_error.get(n, 0.0), moved.rot_error.get(n, 0.0)
+            p0, r0 = held.pos_error.get(n, 0.0), held.rot_error.get(n, 0.0)
+            if self._folds_back(n, targets.get(n), held_targets.get(n), planned[0][n],
+                                planned[1][n]):
+                continue  # a stretched arm's target brought closer: the IK catches up
+            if (p > mp and p > p0 + REACH_SLACK_M) or (r > mr and r > r0 + REACH_SLACK_RAD):
+                lo, hi, joints = self._arm_ranges[n]
+                pinned = [j for j, v, a, b in zip(joints, np.asarray(moved.q[n]).tolist(), lo,
+                                                  hi) if v <= a + 0.01 or v >= b - 0.01]
+                why = (f"joints at their limits: {', '.join(pinned)}" if pinned
+                       else "beyond its workspace or held back by a collision limit")
+                return (f"command held at {n}'s reach: it would leave {n}'s EE "
+                        f"{100 * p:.1f} cm / {math.degrees(r):.0f} deg from its target "
+                        f"({why}); a command back into reach moves again")
+        return ""
+
+    def _out_of_reach_ahead(self, mode: Mode, axes: np.ndarray, est: Estimate,
+                            before: Captured, now: IKResult,
+                            twists: Mapping[str, np.ndarray]) -> str:
+        """Why the command, kept up while the moving bases would take to stop
+        (:data:`STOP_TIME_S`), would take an arm out of its reach (``''``: it would not): a
+        walking base runs on after its command stops, so it is stopped while there is room.
+        The test: the IK for the targets and base poses that far ahead leaves an arm further
+        than its margins plus :data:`REACH_AHEAD_EXTRA_M` from its target, and further than
+        at the end of this step (``now``). Leaves the IK's configuration as it was."""
+        h = max((STOP_TIME_S.get(self._driver[n].fidelity, 0.0)
+                 for n, t in twists.items() if np.any(t)), default=0.0)
+        if h <= 0.0:
+            return ""
+        out = couple(mode, axes, h, est.state, before, self.rate_limits)
+        planned = {n: advance_by_planar_twist(est.bases[n], np.asarray(tw, dtype=float),
+                                              h + self.control_dt) if np.any(tw)
+                   else est.bases[n] for n, tw in out.base_twists.items()}
+        # the targets where the bases will be (an object carried in a base's frame moves
+        # with it)
+        st = est.state
+        ahead = TeamState._unchecked(planned, dict(st.ee_poses), st.object_pose, st.grasping)
+        out = couple(mode, axes, h, ahead, before, self.rate_limits)
+        targets: dict[str, np.ndarray | None] = dict(out.ee_targets)
+        snap = self.ik.snapshot()
+        # the object where it will be too: the IK keeps the arms' links off it
+        obj = out.object_target if out.object_target is not None else st.object_pose
+        self.ik.set_bases(planned, obj)
+        res = self.ik.solve(targets, h, iterations=3)
+        self.ik.restore(snap)
+        for n in self.names:
+            if targets.get(n) is None:
+                continue
+            mp, mr = self._margins(n)
+            p, r = res.pos_error.get(n, 0.0), res.rot_error.get(n, 0.0)
+            p0, r0 = now.pos_error.get(n, 0.0), now.rot_error.get(n, 0.0)
+            if (p > mp + REACH_AHEAD_EXTRA_M and p > p0 + REACH_SLACK_M) or \
+                    (r > mr and r > r0 + REACH_SLACK_RAD):
+                return (f"command held at {n}'s reach: kept up for {h:g} s (what the bases "
+                        f"take to stop) it would leave {n}'s EE {100 * p:.1f} cm / "
+                        f"{math.degrees(r):.0f} deg from its target; a command back into "
+                        "reach moves again")
+        return ""
+
+    def _alone_axes(self, mode: Mode, axes: np.ndarray, est: Estimate
+                    ) -> tuple[np.ndarray, str]:
+        """Group 1 drives one robot's arm or base alone: if that robot holds the object with
+        others, moving it would pull the grasps apart, so the command is held (zero axes) and
+        the note says so."""
+        robot = (mode.arms or mode.bases)[0]
+        holding = est.state.grasping
+        others = sorted(n for n in holding if n != robot)
+        if robot not in holding or not others or not np.any(axes):
+            return axes, ""
+        what = "arm" if mode.arms else "base"
+        return np.zeros(6), (
+            f"command held: {robot} holds the object with {', '.join(others)}, and moving its "
+            f"{what} alone would pull the grasps apart; move the object in a cooperative mode "
+            "(groups 2 to 6), or let go first")
 
     def _grips(self, data: mujoco.MjData, grip: np.ndarray) -> list[GraspEvent]:
         events: list[GraspEvent] = []
@@ -427,11 +755,10 @@ class TeamController:
         self.ik.set_holding(holding)
         self.servo.set_holding(holding)
 
-    def _plan_arms(self, est: Estimate, twists: dict[str, np.ndarray],
-                   targets: dict[str, np.ndarray | None]) -> IKResult:
-        """IK for where the bases will be at the end of this control period (and making up the
-        tracker's latency): joint targets held over a period in which the base moves would drag
-        the EEs along with it and load the grasps. Sets the servo's targets."""
+    def _planned_bases(self, est: Estimate, twists: Mapping[str, np.ndarray]
+                       ) -> dict[str, np.ndarray]:
+        """Where the bases will be at the end of this control period (making up the
+        tracker's latency too), moved by their twists."""
         planned = {}
         for n in self.names:
             tw = twists[n]
@@ -443,10 +770,18 @@ class TeamController:
             age = e.age_s if e.status == "tracked" else 0.0
             planned[n] = advance_by_planar_twist(est.bases[n], tw,
                                                 self.control_dt + min(age, MAX_LEAD_S))
-        self.ik.set_bases(planned, est.state.object_pose)
-        res = self.ik.solve(targets, self.control_dt)
-        self.servo.set_targets(res.q, self.control_dt)
-        return res
+        return planned
+
+    def _plan_arms(self, est: Estimate, twists: dict[str, np.ndarray],
+                   targets: dict[str, np.ndarray | None]) -> IKResult:
+        """IK for where the bases will be at the end of this control period (and making up the
+        tracker's latency): joint targets held over a period in which the base moves would drag
+        the EEs along with it and load the grasps. The caller gives the servo the result."""
+        planned = self._planned_bases(est, twists)
+        # the object where the coupling puts it by then (the IK keeps the arms' links off it)
+        obj = self._object_target if self._object_target is not None else est.state.object_pose
+        self.ik.set_bases(planned, obj)
+        return self.ik.solve(targets, self.control_dt)
 
     def _unreached_notes(self, res: IKResult) -> list[str]:
         notes = []

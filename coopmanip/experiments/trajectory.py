@@ -43,10 +43,11 @@ class TargetProbe:
         ik = env.ik
         solve = ik.solve
 
-        def probe(targets, dt):  # noqa: ANN001 - the IK's own signature
-            self.last = {n: (None if T is None else np.asarray(T, dtype=float)[:3, 3].copy())
-                         for n, T in dict(targets).items()}
-            return solve(targets, dt)
+        def probe(targets, dt, **kw):  # noqa: ANN001 - the IK's own signature
+            if not kw:  # a look-ahead solve (its own iterations) is not a step's targets
+                self.last = {n: (None if T is None else np.asarray(T, dtype=float)[:3, 3].copy())
+                             for n, T in dict(targets).items()}
+            return solve(targets, dt, **kw)
 
         ik.solve = probe
 

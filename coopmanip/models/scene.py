@@ -457,7 +457,8 @@ def _add_object(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray, yaw: 
         body.add_geom(name=f"{OBJECT_BODY}/geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                       size=[o.length / 2, o.height / 2, 0], **common)
     for k, (p, sy) in enumerate(zip(sites, site_yaws)):
-        body.add_site(name=f"{OBJECT_BODY}/grasp_{k}", pos=p.tolist(), quat=quat_from_yaw(sy),
+        body.add_site(name=f"{OBJECT_BODY}/grasp_{k}", pos=p.tolist(),
+                      quat=_site_quat(o.shape, sy),
                       size=[0.012, 0, 0], rgba=[0.1, 0.8, 0.2, 0.6], group=3)
     if cfg.start == "free":
         top = centre[2] - o.height / 2 - _STAND_GAP
@@ -509,8 +510,19 @@ def _exclude_palm_contacts(spec: mujoco.MjSpec, model: mujoco.MjModel,
                 spec.add_exclude(bodyname1=model.body(b).name, bodyname2=OBJECT_BODY)
 
 
+def _site_quat(shape: str, site_yaw: float) -> np.ndarray:
+    """A grasp site's orientation in the object frame: x along the approach (into the
+    object), y the axis the fingers close along. On a bar the fingers close across its width;
+    on a disc's rim the site is rolled a quarter turn about the approach so that they pinch the
+    disc's thickness (across the rim they would close on a chord of the whole disc)."""
+    q = quat_from_yaw(site_yaw)
+    if shape == "disc":
+        q = quat_mul(q, np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]))
+    return q
+
+
 def _weld_data(model: mujoco.MjModel, rl: RobotLayout, site_pos: np.ndarray,
-               site_yaw: float) -> list[float]:
+               site_quat: np.ndarray) -> list[float]:
     """Weld data that puts the EE site exactly on a grasp site (given in the object frame).
 
     Layout: anchor (the object's origin), the object's pose relative to the hand
@@ -522,7 +534,7 @@ def _weld_data(model: mujoco.MjModel, rl: RobotLayout, site_pos: np.ndarray,
     t_h_e[:3, :3] = quat_to_mat(model.site_quat[sid])
     t_o_s = np.eye(4)
     t_o_s[:3, 3] = site_pos
-    t_o_s[:3, :3] = quat_to_mat(quat_from_yaw(site_yaw))
+    t_o_s[:3, :3] = quat_to_mat(site_quat)
     t_h_o = t_h_e @ np.linalg.inv(t_o_s)
     quat = mat_to_quat(t_h_o[:3, :3])
     return [0.0, 0.0, 0.0, *t_h_o[:3, 3].tolist(), *quat.tolist(), 1.0, 0.0]
@@ -665,7 +677,8 @@ def _build(cfg: SceneConfig) -> CompiledScene:
                               objtype=mujoco.mjtObj.mjOBJ_BODY, name1=hand, name2=OBJECT_BODY,
                               active=(cfg.start == "grasped" and k == i),
                               solref=list(WELD_SOLREF),
-                              data=_weld_data(model, rl, sites[k], site_yaws[k]))
+                              data=_weld_data(model, rl, sites[k],
+                                              _site_quat(cfg.object.shape, site_yaws[k])))
     _exclude_palm_contacts(spec, model, layout)
     # the start keyframe's values need the compiled scene (its arms solved onto the grasp
     # sites): the key is declared before this compile and filled in the model and the spec after

@@ -1,0 +1,68 @@
+"""The team at rest: the grasped start without internal force, holding still on the tracker,
+and a standing base that keeps its place when pushed (ground truth from the physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopmanip.bench import ring_scene
+from coopmanip.envs.teleop_env import CoopManipEnv, Limits
+from coopmanip.models.config import PRESETS
+
+#: every preset at both fidelities, and rings of four to six robots around a disc
+CASES = [(p, f) for p in PRESETS for f in ("ideal", "gait")] + [
+    (f"ring-{n}", "ideal") for n in (4, 5, 6)]
+
+
+@pytest.mark.parametrize(("scene", "fidelity"), CASES)
+def test_the_grasped_start_and_holding_still_stay_under_20_n(scene, fidelity):
+    """The welds engage on the start pose (no pad pressed into the object), and the tracker's
+    noise on a resting base does not move its arm (the base pose is the mean of its
+    measurements while it rests). Measured: under 4 N at the first step, under 10 N over 2 s,
+    on the default OptiTrack model."""
+    cfg = ring_scene(int(scene[5:]), fidelity) if scene.startswith("ring-") else scene
+    env = CoopManipEnv(scene=cfg, base_fidelity=fidelity, start="grasped",
+                       limits=Limits(stop_on_slip=False))
+    mode = max((m for m in env.modes if m.group == 4), key=lambda m: len(m.arms))
+    env.reset(seed=0, options={"mode": mode.id})
+    at_reset = env.grasp.internal_force(env.grasp.wrenches(env.data))
+    n = len(env.layout.robots)
+    act = {"mode": mode.id, "axes": np.zeros(6, np.float32), "grip": np.ones(n, np.int8)}
+    forces = []
+    for _ in range(40):
+        obs, _, terminated, _, info = env.step(act)
+        assert not terminated, info["termination"]
+        forces.append(info["internal_force"])
+    assert obs["grasped"].all()
+    assert at_reset < 20.0 and forces[0] < 20.0, (at_reset, forces[0])
+    assert max(forces) < 20.0, max(forces)
+    env.close()
+
+
+@pytest.mark.parametrize("fidelity", ["ideal", "gait"])
+def test_a_standing_base_pushed_away_steps_back_to_its_place(fidelity):
+    """Group 4 moves no base: r2 (the Aliengo) is shoved 80 N sideways for 0.3 s while both
+    hands hold the bar; it is pushed 14-15 cm away and walks (or drives) back to within
+    1.5 cm of where it stood (measured 1.0 cm at gait, 0.3 cm ideal; without station
+    keeping a planar base stays 15 cm away)."""
+    env = CoopManipEnv(scene="paper-real", base_fidelity=fidelity)
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    g4 = next(x for x in env.modes if x.group == 4)
+    b = m.body(env.layout.robot("r2").base_body).id
+    p0 = d.xpos[b][:2].copy()
+    act = {"mode": g4.id, "axes": np.zeros(6, np.float32), "grip": np.ones(2, np.int8)}
+    away = []
+    for k in range(100):
+        d.xfrc_applied[b, :] = 0.0
+        if 20 <= k < 26:
+            d.xfrc_applied[b, 1] = 80.0
+        obs, _, terminated, _, info = env.step(act)
+        assert not terminated, info["termination"]
+        away.append(float(np.linalg.norm(d.xpos[b][:2] - p0)))
+    d.xfrc_applied[b, :] = 0.0
+    assert max(away) > 0.08, max(away)
+    assert away[-1] < 0.015, away[-1]
+    assert obs["grasped"].all()
+    env.close()
