@@ -101,8 +101,9 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
     Runs every row of :data:`ROWS` on the same reset seeds as the benchmark's evaluation and
     writes them into ``rl.json`` under ``"reevaluation"``, keeping the training run and its
     evaluation (``"results"``) as they were. Each finished row is also kept in ``work`` (a row
-    already there with the same physics, model, seeds and episodes is not run again), so an
-    interrupted run resumes, and a new row is added without rerunning the others. Each row
+    already there from the same commit, physics, seeds and episodes is not run again), so an
+    interrupted run resumes, and a new row is added without rerunning the others; a new commit
+    runs every row again. Each row
     records the commit it ran on (``row_commits``; ``None`` for a row kept from before rows
     recorded it).
     """
@@ -117,7 +118,7 @@ def reevaluate(model: Path, episodes: int, seed: int, jobs: int,
         if f.exists():
             d = json.loads(f.read_text())
             if (d.get("physics") == physics and d.get("episodes") == episodes
-                    and d.get("seed") == seed):
+                    and d.get("seed") == seed and d.get("commit") == head):
                 done[key] = d
                 continue
         todo.append((f, (name, str(model) if what == "model" else what, fid, episodes, seed)))

@@ -659,7 +659,8 @@ ten of them cooperative; random axes; now and then one gripper opens), episodes 
 10 minutes, a 40 m x 40 m tracking volume. It writes `benchmarks/results/soak.json` after every
 episode; every episode that ended is explained there (its last commands, the arm IK's residual,
 the peak internal force). *of which group 1*: force-limit ends right after a group-1 mode drove
-one robot alone while both hands held the object, as they should.""", soak_table(soak)]
+one robot alone (the controller holds such a command while another hand holds the object too,
+so these are one-handed holds overloaded).""", soak_table(soak)]
     return "\n\n".join(parts) + "\n"
 
 
