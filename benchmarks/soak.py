@@ -279,7 +279,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = Path(args.out)
+    from run_info import git_head, machine
+
     doc: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                           "commit": git_head(Path(__file__).resolve().parent),
+                           "machine": machine(),
                            "volume": VOLUME, "runs": []}
     if out.is_file():  # keep finished runs of an earlier invocation with other presets
         try:
