@@ -66,3 +66,41 @@ def test_a_standing_base_pushed_away_steps_back_to_its_place(fidelity):
     assert away[-1] < 0.015, away[-1]
     assert obs["grasped"].all()
     env.close()
+
+
+@pytest.mark.parametrize("fidelity", ["ideal", "gait"])
+def test_two_bases_driven_into_each_other_touch_and_stop(fidelity):
+    """Group 1 on paper-real, free start: the Aliengo (r2) side-steps out of line, walks
+    past the bar to beside the A1 (r1), then side-steps into it. The two robots' geoms touch
+    (contacts in the physics, no deeper than 1 cm), the driven base stops against the other
+    instead of passing through it, and the note says so (measured: the trunks stay 0.29 m apart
+    ideal, 0.33 m at gait, the deepest contact 1 mm / 6 mm)."""
+    from coopmanip.localisation import TrackerConfig
+
+    env = CoopManipEnv(scene="paper-real", base_fidelity=fidelity, start="free",
+                       localisation=TrackerConfig(volume=((-5, 5), (-5, 5), (0, 2.5))))
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    mode = next(x for x in env.modes if x.group == 1 and x.bases == ("r2",) and not x.arms)
+    owner = env.team._geom_robot
+    t1, t2 = m.body("r1/trunk").id, m.body("r2/trunk").id
+    contacts, deepest, notes = 0, 0.0, 0
+    # r2 faces -x: its own -y is the world's +y
+    for axes, seconds in (((0, -1, 0, 0, 0, 0), 6.0), ((1, 0, 0, 0, 0, 0), 5.2),
+                          ((0, 1, 0, 0, 0, 0), 6.0)):
+        act = {"mode": mode.id, "axes": np.asarray(axes, np.float32),
+               "grip": np.zeros(2, np.int8)}
+        for _ in range(int(round(seconds / env.control_dt))):
+            _, _, terminated, _, info = env.step(act)
+            assert not terminated, info["termination"]
+            notes += any(n.startswith("base stopped against another robot") for n in
+                         info["notes"])
+            for c in d.contact[:d.ncon]:
+                if {int(owner[c.geom1]), int(owner[c.geom2])} == {0, 1}:
+                    contacts += 1
+                    deepest = min(deepest, float(c.dist))
+    assert contacts > 0 and notes > 0, (contacts, notes)
+    assert deepest > -0.01, deepest
+    # r2 came in from +y and stopped on that side of r1
+    assert d.xpos[t2][1] - d.xpos[t1][1] > 0.2, (d.xpos[t2][1], d.xpos[t1][1])
+    env.close()

@@ -266,6 +266,13 @@ class TeamController:
         self._anchor: dict[str, np.ndarray] = {}
         self._returning: set[str] = set()
         self._mobile = {drv.robot: drv.fidelity != "fixed" for drv in self.drivers}
+        #: each geom's robot (its index in the layout), -1 for the world and the object: the
+        #: robot whose base hangs under the same body attached to the world
+        root_of = model.body_rootid
+        tops = {int(root_of[model.body(rl.base_body).id]): i
+                for i, rl in enumerate(layout.robots)}
+        self._geom_robot = np.array([tops.get(int(root_of[model.geom_bodyid[g]]), -1)
+                                     for g in range(model.ngeom)])
         #: per resting base: [count, position sum, quaternion sum, reference quaternion]
         self._mount: dict[str, list] = {}
         #: per arm: its shoulder body (the first arm joint's) and its longest reach [m]
@@ -429,6 +436,9 @@ class TeamController:
         self.servo.set_targets(ik_res.q, self.control_dt)
         notes = [n for n in (scaled_note, fence_note, alone_note, reach_note) if n]
         notes += self._unreached_notes(ik_res)
+        bump = self._bumpers(data, twists, est)
+        if bump:
+            notes.append(bump)
         notes += self._drive(twists)
         return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
 
@@ -455,6 +465,51 @@ class TeamController:
             targets = dict(out.ee_targets)
             self._object_target = out.object_target
         return twists, targets, errors
+
+    def _bumpers(self, data: mujoco.MjData, twists: dict[str, np.ndarray], est: Estimate
+                 ) -> str:
+        """A base in contact with another robot (the physics' contacts, as a bumper feels
+        them) does not drive further into it: the part of its planar velocity along each such
+        contact's normal, into the other robot, is removed from its twist (written into
+        ``twists``). Returns the note that says so (``''``: nothing touched)."""
+        if not data.ncon:
+            return ""
+        owner = self._geom_robot
+        into: dict[int, list[tuple[np.ndarray, int]]] = {}
+        for c in data.contact[:data.ncon]:
+            a, b = int(owner[c.geom1]), int(owner[c.geom2])
+            if a < 0 or b < 0 or a == b:
+                continue
+            n = np.asarray(c.frame[:3], dtype=float)  # from geom1 towards geom2
+            into.setdefault(a, []).append((n, b))
+            into.setdefault(b, []).append((-n, a))
+        touched = []
+        for i, hits in into.items():
+            name = self.names[i]
+            tw = twists[name]
+            if not np.any(tw[:2]):
+                continue
+            T = est.bases[name]
+            c, s_ = T[0, 0], T[1, 0]
+            v = np.array([c * tw[0] - s_ * tw[1], s_ * tw[0] + c * tw[1]])
+            before = v.copy()
+            for n, other in hits:
+                h = n[:2]
+                norm = float(np.linalg.norm(h))
+                if norm < 1e-9:
+                    continue
+                h = h / norm
+                push = float(v @ h)
+                if push > 0.0:
+                    v -= push * h
+                    touched.append((name, self.names[other]))
+            if not np.allclose(v, before):
+                twists[name] = np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], tw[2]])
+        if not touched:
+            return ""
+        pairs = sorted(set(touched))
+        return ("base stopped against another robot (contact): " +
+                ", ".join(f"{a} against {b}" for a, b in pairs))
 
     def _keep_stations(self, mode: Mode, est: Estimate, twists: dict[str, np.ndarray]) -> None:
         """Station keeping (written into ``twists``): a mobile base that the mode does not

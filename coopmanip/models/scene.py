@@ -496,6 +496,29 @@ def _hand_bodies(model: mujoco.MjModel, rl: RobotLayout) -> tuple[int, list[int]
     return hand, subtree, fingers
 
 
+def _robots_collide(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
+    """Robots collide with each other (bases, legs, arms and grippers), each robot with a bit
+    of its own: a geom of robot ``k`` gets contype bit ``k + 1`` and the conaffinity bits of
+    every other robot, so two robots' geoms touch and one robot's own geoms still do not (its
+    arm against its own base is kept apart by the arm IK's collision limit). Geoms that collide
+    with nothing (visuals) stay so; the floor and the object still collide with every robot
+    through bit 0."""
+    n = len(layout.robots)
+    if n > 30:
+        raise ConfigError(f"a scene holds at most 30 robots (a contact bit each), got {n}")
+    bits = [1 << (k + 1) for k in range(n)]
+    every = sum(bits)
+    for k, rl in enumerate(layout.robots):
+        root = spec.body(rl.base_body)
+        if root is None:
+            continue
+        for g in root.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+            if g.contype == 0 and g.conaffinity == 0:
+                continue
+            g.contype = int(g.contype) | bits[k]
+            g.conaffinity = int(g.conaffinity) | (every & ~bits[k])
+
+
 def _exclude_palm_contacts(spec: mujoco.MjSpec, model: mujoco.MjModel,
                            layout: SceneLayout) -> None:
     """No contacts between a hand's palm links and the object: a grasp is the weld.
@@ -662,6 +685,7 @@ def _build(cfg: SceneConfig) -> CompiledScene:
                                              quat=quat_from_yaw(wrap_angle(float(r.yaw))))
         frame.attach_body(root, rl.prefix, "")
     _add_team_camera(spec, cfg)
+    _robots_collide(spec, layout)
     # first compile: where do the EEs sit at home?
     model = spec.compile()
     data = mujoco.MjData(model)
