@@ -474,13 +474,14 @@ class TeamController:
         ``twists``). Returns the note that says so (``''``: nothing touched)."""
         if not data.ncon:
             return ""
-        owner = self._geom_robot
+        pair = self._geom_robot[data.contact.geom]  # (ncon, 2): each side's robot
+        hit = np.flatnonzero((pair[:, 0] >= 0) & (pair[:, 1] >= 0) & (pair[:, 0] != pair[:, 1]))
+        if not hit.size:
+            return ""
         into: dict[int, list[tuple[np.ndarray, int]]] = {}
-        for c in data.contact[:data.ncon]:
-            a, b = int(owner[c.geom1]), int(owner[c.geom2])
-            if a < 0 or b < 0 or a == b:
-                continue
-            n = np.asarray(c.frame[:3], dtype=float)  # from geom1 towards geom2
+        for i in hit.tolist():
+            a, b = int(pair[i, 0]), int(pair[i, 1])
+            n = np.array(data.contact.frame[i, :3], dtype=float)  # from geom1 towards geom2
             into.setdefault(a, []).append((n, b))
             into.setdefault(b, []).append((-n, a))
         touched = []
