@@ -52,7 +52,6 @@ from coopmanip.errors import CoopManipError
 from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_of_mat
 from coopmanip.models.scene import CompiledScene
 
-#: an arm further than this from its IK target gets a note saying why [m], [rad]
 #: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
 #: heading loop steers out (it cannot move sideways; a larger need scales the command down)
 SKID_LATERAL_SLACK = 0.05
@@ -62,10 +61,11 @@ FENCE_HORIZON_S = 1.0
 #: the share of a follower's sideways rate limit its feed-forward may take (its slowest
 #: direction); the rest is the formation loop's, to correct its error while it keeps up
 FEEDFORWARD_SHARE = 0.8
+#: an arm further than this from its IK target gets a note saying why [m], [rad]
 UNREACHED_M = 0.01
 UNREACHED_RAD = math.radians(5.0)
 #: a command is held at an arm's reach when it would leave the arm further than this from its
-#: target [m], [rad] and further than at the last step by more than the slack [m], [rad]
+#: target [m], [rad] and further than holding still would by more than the slack [m], [rad]
 REACH_MARGIN_M = 0.01
 REACH_MARGIN_RAD = math.radians(3.0)
 #: the same for an arm that holds the object with others: a rigid grasp turns every
@@ -274,7 +274,7 @@ class TeamController:
         self._geom_robot = np.array([tops.get(int(root_of[model.geom_bodyid[g]]), -1)
                                      for g in range(model.ngeom)])
         #: per resting base: [count, position sum, quaternion sum, reference quaternion]
-        self._mount: dict[str, list] = {}
+        self._rest: dict[str, list] = {}
         #: per arm: its shoulder body (the first arm joint's) and its longest reach [m]
         #: per arm: where its shoulder (the first arm joint's body) sits in its base's frame
         #: [m], and its longest reach [m]
@@ -312,7 +312,7 @@ class TeamController:
         self._grip = self.grasp.grasped(data).astype(np.int8)
         self._anchor = {}
         self._returning = set()
-        self._mount = {}
+        self._rest = {}
         est = self.estimate(data)
         self.ik.set_bases(est.bases, est.state.object_pose)
         return est
@@ -335,7 +335,7 @@ class TeamController:
             if est.status == "tracked" and not np.any(self._driver[name].twist):
                 bases[name] = self._rest_pose(name, est.pos, est.quat)
             else:
-                self._mount.pop(name, None)
+                self._rest.pop(name, None)
                 bases[name] = pose_from_estimate(est.pos, est.quat)
             if _RANK[est.status] > _RANK[worst]:
                 worst = est.status
@@ -358,7 +358,7 @@ class TeamController:
         mount is calibrated, not re-measured. A measurement further from the mean than the
         tracker's noise allows (the base was pushed, or sways on its legs) starts the mean
         again from it."""
-        acc = self._mount.get(name)
+        acc = self._rest.get(name)
         q = np.asarray(quat, dtype=float)
         p = np.asarray(pos, dtype=float)
         if acc is not None:
@@ -371,7 +371,7 @@ class TeamController:
                     2.0 * math.acos(cos_half) > self._rest_gate[1]:
                 acc = None
         if acc is None:
-            acc = self._mount[name] = [0, np.zeros(3), np.zeros(4), q.copy()]
+            acc = self._rest[name] = [0, np.zeros(3), np.zeros(4), q.copy()]
         acc[0] += 1
         acc[1] += p
         acc[2] += q
@@ -604,11 +604,8 @@ class TeamController:
                                 planned[1][n]):
                 continue  # a stretched arm's target brought closer: the IK catches up
             if (p > mp and p > p0 + REACH_SLACK_M) or (r > mr and r > r0 + REACH_SLACK_RAD):
-                lo, hi, joints = self._arm_ranges[n]
-                pinned = [j for j, v, a, b in zip(joints, np.asarray(moved.q[n]).tolist(), lo,
-                                                  hi) if v <= a + 0.01 or v >= b - 0.01]
-                why = (f"joints at their limits: {', '.join(pinned)}" if pinned
-                       else "beyond its workspace or held back by a collision limit")
+                why = self._why_short(n, moved.q[n],
+                                      "beyond its workspace or held back by a collision limit")
                 return (f"command held at {n}'s reach: it would leave {n}'s EE "
                         f"{100 * p:.1f} cm / {math.degrees(r):.0f} deg from its target "
                         f"({why}); a command back into reach moves again")
@@ -847,13 +844,17 @@ class TeamController:
                 notes.append(self._unreached_note(n, err, rot, res.q[n]))
         return notes
 
-    def _unreached_note(self, name: str, err: float, rot: float, q: np.ndarray) -> str:
-        """Why an arm does not reach its target: the joints at their limits, if any."""
+    def _why_short(self, name: str, q: np.ndarray, otherwise: str) -> str:
+        """Why ``name``'s arm at joint angles ``q`` falls short of its target: the joints at
+        their limits, if any, else ``otherwise``."""
         lo, hi, joints = self._arm_ranges[name]
         pinned = [j for j, v, a, b in zip(joints, np.asarray(q).tolist(), lo, hi)
                   if v <= a + 0.01 or v >= b - 0.01]
-        why = (f"joints at their limits: {', '.join(pinned)}" if pinned
-               else "out of its reach or held back by a collision limit")
+        return f"joints at their limits: {', '.join(pinned)}" if pinned else otherwise
+
+    def _unreached_note(self, name: str, err: float, rot: float, q: np.ndarray) -> str:
+        """Why an arm does not reach its target: the joints at their limits, if any."""
+        why = self._why_short(name, q, "out of its reach or held back by a collision limit")
         return (f"{name}: EE target not reached by {100 * err:.1f} cm / {math.degrees(rot):.0f} "
                 f"deg ({why}); the arm holds the closest pose it can")
 
