@@ -4,7 +4,7 @@ Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/locomotion.py`` (prints tables, 
 ``benchmarks/results/locomotion.json``; about 5-10 min on one core). ``--quick`` runs a
 shortened version (fewer and shorter episodes) for a smoke test.
 
-Targets (issue 5, item 1), for a legged robot carrying its arm (A1 + coop6, Aliengo + vx300s):
+Targets, for a legged robot carrying its arm (A1 + coop6, Aliengo + vx300s):
 - commands within |vx| <= 0.3 m/s, |vy| <= 0.15 m/s, |yaw rate| <= 0.4 rad/s: gait-cycle-averaged
   RMS tracking error <= 0.03 m/s and <= 0.05 rad/s;
 - 0 falls in 20 random 30 s episodes (a fall: trunk below half its standing height, or tilted
@@ -57,7 +57,7 @@ TRACK_CMDS = (
     (0.2, 0.0, 0.0), (0.3, 0.0, 0.0), (-0.3, 0.0, 0.0), (0.0, 0.15, 0.0), (0.0, -0.15, 0.0),
     (0.0, 0.0, 0.4), (0.0, 0.0, -0.4), (0.3, 0.15, 0.4), (-0.2, -0.15, -0.4), (0.1, -0.1, 0.2),
 )
-# beyond the issue's range, at the controller's command clip limits (for information)
+# beyond the targets' range, at the controller's command clip limits (for information)
 LIMIT_CMDS = ((0.4, 0.3, 0.5), (0.4, -0.3, 0.5), (-0.4, 0.3, -0.5), (0.0, 0.3, 0.5))
 
 
@@ -198,7 +198,7 @@ def random_arm(rng: np.random.Generator, home: np.ndarray):
 
 
 def random_commands(rng: np.random.Generator, duration: float):
-    """Piecewise-constant twists held 2-6 s, within the issue's ranges; 1 in 5 is zero."""
+    """Piecewise-constant twists held 2-6 s, within the targets' ranges; 1 in 5 is zero."""
     times, cmds, t = [], [], 0.5
     while t < duration:
         if rng.random() < 0.2:
@@ -444,7 +444,7 @@ def report(res: dict) -> None:
                   + ("  FELL" if row["fell"] else ""))
         tr = r["tracking"]
         print(f"{'all':28s} {tr['lin_rms']:9.4f} {tr['yaw_rms']:9.4f}")
-        print("at the command clip limits (beyond the issue's range):")
+        print("at the command clip limits (beyond the targets' range):")
         for row in r["tracking_at_limits"]["per_command"]:
             cmd = "(" + ", ".join(f"{v:+.2f}" for v in row["cmd"]) + ")"
             print(f"{cmd:28s} {row['lin_rms']:9.4f} {row['yaw_rms']:9.4f} {row['cycles']:6d}"

@@ -404,11 +404,12 @@ def test_qp_shortcut_gives_daqps_forces() -> None:
                     lambda s, t: s.ee_force(np.array([0.0, 20.0, -15.0])) if t >= 0.5 else None)
     assert fell is None
     assert seen[(2, False)] > 300 and seen[(4, False)] > 50 and seen[(4, True)] > 5
+    walked = seen.copy()
     feet = [(0.2, -0.13, -0.28), (-0.2, 0.13, -0.28)]
     checked([0, 3], feet, (0.0, 120.0, 150.0, 0.0, 0.0, 0.0))
     line = [(0.2, -0.1, -0.3), (0.0, 0.0, -0.3), (-0.2, 0.1, -0.3)]
     checked([0, 1, 2], line, (0.0, 0.0, 150.0, 0.5, 0.3, 0.1))
-    assert seen[(2, True)] == 1 and seen[(3, True)] == 1
+    assert seen - walked == collections.Counter({(2, True): 1, (3, True): 1})
 
 
 def test_a_replaced_config_takes_effect() -> None:

@@ -43,17 +43,13 @@ def _run(env: CoopManipEnv, mode: int, axes, seconds: float):
     return obs, infos
 
 
-#: the runs that still load a grasp to its force limit (measured, 8 of the 300 below): a
-#: wheeled (paper-sim's skid-steer Husky) or walking base lags the twist it is commanded, and
-#: the arms, planned on the commanded motion, pull against the held object while it catches
-#: up. Open: the arms are not yet planned on the bases' measured motion.
-_X, _Y = (1.0, 0, 0, 0, 0, 0), (-1.0, 0, 0, 0, 0, 0)
-KNOWN_OVERLOADS = {
-    ("paper-real", "gait", 2, _Y), ("paper-real", "gait", 3, _X),
-    ("paper-sim", "ideal", 2, _Y), ("paper-sim", "ideal", 2, (0, 0, 0, 0, 0, 1.0)),
-    ("paper-sim", "ideal", 3, _X), ("paper-sim", "ideal", 4, (0, 0, 0, 1.0, 0, 0)),
-    ("paper-sim", "ideal", 5, _Y), ("paper-sim", "ideal", 6, _Y),
-}
+#: the runs that still load a grasp to its force limit (measured: 1 of the 300 below, was 8
+#: with welds 4 times stiffer and no hold for an arm that cannot follow): paper-sim's Husky
+#: drives forward at full stick carrying the bar (group 3), its Gen3 at its shoulder's torque
+#: limit, and each hold and restart jerks the grasps (peak 67 N). Exactly these: a run that
+#: stops overloading must leave the list, so README's count stays true.
+_X = (1.0, 0, 0, 0, 0, 0)
+KNOWN_OVERLOADS = {("paper-sim", "ideal", 3, _X)}
 
 
 @pytest.mark.parametrize(("scene", "fidelity"), SCENES)
@@ -75,7 +71,8 @@ def test_a_full_stick_in_every_cooperative_mode_never_pulls_the_object_apart(sce
                 overloads.add((scene, fidelity, g, axes))
             held_notes += sum(any(n.startswith("command held at") for n in i["notes"])
                               for i in infos)
-    assert overloads <= KNOWN_OVERLOADS, sorted(overloads - KNOWN_OVERLOADS)
+    known = {k for k in KNOWN_OVERLOADS if k[:2] == (scene, fidelity)}
+    assert overloads == known, (sorted(overloads - known), sorted(known - overloads))
     # the boundary is met (and said) in many of these runs
     assert held_notes > 100, held_notes
     env.close()
@@ -143,4 +140,32 @@ def test_one_base_moved_alone_while_it_holds_the_object_with_another_is_held():
     assert np.linalg.norm(d.xpos[base][:2] - b0[:2]) < 0.03  # it did not walk off
     notes = [n for n in infos[-1]["notes"] if n.startswith("command held: r1 holds the object")]
     assert notes and "base alone" in notes[0]
+    env.close()
+
+
+@pytest.mark.parametrize("follow", [True, False])
+def test_an_arm_at_its_torque_limit_holds_the_command_instead_of_loading_the_grasps(
+        follow, monkeypatch):
+    """Group 2 on ``paper-sim``: the Husky backs away at full stick while the bar stays put, and
+    the Gen3 on it, reaching after the bar, meets its shoulder's torque limit and falls behind
+    its joint targets. The command is held and the arm planned again from where it is (the note
+    names the motors), and the grasps stay under their limit (measured peak 54 N). Without
+    that, the base drives on without the arm and a grasp is loaded past 60 N (measured 64 N)."""
+    import coopmanip.controllers.team as team
+
+    if not follow:
+        monkeypatch.setattr(team, "FOLLOW_LIMIT_M", 1e9)
+    env = _env("paper-sim", "ideal")
+    mode = next(m for m in env.modes if m.group == 2 and m.bases == ("r1",))
+    env.reset(seed=0, options={"mode": mode.id})
+    obs, infos = _run(env, mode.id, (-1.0, 0, 0, 0, 0, 0), 3.0)
+    peak = max(i["internal_force"] for i in infos)
+    held = [n for i in infos for n in i["notes"] if n.startswith("command held: r1's arm")]
+    if follow:
+        assert held and all("torque limits" in n for n in held), held
+        assert peak < env.grasp.config.force_limit and obs["grasped"].all(), peak
+        assert not infos[-1]["termination"]
+    else:
+        assert not held
+        assert peak >= env.grasp.config.force_limit, peak
     env.close()

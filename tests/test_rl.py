@@ -335,15 +335,16 @@ def test_the_shipped_model_carries_the_object_to_the_goal(shipped_ideal):
 
 
 def test_the_shipped_model_transfers_to_the_gait_bases(shipped_ideal):
-    # README: 100% at gait, the policy never saw it; seed 0 measured 7.75 s (7.7 s at ideal),
-    # peak internal force 21.3 N (17.0 N at ideal: the walking trunks sway; 34.5 N before the
-    # formation commands were scaled to what the follower can follow)
+    # README: 100% at gait, the policy never saw it; seed 0 measured 8.55 s (7.65 s at ideal),
+    # peak internal force 13.2 N (13.8 N at ideal; 21.3 N at gait with welds 4 times stiffer,
+    # 34.5 N before the formation commands were scaled to what the follower can follow)
     res, ends = _evaluate_with_truth(SHIPPED, episodes=1, base_fidelity="gait", seed=0)
     assert ends[0]["fidelity"] == "gait"
     assert ends[0]["success"] and ends[0]["dist"] < 0.155 and ends[0]["yaw"] < 0.2, ends
     assert res.falls == 0
     ideal = shipped_ideal[0].episodes[0]
-    assert res.episodes[0].peak_force > 1.2 * ideal.peak_force, (res.episodes[0], ideal)
+    assert res.episodes[0].peak_force < 20.0 and ideal.peak_force < 20.0, (res.episodes[0],
+                                                                          ideal)
 
 
 def test_evaluate_refuses_a_model_on_another_task(trained):

@@ -1,13 +1,19 @@
-"""The team at rest: the grasped start without internal force, holding still on the tracker,
-and a standing base that keeps its place when pushed (ground truth from the physics)."""
+"""The team at rest and under random commands: the grasped start without internal force,
+holding still on the tracker, a standing base that keeps its place when pushed, and walking
+robots that hold one object without rocking each other over (ground truth from the physics)."""
 
 from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from coopmanip.bench import ring_scene
 from coopmanip.envs.teleop_env import CoopManipEnv, Limits
+from coopmanip.localisation import TrackerConfig
 from coopmanip.models.config import PRESETS
 
 #: every preset at both fidelities, and rings of four to six robots around a disc
@@ -104,3 +110,58 @@ def test_two_bases_driven_into_each_other_touch_and_stop(fidelity):
     # r2 came in from +y and stopped on that side of r1
     assert d.xpos[t2][1] - d.xpos[t1][1] > 0.2, (d.xpos[t2][1], d.xpos[t1][1])
     env.close()
+
+
+ROCKING = Path(__file__).parent / "data" / "paper_real_rocking.npz"
+
+
+def _replay_tilts(episode: str, shift_filter: float | None = None
+                  ) -> tuple[dict[str, float], str]:
+    """Replay a recorded random-command episode on ``paper-real`` at ``gait`` (the soak's
+    operator and tracker; ``shift_filter``: replaces both robots' tuned one): the largest
+    trunk tilt of each robot [deg] and the termination, if any."""
+    rec = np.load(ROCKING)
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
+                       localisation=TrackerConfig(volume=((-20.0, 20.0), (-20.0, 20.0),
+                                                          (0.0, 2.5))))
+    if shift_filter is not None:
+        for drv in env.team.drivers:
+            c = drv.controller
+            c.config = dataclasses.replace(c.config, shift_filter=shift_filter)
+    env.reset(seed=int(rec[f"{episode}_seed"]))
+    m, d = env.model, env.data
+    trunks = {r.name: m.body(r.base_body).id for r in env.layout.robots}
+    tilt = dict.fromkeys(trunks, 0.0)
+    term = ""
+    for mode, axes, grip in zip(rec[f"{episode}_mode"], rec[f"{episode}_axes"],
+                                rec[f"{episode}_grip"]):
+        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
+        for r, b in trunks.items():
+            tilt[r] = max(tilt[r], math.degrees(math.acos(min(1.0, float(d.xmat[b, 8])))))
+        if terminated:
+            term = info["termination"]
+            break
+    env.close()
+    return tilt, term
+
+
+@pytest.mark.parametrize("episode", ["e500002", "e500011", "e600007", "e600026"])
+def test_two_walking_robots_holding_one_object_do_not_rock_each_other_over(episode):
+    """Random commands within the rate limits (four episodes of the soak in which a robot
+    fell: 11 s, 20 s, 12 s and 30 s of groups 2 to 6): each robot's footholds shift for the arm's
+    wrench, and through the object the other robot's steps make that wrench swing at the
+    gait's frequency. Footholds that chased it rocked the trunks until one fell; the shift
+    follows the wrench's slow part only (``GaitConfig.shift_filter``). Measured with it:
+    under 7 deg of tilt."""
+    tilt, term = _replay_tilts(episode)
+    assert not term.startswith("fall"), term
+    assert max(tilt.values()) < 12.0, tilt
+
+
+def test_footholds_that_chase_the_internal_force_rock_the_trunks():
+    """The cause, shown: one of those soak episodes (20 s) with the shift filtered over one
+    control period (as the arm's wrench itself is) rocks a trunk over within 12 s (measured
+    46 deg; under 5 deg with the default filter)."""
+    tilt, term = _replay_tilts("e500011", shift_filter=0.01)
+    assert term.startswith("fall"), (term, tilt)
+    assert max(tilt.values()) > 45.0, tilt

@@ -26,9 +26,12 @@ already). It enters twice:
    needs the centre of pressure away from under the centre of mass. In a trot only two feet are
    down, and no ground force can make a moment about the line through them, so the controller
    moves the footholds (all by the same shift) until that line passes under the needed centre of
-   pressure. Measured (``benchmarks/locomotion.py``, A1 + coop6 walking at 0.2 m/s with a
-   sustained lateral force plus 15 N down at the end effector, 5 N steps): it stays up to
-   35 N with both, to 20 N with the QP term alone and to 10 N with neither.
+   pressure. The shift follows the wrench low-passed over ``shift_filter`` (0.3 s): what lasts,
+   not the to-and-fro of two robots trotting while they hold one object, which footholds
+   chasing it turn into a rocking that tips a trunk over. Measured
+   (``benchmarks/locomotion.py``, A1 + coop6 walking at 0.2 m/s with a sustained lateral force
+   plus 15 N down at the end effector, 5 N steps): it stays up to 35 N with both, to 20 N
+   with the QP term alone and to 10 N with neither.
 
 No MPC: a convex MPC was the planned upgrade wherever this recipe fell short; with the
 wrench-aware footholds it meets every locomotion target of ``benchmarks/locomotion.py`` with
@@ -170,6 +173,11 @@ class GaitConfig:
         use_arm_wrench: compensate the arm's wrench at the mount (else treat it as unknown).
         foot_shift: move the footholds to where the arm's wrench needs the centre of pressure
             (off only to measure what it is worth).
+        shift_filter: time constant of the low-pass on that foothold shift [s]. The shift is
+            for sustained loads (a held weight, a steady pull); two robots holding one rigid
+            object push each other to and fro at the gait's frequency, and footholds chasing
+            that internal force rock the trunks until one falls. Slower than a gait cycle, the
+            shift follows what lasts and not the sway.
         stand_when_idle: stop stepping when the twist is zero and the feet are home.
     """
 
@@ -201,11 +209,12 @@ class GaitConfig:
     wrench_filter: float = 0.02
     use_arm_wrench: bool = True
     foot_shift: bool = True
+    shift_filter: float = 0.3
     stand_when_idle: bool = True
 
     def __post_init__(self) -> None:
         pos = ("period", "step_height", "control_dt", "friction", "fz_max", "swing_kp",
-               "max_vx", "max_vy", "max_yaw_rate", "max_acc", "max_yaw_acc")
+               "max_vx", "max_vy", "max_yaw_rate", "max_acc", "max_yaw_acc", "shift_filter")
         for name in pos:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -514,6 +523,8 @@ class LeggedController:
         self._f_prev = [(0.0, 0.0, self.mass * _G / 4) for _ in range(4)]
         self._wrench = [0.0] * 6
         self._wrench_init = False
+        self._shift = [0.0, 0.0]
+        self._shift_init = False
         self._z_floor = float(base_state.pos[2]) - self.spec.height
         self._last_forces = [0.0] * 12
         self.last_qp_status = 1
@@ -626,9 +637,9 @@ class LeggedController:
         wrench = self._desired_wrench(pos, rot, vel, omega_b, v_d, pos_err, yaw_err,
                                       arm_force, arm_torque)
         forces_b = self._stance_forces(idx, rel, wrench, rot)
+        shift = (self._filtered_shift(com[2], arm_force + arm_torque[:2], dt) if c.foot_shift
+                 else (0.0, 0.0))
         if len(idx) < 4:
-            shift = (self._cop_shift(com[2], arm_force + arm_torque[:2]) if c.foot_shift
-                     else (0.0, 0.0))
             self._swing_forces(forces_b, stance, phases, pos, rot, vel, omega_b, kin,
                                self._d_qd.tolist(), v_d, yaw, shift)
         out = self._joint_torques(kin, forces_b, self._d_bias.tolist())
@@ -1269,6 +1280,22 @@ class LeggedController:
                       kp * (by - fby) + kd * (uy - (J[3] * d1 + J[4] * d2 + J[5] * d3)),
                       kp * (bz - fbz) + kd * (uz - (J[6] * d1 + J[7] * d2 + J[8] * d3)))
 
+    def _filtered_shift(self, cz: float, w: tuple[float, ...], dt: float
+                        ) -> tuple[float, float]:
+        """The foothold shift [m]: :meth:`_cop_shift` low-passed with the time constant
+        ``config.shift_filter`` over ``dt`` [s] (the first update takes it as it is)."""
+        dx, dy = self._cop_shift(cz, w)
+        s = self._shift
+        if not self._shift_init:
+            s[0], s[1] = dx, dy
+            self._shift_init = True
+        else:
+            a = dt / self.config.shift_filter
+            a = a if a < 1.0 else 1.0
+            s[0] += a * (dx - s[0])
+            s[1] += a * (dy - s[1])
+        return s[0], s[1]
+
     def _cop_shift(self, cz: float, w: tuple[float, ...]) -> tuple[float, float]:
         """Horizontal offset of the needed centre of pressure from under the centre of mass
         [m]: where the ground reaction must act so that gravity and the arm's wrench make no
@@ -1327,9 +1354,9 @@ class LeggedController:
             ground[idx] = self._plain_stance_qp(idx, feet_w[idx] - com, wrench)
         self._last_forces = ground.ravel().tolist()
         forces_b = -ground @ R  # row i: -R^T f_i
+        shift = (np.array(self._filtered_shift(com[2], (*arm_force, *arm_torque[:2]), dt))
+                 if c.foot_shift else np.zeros(2))
         if idx.size < 4:
-            shift = (np.array(self._cop_shift(com[2], (*arm_force, *arm_torque[:2])))
-                     if c.foot_shift else np.zeros(2))
             qd = data.qvel[self._v_idx].reshape(4, 3)
             for i in np.flatnonzero(~stance):
                 forces_b[i] = self._plain_swing_force(int(i), phases[i], p, R, v, omega_b,

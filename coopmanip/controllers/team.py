@@ -90,6 +90,15 @@ HOLD_MAX_W = 0.2
 #: the look-ahead adds to the reach margins [m]
 STOP_TIME_S = {"planar": 0.0, "fixed": 0.0, "wheels": 0.2, "gait": 0.3}
 REACH_AHEAD_EXTRA_M = 0.002
+#: an arm that holds the object with others, has fallen this far behind its joint targets
+#: [rad] and has a motor at its torque limit cannot follow them: the command is held and the
+#: arm planned again from where it is, if that leaves its EE this far from where the planned
+#: joints put it [m]
+FOLLOW_LIMIT_RAD = math.radians(3.0)
+FOLLOW_LIMIT_M = 0.01
+#: after such a hold the command comes back to full over this long [s] (stopped and started
+#: at once, the bases and arms jerked the grasps at every stop)
+FOLLOW_RECOVER_S = 1.0
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -247,6 +256,12 @@ class TeamController:
         self.fence: tuple[Any, float] | None = None
         self._arm_qadr = {rl.name: np.array([model.joint(j).qposadr[0] for j in rl.arm_joints])
                           for rl in layout.robots}
+        self._arm_act = {rl.name: np.array([model.actuator(a).id for a in rl.arm_actuators])
+                         for rl in layout.robots}
+        #: each arm's joint targets as last planned (``None``: none since the reset)
+        self._planned_q: dict[str, np.ndarray] | None = None
+        #: the share of the command taken while it comes back after an arm could not follow
+        self._follow_scale = 1.0
         self._arm_ranges = {
             rl.name: ([float(model.joint(j).range[0]) for j in rl.arm_joints],
                       [float(model.joint(j).range[1]) for j in rl.arm_joints],
@@ -275,7 +290,6 @@ class TeamController:
                                      for g in range(model.ngeom)])
         #: per resting base: [count, position sum, quaternion sum, reference quaternion]
         self._rest: dict[str, list] = {}
-        #: per arm: its shoulder body (the first arm joint's) and its longest reach [m]
         #: per arm: where its shoulder (the first arm joint's body) sits in its base's frame
         #: [m], and its longest reach [m]
         self._shoulder_in_base, self._reach = _arm_reaches(model, layout)
@@ -313,6 +327,8 @@ class TeamController:
         self._anchor = {}
         self._returning = set()
         self._rest = {}
+        self._planned_q = None
+        self._follow_scale = 1.0
         est = self.estimate(data)
         self.ik.set_bases(est.bases, est.state.object_pose)
         return est
@@ -389,6 +405,16 @@ class TeamController:
         self._holders = g if len(g) >= 2 else frozenset()
         refused = self._enter(model, data, mode_id, est)
         mode = self.mode
+        follow_note = ""
+        if not refused and self._captured is not None:
+            follow_note = self._hold_lagging(model, data, est)
+            if follow_note:
+                self._follow_scale = 0.0
+            else:
+                self._follow_scale = min(1.0, self._follow_scale
+                                         + self.control_dt / FOLLOW_RECOVER_S)
+            if self._follow_scale < 1.0:
+                axes = np.asarray(axes, dtype=float) * self._follow_scale
         twists = {n: np.zeros(3) for n in self.names}
         targets: dict[str, np.ndarray | None] = dict.fromkeys(self.names)
         self._object_target = None
@@ -434,7 +460,8 @@ class TeamController:
                 self._keep_stations(mode, est, twists)
             ik_res = self._plan_arms(est, twists, targets)
         self.servo.set_targets(ik_res.q, self.control_dt)
-        notes = [n for n in (scaled_note, fence_note, alone_note, reach_note) if n]
+        self._planned_q = {n: np.array(q, dtype=float) for n, q in ik_res.q.items()}
+        notes = [n for n in (follow_note, scaled_note, fence_note, alone_note, reach_note) if n]
         notes += self._unreached_notes(ik_res)
         bump = self._bumpers(data, twists, est)
         if bump:
@@ -686,6 +713,52 @@ class TeamController:
                     events.append(ev)
         self._grip = grip.copy()
         return events
+
+    def _hold_lagging(self, model: mujoco.MjModel, data: mujoco.MjData, est: Estimate) -> str:
+        """If an arm that holds the object with others is more than
+        :data:`FOLLOW_LIMIT_RAD` behind the joint targets planned for it (at the end of the
+        period its servo had to reach them) with a motor at its torque limit, the command is
+        held for this step and the IK is planned again from the measured joints: a command
+        kept up while an arm cannot follow would move the other arms and the bases on without
+        it and pull the grasps apart. Returns the note (``''``: no arm lags so)."""
+        if self._planned_q is None or not self._holders:
+            return ""
+        lagging: dict[str, tuple[float, list[str]]] = {}
+        for n in sorted(self._holders):
+            q = self._planned_q.get(n)
+            if q is None:
+                continue
+            e = float(np.max(np.abs(data.qpos[self._arm_qadr[n]] - q)))
+            if e <= FOLLOW_LIMIT_RAD:
+                continue
+            act = self._arm_act[n]
+            sat = (model.actuator_forcelimited[act].astype(bool)
+                   & (np.abs(data.actuator_force[act])
+                      >= 0.98 * np.abs(model.actuator_forcerange[act, 1])))
+            if sat.any():
+                lagging[n] = (e, [j for j, hit in zip(self._arm_ranges[n][2], sat.tolist())
+                                  if hit])
+        if not lagging:
+            return ""
+        # how far each such EE is from where its planned joints put it: an arm pushed about by
+        # the others through the object (a swaying trunk, two wrist joints turning against
+        # each other about one axis) lags in its joints but hardly at its EE; the grasps'
+        # give takes that
+        planned = self.ik.forward(est.bases, self._planned_q)
+        worst, miss = "", FOLLOW_LIMIT_M
+        for n in lagging:
+            d = float(np.linalg.norm(planned[n][:3, 3] - est.state.ee_poses[n][:3, 3]))
+            if d > miss:
+                worst, miss = n, d
+        if not worst:
+            return ""
+        lag, pinned = lagging[worst]
+        why = f"motors at their torque limits: {', '.join(pinned)}"
+        self.ik.sync(model, data)
+        return (f"command held: {worst}'s arm is {math.degrees(lag):.0f} deg behind its "
+                f"joint targets, its EE {1000 * miss:.0f} mm from where they put it ({why}); "
+                f"it is planned again from where it is, and the command comes back over "
+                f"{FOLLOW_RECOVER_S:g} s")
 
     def _enter(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
                est: Estimate) -> str:

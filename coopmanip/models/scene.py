@@ -46,8 +46,14 @@ GOAL_STAND_BODY = "goal_stand"
 START_KEY = "start"
 # clearance between the object's underside and the stand's top at build time [m]
 _STAND_GAP = 0.0005
-# grasp welds: time constant and damping ratio (stiff, but >= 2 physics steps)
-WELD_SOLREF = (0.01, 1.0)
+#: grasp welds: time constant [s] and damping ratio. A weld stands for fingers with padded
+#: tips holding the object, and gives like such a hold: on ``fixed-pair`` a hand gives 0.36 mm
+#: under 10 N (28 N/mm; MuJoCo's constraint stiffness scales with the inertia the weld moves
+#: and with 1 / time constant squared; ``tests/test_grasp.py`` measures it). A weld of 0.01 s,
+#: 4 times stiffer, turned every millimetre by which two arms disagree (a base lagging its
+#: command, a trunk swaying) into 40 N or more of internal force; a softer one lets the EEs
+#: wander further from their targets when a rotation of the held object reverses.
+WELD_SOLREF = (0.02, 1.0)
 
 
 @dataclass(frozen=True)
