@@ -169,3 +169,49 @@ def test_an_arm_at_its_torque_limit_holds_the_command_instead_of_loading_the_gra
         assert not held
         assert peak >= env.grasp.config.force_limit, peak
     env.close()
+
+
+@pytest.mark.parametrize("bumper", [True, False])
+def test_pressing_the_held_object_into_what_it_rests_on_is_held(bumper, monkeypatch):
+    """``fixed-pair`` started free: both hands close on the bar on its stand, and group 4 pushes
+    it down at full stick for 3 s. The stand's column is in the way (ground truth: the
+    physics' contacts). The command is held with a note naming what the object is pressed
+    against, and the hands carry about the bar's weight (measured under 10 N). Without that
+    the arms drive the bar into the stand until their motors saturate: 42 N per hand."""
+    import mujoco
+
+    import coopmanip.controllers.team as team
+
+    if not bumper:
+        monkeypatch.setattr(team, "PRESS_N", 1e9)
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", start="free")
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    g4 = next(x.id for x in env.modes if x.group == 4)
+    grip = np.ones(2, np.int8)
+    for _ in range(30):  # the hands close on the bar as it rests on its stand
+        env.step({"mode": g4, "axes": np.zeros(6, np.float32), "grip": grip})
+    assert env.grasp.grasped(d).all()
+    obj = m.body(env.layout.object_body).id
+    down = {"mode": g4, "axes": np.array([0, 0, -1.0, 0, 0, 0], np.float32), "grip": grip}
+    hand, notes = [], []
+    for _ in range(60):
+        _, _, terminated, _, info = env.step(down)
+        assert not terminated, info["termination"]
+        hand.append(max(float(np.linalg.norm(w.force)) for w in env.grasp.wrenches(d).values()))
+        notes += info["notes"]
+    f = np.zeros(6)
+    stand = 0.0
+    for i in range(d.ncon):
+        g = d.contact.geom[i]
+        if obj in m.geom_bodyid[g] and any(m.geom(x).name.startswith("stand") for x in g):
+            mujoco.mj_contactForce(m, d, i, f)
+            stand += f[0]
+    pressed = [n for n in notes if n.startswith("command held: it would press the object")]
+    if bumper:
+        assert pressed and all("stand/" in n for n in pressed), notes[:3]
+        assert max(hand[10:]) < 15.0, max(hand[10:])
+    else:
+        assert not pressed
+        assert max(hand) > 30.0 and stand > 40.0, (max(hand), stand)
+    env.close()

@@ -99,6 +99,11 @@ FOLLOW_LIMIT_M = 0.01
 #: after such a hold the command comes back to full over this long [s] (stopped and started
 #: at once, the bases and arms jerked the grasps at every stop)
 FOLLOW_RECOVER_S = 1.0
+#: a contact of the held object with anything but the holding hands that carries more than
+#: this [N] is one the object is pressed against, and a command that would move it further
+#: into it than the slack [m] over a control period is held
+PRESS_N = 5.0
+PRESS_SLACK_M = 0.0005
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -268,6 +273,18 @@ class TeamController:
                       [j.rsplit("/", 1)[-1] for j in rl.arm_joints])
             for rl in layout.robots}
         self._object_id = model.body(layout.object_body).id
+        self._model = model
+        #: each geom: whether it is the object's; the geoms of every hand (the EE site's body
+        #: and what hangs under it: fingers and pads)
+        self._geom_on_object = model.geom_bodyid == self._object_id
+        hands = {int(model.site_bodyid[model.site(rl.ee_site).id]) for rl in layout.robots}
+        in_hand = np.zeros(model.nbody, bool)
+        for b in range(model.nbody):
+            a = b
+            while a > 0 and a not in hands:
+                a = int(model.body_parentid[a])
+            in_hand[b] = a in hands
+        self._hand_geoms = frozenset(np.flatnonzero(in_hand[model.geom_bodyid]).tolist())
         self.mode_id = 0
         self._captured: Captured | None = None
         self._formation: dict[str, FormationController] = {}
@@ -436,10 +453,12 @@ class TeamController:
             snap = self.ik.snapshot()
             twists, targets, formation_err = self._couple(mode, axes, est, before)
             ik_res = self._plan_arms(est, twists, targets)
-            ahead = ""
+            ahead = press = ""
             if np.any(axes) and any(np.any(t) for t in twists.values()):
                 ahead = self._out_of_reach_ahead(mode, axes, est, before, ik_res, twists)
-            if ahead or (np.any(axes) and self._beyond_margin(ik_res)):
+            if np.any(axes):
+                press = self._presses(data, est, targets, twists)
+            if ahead or press or (np.any(axes) and self._beyond_margin(ik_res)):
                 # compare with this step held still: a command is held at the reach boundary
                 # when it leaves an arm further from its target than holding would
                 moved = (self._captured, self._formation, self.ik.snapshot(), twists,
@@ -449,7 +468,8 @@ class TeamController:
                 twists, targets, formation_err = self._couple(mode, np.zeros(6), est, before)
                 ik_res = self._plan_arms(est, twists, targets)
                 planned = (self._planned_bases(est, moved[3]), self._planned_bases(est, twists))
-                reach_note = (self._out_of_reach(moved[6], ik_res, moved[4], targets, planned)
+                reach_note = (press
+                              or self._out_of_reach(moved[6], ik_res, moved[4], targets, planned)
                               or ahead)
                 if not reach_note:  # the command is within reach: take it
                     (self._captured, self._formation, q, twists, targets, formation_err,
@@ -492,6 +512,59 @@ class TeamController:
             targets = dict(out.ee_targets)
             self._object_target = out.object_target
         return twists, targets, errors
+
+    def _presses(self, data: mujoco.MjData, est: Estimate,
+                 targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
+                 ) -> str:
+        """Why this step's command would press the held object further into something it
+        touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
+        carries more than :data:`PRESS_N` (the hands' own fingers do not count). The test:
+        where the step moves the contact point (the object moves with a hand that holds it: to
+        that hand's EE target, or with its base), along the contact's normal into the other
+        body, by more than :data:`PRESS_SLACK_M` over this period."""
+        st = est.state
+        if not data.ncon or not st.grasping:
+            return ""
+        hand = sorted(st.grasping)[0]
+        ee_now = st.ee_poses[hand]
+        nxt = targets.get(hand)
+        if nxt is None:  # the arm holds its joints: the hand moves with its base
+            base = self._planned_bases(est, twists)[hand]
+            nxt = base @ np.linalg.inv(est.bases[hand]) @ ee_now
+        move = np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
+        geoms = data.contact.geom
+        on_obj = self._geom_on_object[geoms]  # (ncon, 2)
+        hit = np.flatnonzero(on_obj[:, 0] != on_obj[:, 1])
+        if not hit.size:
+            return ""
+        force = np.zeros(6)
+        worst, depth = "", PRESS_SLACK_M
+        for i in hit.tolist():
+            other = int(geoms[i, 1] if on_obj[i, 0] else geoms[i, 0])
+            if other in self._hand_geoms:
+                continue
+            mujoco.mj_contactForce(self._model, data, i, force)
+            if force[0] < PRESS_N:
+                continue
+            n = np.array(data.contact.frame[i, :3], dtype=float)  # from geom1 towards geom2
+            if not on_obj[i, 0]:
+                n = -n  # from the object into the other body
+            p = np.array(data.contact.pos[i], dtype=float)
+            dp = move[:3, :3] @ p + move[:3, 3] - p
+            d = float(dp @ n)
+            if d > depth:
+                worst, depth = self._geom_label(other), d
+        if not worst:
+            return ""
+        return (f"command held: it would press the object further into {worst} (a contact "
+                "the object is already pressed against); a command that moves it away moves "
+                "again")
+
+    def _geom_label(self, g: int) -> str:
+        """A geom's name for a note: its own, else its body's, else 'the floor'."""
+        m = self._model
+        name = m.geom(g).name or m.body(int(m.geom_bodyid[g])).name
+        return name or "the world"
 
     def _bumpers(self, data: mujoco.MjData, twists: dict[str, np.ndarray], est: Estimate
                  ) -> str:
