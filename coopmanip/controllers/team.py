@@ -50,7 +50,7 @@ from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import CoopManipError
 from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_of_mat
-from coopmanip.models.scene import CompiledScene
+from coopmanip.models.scene import CompiledScene, _hand_bodies
 
 #: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
 #: heading loop steers out (it cannot move sideways; a larger need scales the command down)
@@ -277,13 +277,9 @@ class TeamController:
         #: each geom: whether it is the object's; the geoms of every hand (the EE site's body
         #: and what hangs under it: fingers and pads)
         self._geom_on_object = model.geom_bodyid == self._object_id
-        hands = {int(model.site_bodyid[model.site(rl.ee_site).id]) for rl in layout.robots}
         in_hand = np.zeros(model.nbody, bool)
-        for b in range(model.nbody):
-            a = b
-            while a > 0 and a not in hands:
-                a = int(model.body_parentid[a])
-            in_hand[b] = a in hands
+        for rl in layout.robots:
+            in_hand[_hand_bodies(model, rl)[1]] = True
         self._hand_geoms = frozenset(np.flatnonzero(in_hand[model.geom_bodyid]).tolist())
         self.mode_id = 0
         self._captured: Captured | None = None
@@ -525,6 +521,11 @@ class TeamController:
         st = est.state
         if not data.ncon or not st.grasping:
             return ""
+        geoms = data.contact.geom
+        on_obj = self._geom_on_object[geoms]  # (ncon, 2)
+        hit = np.flatnonzero(on_obj[:, 0] != on_obj[:, 1])
+        if not hit.size:  # the usual case (a walking base's feet are the contacts)
+            return ""
         hand = sorted(st.grasping)[0]
         ee_now = st.ee_poses[hand]
         nxt = targets.get(hand)
@@ -532,11 +533,6 @@ class TeamController:
             base = self._planned_bases(est, twists)[hand]
             nxt = base @ np.linalg.inv(est.bases[hand]) @ ee_now
         move = np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
-        geoms = data.contact.geom
-        on_obj = self._geom_on_object[geoms]  # (ncon, 2)
-        hit = np.flatnonzero(on_obj[:, 0] != on_obj[:, 1])
-        if not hit.size:
-            return ""
         force = np.zeros(6)
         worst, depth = "", PRESS_SLACK_M
         for i in hit.tolist():
@@ -561,7 +557,7 @@ class TeamController:
                 "again")
 
     def _geom_label(self, g: int) -> str:
-        """A geom's name for a note: its own, else its body's, else 'the floor'."""
+        """A geom's name for a note: its own, else its body's, else 'the world'."""
         m = self._model
         name = m.geom(g).name or m.body(int(m.geom_bodyid[g])).name
         return name or "the world"
