@@ -153,8 +153,9 @@ def test_an_arm_at_its_torque_limit_holds_the_command_instead_of_loading_the_gra
     that, the base drives on without the arm and a grasp is loaded past 60 N (measured 64 N)."""
     import coopmanip.controllers.team as team
 
-    if not follow:
+    if not follow:  # neither the hold nor the hands' compliance
         monkeypatch.setattr(team, "FOLLOW_LIMIT_M", 1e9)
+        monkeypatch.setattr(team, "COMPLY_GAIN", 0.0)
     env = _env("paper-sim", "ideal")
     mode = next(m for m in env.modes if m.group == 2 and m.bases == ("r1",))
     env.reset(seed=0, options={"mode": mode.id})
@@ -182,8 +183,9 @@ def test_pressing_the_held_object_into_what_it_rests_on_is_held(bumper, monkeypa
 
     import coopmanip.controllers.team as team
 
-    if not bumper:
+    if not bumper:  # neither the bumper nor the hands' compliance
         monkeypatch.setattr(team, "PRESS_N", 1e9)
+        monkeypatch.setattr(team, "COMPLY_GAIN", 0.0)
     env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", start="free")
     env.reset(seed=0)
     m, d = env.model, env.data

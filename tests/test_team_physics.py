@@ -46,6 +46,47 @@ def test_the_grasped_start_and_holding_still_stay_under_20_n(scene, fidelity):
     env.close()
 
 
+@pytest.mark.parametrize("comply", [True, False])
+def test_hands_that_disagree_about_the_object_give_way_to_the_internal_force(
+        comply, monkeypatch):
+    """``fixed-pair`` holding the bar in group 4: one hand's grasp in the mode's plan is moved
+    6 mm along the world's x axis, as a hand misplaced by that much would be, so the two
+    arms' targets strain the bar. The hands give way to the internal force their wrists
+    measure, and it falls under the compliance's dead band within a second (measured
+    52 N at the first step, 8 N after 1 s, 6 N after 3 s). Without the compliance the arms
+    hold it stretched (measured 58 N, just under the grasp limit)."""
+    import dataclasses
+    from types import MappingProxyType
+
+    import coopmanip.controllers.team as team
+
+    if not comply:
+        monkeypatch.setattr(team, "COMPLY_GAIN", 0.0)
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", start="grasped")
+    g4 = next(x for x in env.modes if x.group == 4)
+    env.reset(seed=0, options={"mode": g4.id})
+    act = {"mode": g4.id, "axes": np.zeros(6, np.float32), "grip": np.ones(2, np.int8)}
+    for _ in range(5):
+        env.step(act)
+    c = env.team._captured
+    T = np.array(c.grasps["r2"])
+    T[:3, 3] += c.object_pose[:3, :3].T @ np.array([0.006, 0.0, 0.0])
+    env.team._captured = dataclasses.replace(
+        c, grasps=MappingProxyType({**c.grasps, "r2": T}))
+    forces = []
+    for _ in range(60):
+        obs, _, terminated, _, info = env.step(act)
+        assert not terminated, info["termination"]
+        forces.append(info["internal_force"])
+    assert forces[0] > 40.0, forces[0]  # the stretch is there
+    assert obs["grasped"].all()
+    if comply:
+        assert max(forces[20:]) < team.COMPLY_N, max(forces[20:])
+    else:
+        assert min(forces[20:]) > 40.0, min(forces[20:])
+    env.close()
+
+
 @pytest.mark.parametrize("fidelity", ["ideal", "gait"])
 def test_a_standing_base_pushed_away_steps_back_to_its_place(fidelity):
     """Group 4 moves no base: r2 (the Aliengo) is shoved 80 N sideways for 0.3 s while both
@@ -158,10 +199,15 @@ def test_two_walking_robots_holding_one_object_do_not_rock_each_other_over(episo
     assert max(tilt.values()) < 12.0, tilt
 
 
-def test_footholds_that_chase_the_internal_force_rock_the_trunks():
+def test_footholds_that_chase_the_internal_force_rock_the_trunks(monkeypatch):
     """The cause, shown: one of those soak episodes (20 s) with the shift filtered over one
     control period (as the arm's wrench itself is) rocks a trunk over within 12 s (measured
-    46 deg; under 5 deg with the default filter)."""
+    46 deg; under 5 deg with the default filter). The hands' compliance is off here: it
+    relieves the internal force the footholds chase (with it, the same run tilts a trunk
+    44 deg and does not fall)."""
+    import coopmanip.controllers.team as team
+
+    monkeypatch.setattr(team, "COMPLY_GAIN", 0.0)
     tilt, term = _replay_tilts("e500011", shift_filter=0.01)
     assert term.startswith("fall"), (term, tilt)
     assert max(tilt.values()) > 45.0, tilt

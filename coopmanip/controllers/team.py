@@ -13,7 +13,8 @@ flows. Once per control step, :meth:`TeamController.command`:
    (:class:`~coopmanip.controllers.formation.FormationController`);
 6. base-motion prediction: each moving base's pose at the end of the control period (plus the
    tracker's latency), where the arm IK plans;
-7. IK (:class:`~coopmanip.controllers.arm_ik.ArmIK`) and the servo's targets;
+7. IK (:class:`~coopmanip.controllers.arm_ik.ArmIK`) and the servo's targets, each holding
+   arm's target moved away from the sustained load at its wrist (grasp compliance);
 8. drivers get their twists, and the localiser gets them as odometry.
 
 At the physics rate, :meth:`TeamController.before_substep` writes the servo and driver
@@ -104,6 +105,16 @@ FOLLOW_RECOVER_S = 1.0
 #: into it than the slack [m] over a control period is held
 PRESS_N = 5.0
 PRESS_SLACK_M = 0.0005
+#: grasp compliance: each arm that holds the object with others moves its EE target away from
+#: the internal force its wrist measures beyond COMPLY_N [N], at COMPLY_GAIN [m/(N s)] per
+#: newton over it, by at most COMPLY_MAX_M [m] from where the mode puts it (the hands give
+#: where they disagree, as an admittance on the internal force)
+COMPLY_N = 15.0
+COMPLY_GAIN = 4e-4
+COMPLY_MAX_M = 0.03
+#: the load is low-passed over this long first [s]: the hands give way to a sustained load,
+#: not to the to-and-fro of a base's start or a foot's touch-down
+COMPLY_FILTER_S = 0.2
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -265,6 +276,8 @@ class TeamController:
                          for rl in layout.robots}
         #: each arm's joint targets as last planned (``None``: none since the reset)
         self._planned_q: dict[str, np.ndarray] | None = None
+        #: each arm's IK position error at the end of the last step [m]
+        self._last_pos_error: dict[str, float] = {}
         #: the share of the command taken while it comes back after an arm could not follow
         self._follow_scale = 1.0
         self._arm_ranges = {
@@ -273,6 +286,9 @@ class TeamController:
                       [j.rsplit("/", 1)[-1] for j in rl.arm_joints])
             for rl in layout.robots}
         self._object_id = model.body(layout.object_body).id
+        #: the force that carries the object's weight [N] (world, up)
+        self._object_weight = np.array(
+            [0.0, 0.0, -float(model.body_subtreemass[self._object_id]) * model.opt.gravity[2]])
         self._model = model
         #: each geom: whether it is the object's; the geoms of every hand (the EE site's body
         #: and what hangs under it: fingers and pads)
@@ -289,6 +305,13 @@ class TeamController:
         self._est_val: Estimate | None = None
         self._internal_max = 0.0
         self._slips: list[GraspEvent] = []
+        #: per holding arm: the sum of its internal force over this control step's samples
+        #: [N], the number of samples, and its EE target's compliance offset (world) [m]
+        self._strain_sum: dict[str, np.ndarray] = {}
+        self._strain_n = 0
+        self._comply: dict[str, np.ndarray] = {}
+        #: per holding arm: that load low-passed over COMPLY_FILTER_S [N]
+        self._strain_filt: dict[str, np.ndarray] = {}
         #: station keeping: each resting mobile base's held planar pose (x, y, yaw), and
         #: whether it is stepping back to it
         self._anchor: dict[str, np.ndarray] = {}
@@ -341,7 +364,9 @@ class TeamController:
         self._returning = set()
         self._rest = {}
         self._planned_q = None
+        self._last_pos_error = {}
         self._follow_scale = 1.0
+        self._strain_sum, self._strain_n, self._comply, self._strain_filt = {}, 0, {}, {}
         est = self.estimate(data)
         self.ik.set_bases(est.bases, est.state.object_pose)
         return est
@@ -419,6 +444,7 @@ class TeamController:
         refused = self._enter(model, data, mode_id, est)
         mode = self.mode
         follow_note = ""
+        self._comply_step()
         if not refused and self._captured is not None:
             follow_note = self._hold_lagging(model, data, est)
             if follow_note:
@@ -477,6 +503,7 @@ class TeamController:
             ik_res = self._plan_arms(est, twists, targets)
         self.servo.set_targets(ik_res.q, self.control_dt)
         self._planned_q = {n: np.array(q, dtype=float) for n, q in ik_res.q.items()}
+        self._last_pos_error = dict(ik_res.pos_error)
         notes = [n for n in (follow_note, scaled_note, fence_note, alone_note, reach_note) if n]
         notes += self._unreached_notes(ik_res)
         bump = self._bumpers(data, twists, est)
@@ -696,9 +723,11 @@ class TeamController:
             mp, mr = self._margins(n)
             p, r = moved.pos_error.get(n, 0.0), moved.rot_error.get(n, 0.0)
             p0, r0 = held.pos_error.get(n, 0.0), held.rot_error.get(n, 0.0)
-            if self._folds_back(n, targets.get(n), held_targets.get(n), planned[0][n],
-                                planned[1][n]):
-                continue  # a stretched arm's target brought closer: the IK catches up
+            last = self._last_pos_error.get(n, 0.0)
+            if (last <= mp or p <= last + REACH_SLACK_M) and self._folds_back(
+                    n, targets.get(n), held_targets.get(n), planned[0][n], planned[1][n]):
+                continue  # a stretched arm's target brought closer: the IK catches up (while
+                # it does: an arm whose error grows from step to step is held)
             if (p > mp and p > p0 + REACH_SLACK_M) or (r > mr and r > r0 + REACH_SLACK_RAD):
                 why = self._why_short(n, moved.q[n],
                                       "beyond its workspace or held back by a collision limit")
@@ -829,6 +858,31 @@ class TeamController:
                 f"it is planned again from where it is, and the command comes back over "
                 f"{FOLLOW_RECOVER_S:g} s")
 
+    def _comply_step(self) -> None:
+        """Move each holding arm's compliance offset by this step's mean load at its wrist
+        beyond its share of the object's weight, from :data:`COMPLY_N` on."""
+        n, sums = self._strain_n, self._strain_sum
+        self._strain_sum, self._strain_n = {}, 0
+        if not n or self._captured is None or not self._captured.grasping:
+            self._comply, self._strain_filt = {}, {}
+            return
+        for name in [k for k in self._strain_filt if k not in sums]:
+            del self._strain_filt[name]
+        a = self.control_dt / (COMPLY_FILTER_S + self.control_dt)
+        filt = self._strain_filt
+        for name, f_sum in sums.items():
+            prev = filt.get(name)
+            f = filt[name] = a * f_sum / n if prev is None else prev + a * (f_sum / n - prev)
+            mag = float(np.linalg.norm(f))
+            if mag <= COMPLY_N:
+                continue
+            off = self._comply.get(name, np.zeros(3)) \
+                - (COMPLY_GAIN * self.control_dt * (mag - COMPLY_N) / mag) * f
+            size = float(np.linalg.norm(off))
+            if size > COMPLY_MAX_M:
+                off *= COMPLY_MAX_M / size
+            self._comply[name] = off
+
     def _enter(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
                est: Estimate) -> str:
         """Enter ``mode_id`` if it changed (or the grasps did): capture what it holds fixed.
@@ -838,6 +892,7 @@ class TeamController:
             self.mode_id = int(mode_id)
             self._captured = None
             self._formation = {}
+            self._comply = {}
             self.ik.sync(model, data)
         if self._captured is None:
             try:
@@ -976,6 +1031,14 @@ class TeamController:
         # the object where the coupling puts it by then (the IK keeps the arms' links off it)
         obj = self._object_target if self._object_target is not None else est.state.object_pose
         self.ik.set_bases(planned, obj)
+        if self._comply:
+            targets = dict(targets)
+            for n, off in self._comply.items():
+                T = targets.get(n)
+                if T is not None:
+                    T = np.array(T, dtype=float)
+                    T[:3, 3] += off
+                    targets[n] = T
         return self.ik.solve(targets, self.control_dt)
 
     def _unreached_notes(self, res: IKResult) -> list[str]:
@@ -1033,6 +1096,14 @@ class TeamController:
         if (k + 1) % FORCE_SAMPLE_EVERY == 0 or k == n_sub - 1:
             w = self.grasp.wrenches(data)
             self._internal_max = max(self._internal_max, self.grasp.internal_force(w))
+            if w:
+                # each hand's force beyond its share of carrying the object's weight
+                share = self._object_weight / len(w)
+                for r, x in w.items():
+                    f = x.force - share
+                    acc = self._strain_sum.get(r)
+                    self._strain_sum[r] = f if acc is None else acc + f
+                self._strain_n += 1
             self._slips += self.grasp.check_slip(data, w, FORCE_SAMPLE_EVERY * self._timestep)
 
     # ------------------------------------------------------------------ after the step
