@@ -97,19 +97,46 @@ def _describe(seg: dict[str, Any], labels: list[str]) -> str:
     return f"t={seg['t']:.1f} s '{labels[seg['mode']]}' ({ax or 'no axes'}){grip}"
 
 
+def _pressed_against(env: CoopManipEnv, at_least: float = 5.0) -> list[str]:
+    """What the object touches at the end of the step with more than ``at_least`` [N] (the
+    hands' fingers aside), by geom (or body) name; ground truth from the physics."""
+    import mujoco
+
+    m, d, team = env.model, env.data, env.team
+    on_obj = team._geom_on_object
+    out: list[str] = []
+    f = np.zeros(6)
+    for i in range(d.ncon):
+        g1, g2 = (int(x) for x in d.contact.geom[i])
+        if on_obj[g1] == on_obj[g2]:
+            continue
+        other = g2 if on_obj[g1] else g1
+        if other in team._hand_geoms:
+            continue
+        mujoco.mj_contactForce(m, d, i, f)
+        if f[0] >= at_least:
+            label = team._geom_label(other)
+            if label not in out:
+                out.append(label)
+    return out
+
+
 def _explain(termination: str, op: RandomOperator, labels: list[str], groups: list[int],
              peak_force: float, slips: list[str], since_open: float, residual: float,
-             holding: list[str]) -> str:
+             holding: list[str], touching: list[str] | None = None) -> str:
     """Why an episode ended, from what led to it.
 
     Args:
         since_open: time since an operator last opened a gripper in this episode [s] (inf).
         residual: the largest arm-IK residual over the last second [m].
         holding: the robots still holding the object at the end.
+        touching: what the object was pressed against at the end (``_pressed_against``).
     """
     cat = _category(termination)
     cmds = "; ".join(_describe(s, labels) for s in op.history[-3:])
     alone = [s for s in op.history[-2:] if groups[s["mode"]] == 1]
+    if cat == "force limit" and touching:
+        cmds = f"the object was pressed against {', '.join(touching)}; " + cmds
     if cat == "drop" and holding:
         when = (f"; a gripper had been opened {since_open:.0f} s before"
                 if math.isfinite(since_open) else "")
@@ -227,7 +254,7 @@ def soak_one(preset: str, fidelity: str, sim_seconds: float, episode_seconds: fl
                                 term, op, labels, groups, peak, slips,
                                 env.data.time - opened_at, max(recent_residual),
                                 [r.name for r, g in zip(env.layout.robots, obs["grasped"])
-                                 if g])})
+                                 if g], _pressed_against(env))})
                     break
                 if env.data.time - t0 >= episode_seconds - 1e-9:
                     row["truncated"] += 1
