@@ -10,6 +10,8 @@ the object's true height.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -216,4 +218,39 @@ def test_pressing_the_held_object_into_what_it_rests_on_is_held(bumper, monkeypa
     else:
         assert not pressed
         assert max(hand) > 30.0 and stand > 40.0, (max(hand), stand)
+    env.close()
+
+
+REACH_REPLAY = Path(__file__).parent / "data" / "paper_sim_reach.npz"
+
+
+@pytest.mark.parametrize("watch_growth", [True, False])
+def test_a_stretched_arm_whose_error_grows_is_held_at_its_reach(watch_growth, monkeypatch):
+    """A recorded random-command episode on ``paper-sim`` (12 s of groups 2 to 4, the soak's
+    operator and tracker): at its end group 4 turns the bar (pitch +0.35, yaw -0.85) while
+    the omni base's arm is stretched. The command brings that arm's target closer to its
+    shoulder, which the reach test lets through while the IK folds the elbow back; here the
+    arm's joints are at their limits and its error grows from step to step (7 to 38 mm
+    measured), so the command is held once it grows, and the grasps stay under their limit
+    (measured peak 28 N). Let through regardless, the bar is pulled apart (force limit)."""
+    import coopmanip.controllers.team as team
+
+    if not watch_growth:
+        monkeypatch.setattr(team, "FOLD_BACK_GROWTH_M", 1e9)
+    rec = np.load(REACH_REPLAY)
+    env = _env("paper-sim", "ideal")
+    env.reset(seed=int(rec["e100010_seed"]))
+    peak, term = 0.0, ""
+    for mode, axes, grip in zip(rec["e100010_mode"], rec["e100010_axes"],
+                                rec["e100010_grip"]):
+        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
+        peak = max(peak, info["internal_force"])
+        if terminated:
+            term = info["termination"]
+            break
+    if watch_growth:
+        assert not term, term
+        assert peak < env.grasp.config.force_limit, peak
+    else:
+        assert term.startswith("force limit"), (term, peak)
     env.close()

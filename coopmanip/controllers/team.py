@@ -75,6 +75,9 @@ REACH_MARGIN_HELD_M = 0.003
 REACH_MARGIN_HELD_RAD = math.radians(1.5)
 REACH_SLACK_M = 0.001
 REACH_SLACK_RAD = math.radians(0.5)
+#: a stretched arm whose target the command brings back is let through the reach test while
+#: its error, once over the margin, grows by no more than this from step to step [m]
+FOLD_BACK_GROWTH_M = REACH_SLACK_M
 #: station keeping: a mobile base that no command moves holds the pose it stopped at; it
 #: steps back when pushed further than HOLD_START_M / HOLD_START_RAD from it, until within
 #: HOLD_STOP_M / HOLD_STOP_RAD, at HOLD_GAIN [1/s] times the error, at most HOLD_MAX_V [m/s]
@@ -724,7 +727,7 @@ class TeamController:
             p, r = moved.pos_error.get(n, 0.0), moved.rot_error.get(n, 0.0)
             p0, r0 = held.pos_error.get(n, 0.0), held.rot_error.get(n, 0.0)
             last = self._last_pos_error.get(n, 0.0)
-            if (last <= mp or p <= last + REACH_SLACK_M) and self._folds_back(
+            if (last <= mp or p <= last + FOLD_BACK_GROWTH_M) and self._folds_back(
                     n, targets.get(n), held_targets.get(n), planned[0][n], planned[1][n]):
                 continue  # a stretched arm's target brought closer: the IK catches up (while
                 # it does: an arm whose error grows from step to step is held)
