@@ -254,3 +254,50 @@ def test_a_stretched_arm_whose_error_grows_is_held_at_its_reach(watch_growth, mo
     else:
         assert term.startswith("force limit"), (term, peak)
     env.close()
+
+
+def test_a_base_is_not_driven_into_the_object_it_holds():
+    """``paper-real`` holding the bar, ground-truth poses: the bar 10 cm lower than at the
+    start and the Aliengo's base placed under it, 5 mm in front of its arm's mount (the
+    physics' own geom distance). Driving that base on at full stick in group 2 would run the
+    mount into the bar: the command is held and the note names the part. Backing away and
+    standing still are taken; so is the same drive with the bar at its start height (it
+    passes 10 cm over the mount)."""
+    import mujoco
+
+    env = CoopManipEnv(scene="paper-real", base_fidelity="ideal", localisation="ground-truth")
+    g2 = next(m for m in env.modes if m.group == 2 and m.bases == ("r2",))
+    env.reset(seed=0, options={"mode": g2.id})
+    m, d, team = env.model, env.data, env.team
+    x = m.joint("r2/x").qposadr[0]
+    obj_z = m.joint(m.body(env.layout.object_body).jntadr[0]).qposadr[0] + 2
+    mount = m.geom("r2/arm/base").id
+    q0 = d.qpos.copy()
+
+    def place(forward: float, dz: float) -> float:
+        """r2 ``forward`` [m] along its heading (world -x), the bar ``dz`` [m] up: the gap."""
+        d.qpos[:] = q0
+        d.qpos[x] -= forward
+        d.qpos[obj_z] += dz
+        mujoco.mj_forward(m, d)
+        return min(mujoco.mj_geomDistance(m, d, o, mount, 1.0, None)
+                   for o in team._obj_geoms.tolist())
+
+    lo, hi = 0.2, 0.45  # the gap shrinks as r2 comes forward: bisect to 5 mm
+    assert place(lo, -0.1) > 0.005 > place(hi, -0.1)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if place(mid, -0.1) > 0.005 else (lo, mid)
+    assert abs(place(lo, -0.1) - 0.005) < 5e-4
+
+    def why(v: tuple[float, float, float]) -> str:
+        est = team.estimate(d)
+        still = dict(est.state.ee_poses)  # the object stays where it is (group 2)
+        return team._runs_into(d, est, still, {"r1": np.zeros(3), "r2": np.array(v)})
+
+    note = why((0.3, 0.0, 0.0))
+    assert note.startswith("command held: it would drive the object into r2/arm/base"), note
+    assert why((-0.3, 0.0, 0.0)) == "" and why((0.0, 0.0, 0.0)) == ""
+    assert place(lo, 0.0) > 0.05
+    assert why((0.3, 0.0, 0.0)) == ""
+    env.close()

@@ -118,6 +118,10 @@ COMPLY_MAX_M = 0.03
 #: the load is low-passed over this long first [s]: the hands give way to a sustained load,
 #: not to the to-and-fro of a base's start or a foot's touch-down
 COMPLY_FILTER_S = 0.2
+#: a command that would bring the held object closer than CLEAR_M [m] to a robot's base,
+#: legs or wheels (any part its arm joints do not move), closing by more than the press
+#: slack over a control period, is held: the object is not driven into a robot's body
+CLEAR_M = 0.01
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -300,6 +304,24 @@ class TeamController:
         for rl in layout.robots:
             in_hand[_hand_bodies(model, rl)[1]] = True
         self._hand_geoms = frozenset(np.flatnonzero(in_hand[model.geom_bodyid]).tolist())
+        #: the object's colliding geoms, and the robots' geoms that can touch them and move
+        #: with their base (no arm joint above them), for the clearance test
+        arm_moved = np.zeros(model.nbody, bool)
+        for rl in layout.robots:
+            for j in rl.arm_joints:
+                arm_moved[int(model.joint(j).bodyid[0])] = True
+        for b in range(1, model.nbody):
+            arm_moved[b] |= arm_moved[int(model.body_parentid[b])]
+        ct, ca = model.geom_contype, model.geom_conaffinity
+        self._obj_geoms = np.flatnonzero(self._geom_on_object & ((ct != 0) | (ca != 0)))
+        body_geoms = []
+        for g in range(model.ngeom):
+            if arm_moved[model.geom_bodyid[g]] or g in self._hand_geoms:
+                continue
+            if any((ct[g] & ca[o]) or (ct[o] & ca[g]) for o in self._obj_geoms.tolist()):
+                body_geoms.append(g)
+        self._body_geoms = np.array(
+            [g for g in body_geoms if self._geom_robot_of(model, layout, g) >= 0], dtype=int)
         self.mode_id = 0
         self._captured: Captured | None = None
         self._formation: dict[str, FormationController] = {}
@@ -343,6 +365,16 @@ class TeamController:
         #: how far a resting base's measurement may be from its mean [m], [rad]: the noise's
         #: 4 sigma (position: of its 3-D norm)
         self._rest_gate = (4.0 * math.sqrt(3.0) * noise_p, 4.0 * noise_r)
+
+    @staticmethod
+    def _geom_robot_of(model: mujoco.MjModel, layout: Any, g: int) -> int:
+        """The index of the robot whose base hangs under the same root body as geom ``g``
+        (-1: the world or the object)."""
+        root = int(model.body_rootid[model.geom_bodyid[g]])
+        for i, rl in enumerate(layout.robots):
+            if int(model.body_rootid[model.body(rl.base_body).id]) == root:
+                return i
+        return -1
 
     @property
     def mode(self) -> Mode:
@@ -482,7 +514,8 @@ class TeamController:
             if np.any(axes) and any(np.any(t) for t in twists.values()):
                 ahead = self._out_of_reach_ahead(mode, axes, est, before, ik_res, twists)
             if np.any(axes):
-                press = self._presses(data, est, targets, twists)
+                press = (self._presses(data, est, targets, twists)
+                         or self._runs_into(data, est, targets, twists))
             if ahead or press or (np.any(axes) and self._beyond_margin(ik_res)):
                 # compare with this step held still: a command is held at the reach boundary
                 # when it leaves an arm further from its target than holding would
@@ -585,6 +618,55 @@ class TeamController:
         return (f"command held: it would press the object further into {worst} (a contact "
                 "the object is already pressed against); a command that moves it away moves "
                 "again")
+
+    def _runs_into(self, data: mujoco.MjData, est: Estimate,
+                   targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
+                   ) -> str:
+        """Why this step's command would drive the held object into a robot's body (``''``:
+        it would not): a base, leg or wheel geom within :data:`CLEAR_M` of the object whose
+        gap the step closes by more than :data:`PRESS_SLACK_M` (the object moves with a hand
+        that holds it, the robot's geom with its base)."""
+        st = est.state
+        if not st.grasping or not self._body_geoms.size or not self._obj_geoms.size:
+            return ""
+        m = self._model
+        xpos, rb = data.geom_xpos, m.geom_rbound
+        reach = CLEAR_M + 2.0 * PRESS_SLACK_M
+        near = []
+        for o in self._obj_geoms.tolist():
+            gap = (np.linalg.norm(xpos[self._body_geoms] - xpos[o], axis=1)
+                   - rb[self._body_geoms] - rb[o])
+            near += [(o, int(g)) for g in self._body_geoms[gap < reach].tolist()]
+        if not near:
+            return ""
+        hand = sorted(st.grasping)[0]
+        ee_now = st.ee_poses[hand]
+        nxt = targets.get(hand)
+        if nxt is None:  # the arm holds its joints: the hand moves with its base
+            nxt = self._planned_bases(est, twists)[hand] @ np.linalg.inv(
+                est.bases[hand]) @ ee_now
+        move_obj = np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
+        planned = self._planned_bases(est, twists)
+        fromto = np.zeros(6)
+        for o, g in near:
+            d = mujoco.mj_geomDistance(m, data, o, g, reach, fromto)
+            if d >= reach:
+                continue
+            p_o, p_g = fromto[:3].copy(), fromto[3:].copy()
+            robot = self.names[int(self._geom_robot[g])]
+            move_g = planned[robot] @ np.linalg.inv(est.bases[robot])
+            q_o = move_obj[:3, :3] @ p_o + move_obj[:3, 3]
+            q_g = move_g[:3, :3] @ p_g + move_g[:3, 3]
+            n = p_g - p_o
+            norm = float(np.linalg.norm(n))
+            if norm < 1e-9:
+                continue
+            after = float((q_g - q_o) @ (n / norm))
+            if after < CLEAR_M and after < d - PRESS_SLACK_M:
+                return (f"command held: it would drive the object into {self._geom_label(g)} "
+                        f"({1000 * max(d, 0.0):.0f} mm apart); a command that moves it away "
+                        f"moves again")
+        return ""
 
     def _geom_label(self, g: int) -> str:
         """A geom's name for a note: its own, else its body's, else 'the world'."""
