@@ -304,6 +304,13 @@ class TeamController:
         for rl in layout.robots:
             in_hand[_hand_bodies(model, rl)[1]] = True
         self._hand_geoms = frozenset(np.flatnonzero(in_hand[model.geom_bodyid]).tolist())
+        #: each geom's robot (its index in the layout), -1 for the world and the object: the
+        #: robot whose base hangs under the same body attached to the world
+        root_of = model.body_rootid
+        tops = {int(root_of[model.body(rl.base_body).id]): i
+                for i, rl in enumerate(layout.robots)}
+        self._geom_robot = np.array([tops.get(int(root_of[model.geom_bodyid[g]]), -1)
+                                     for g in range(model.ngeom)])
         #: the object's colliding geoms, and the robots' geoms that can touch them and move
         #: with their base (no arm joint above them), for the clearance test
         arm_moved = np.zeros(model.nbody, bool)
@@ -314,14 +321,12 @@ class TeamController:
             arm_moved[b] |= arm_moved[int(model.body_parentid[b])]
         ct, ca = model.geom_contype, model.geom_conaffinity
         self._obj_geoms = np.flatnonzero(self._geom_on_object & ((ct != 0) | (ca != 0)))
-        body_geoms = []
-        for g in range(model.ngeom):
-            if arm_moved[model.geom_bodyid[g]] or g in self._hand_geoms:
-                continue
-            if any((ct[g] & ca[o]) or (ct[o] & ca[g]) for o in self._obj_geoms.tolist()):
-                body_geoms.append(g)
         self._body_geoms = np.array(
-            [g for g in body_geoms if self._geom_robot_of(model, layout, g) >= 0], dtype=int)
+            [g for g in range(model.ngeom)
+             if self._geom_robot[g] >= 0 and not arm_moved[model.geom_bodyid[g]]
+             and g not in self._hand_geoms
+             and any((ct[g] & ca[o]) or (ct[o] & ca[g]) for o in self._obj_geoms.tolist())],
+            dtype=int)
         self.mode_id = 0
         self._captured: Captured | None = None
         self._formation: dict[str, FormationController] = {}
@@ -342,13 +347,6 @@ class TeamController:
         self._anchor: dict[str, np.ndarray] = {}
         self._returning: set[str] = set()
         self._mobile = {drv.robot: drv.fidelity != "fixed" for drv in self.drivers}
-        #: each geom's robot (its index in the layout), -1 for the world and the object: the
-        #: robot whose base hangs under the same body attached to the world
-        root_of = model.body_rootid
-        tops = {int(root_of[model.body(rl.base_body).id]): i
-                for i, rl in enumerate(layout.robots)}
-        self._geom_robot = np.array([tops.get(int(root_of[model.geom_bodyid[g]]), -1)
-                                     for g in range(model.ngeom)])
         #: per resting base: [count, position sum, quaternion sum, reference quaternion]
         self._rest: dict[str, list] = {}
         #: per arm: where its shoulder (the first arm joint's body) sits in its base's frame
@@ -365,16 +363,6 @@ class TeamController:
         #: how far a resting base's measurement may be from its mean [m], [rad]: the noise's
         #: 4 sigma (position: of its 3-D norm)
         self._rest_gate = (4.0 * math.sqrt(3.0) * noise_p, 4.0 * noise_r)
-
-    @staticmethod
-    def _geom_robot_of(model: mujoco.MjModel, layout: Any, g: int) -> int:
-        """The index of the robot whose base hangs under the same root body as geom ``g``
-        (-1: the world or the object)."""
-        root = int(model.body_rootid[model.geom_bodyid[g]])
-        for i, rl in enumerate(layout.robots):
-            if int(model.body_rootid[model.body(rl.base_body).id]) == root:
-                return i
-        return -1
 
     @property
     def mode(self) -> Mode:
