@@ -122,6 +122,9 @@ COMPLY_FILTER_S = 0.2
 #: legs or wheels (any part its arm joints do not move), closing by more than the press
 #: slack over a control period, is held: the object is not driven into a robot's body
 CLEAR_M = 0.01
+#: the parts tested are those within CLEAR_M plus this of the object [m]: more than a base
+#: or the object moves in a control period at full stick, the tracker's latency made up
+CLEAR_LOOKOUT_M = 0.05
 #: the grasp wrenches (internal force, slip test) are sampled every this many physics steps
 #: and at the last one of each control step
 FORCE_SAMPLE_EVERY = 5
@@ -619,7 +622,7 @@ class TeamController:
             return ""
         m = self._model
         xpos, rb = data.geom_xpos, m.geom_rbound
-        reach = CLEAR_M + 2.0 * PRESS_SLACK_M
+        reach = CLEAR_M + CLEAR_LOOKOUT_M
         near = []
         for o in self._obj_geoms.tolist():
             gap = (np.linalg.norm(xpos[self._body_geoms] - xpos[o], axis=1)
