@@ -97,27 +97,15 @@ def _describe(seg: dict[str, Any], labels: list[str]) -> str:
     return f"t={seg['t']:.1f} s '{labels[seg['mode']]}' ({ax or 'no axes'}){grip}"
 
 
-def _pressed_against(env: CoopManipEnv, at_least: float = 5.0) -> list[str]:
-    """What the object touches at the end of the step with more than ``at_least`` [N] (the
-    hands' fingers aside), by geom (or body) name; ground truth from the physics."""
-    import mujoco
-
-    m, d, team = env.model, env.data, env.team
-    on_obj = team._geom_on_object
+def _pressed_against(env: CoopManipEnv) -> list[str]:
+    """What the object is pressed against at the end of the step (the team's own test,
+    :meth:`~coopmanip.controllers.team.TeamController.pressing_contacts`), by geom (or body)
+    name; ground truth from the physics."""
     out: list[str] = []
-    f = np.zeros(6)
-    for i in range(d.ncon):
-        g1, g2 = (int(x) for x in d.contact.geom[i])
-        if on_obj[g1] == on_obj[g2]:
-            continue
-        other = g2 if on_obj[g1] else g1
-        if other in team._hand_geoms:
-            continue
-        mujoco.mj_contactForce(m, d, i, f)
-        if f[0] >= at_least:
-            label = team._geom_label(other)
-            if label not in out:
-                out.append(label)
+    for _, other, _ in env.team.pressing_contacts(env.data):
+        label = env.team._geom_label(other)
+        if label not in out:
+            out.append(label)
     return out
 
 

@@ -108,10 +108,10 @@ FOLLOW_RECOVER_S = 1.0
 #: into it than the slack [m] over a control period is held
 PRESS_N = 5.0
 PRESS_SLACK_M = 0.0005
-#: grasp compliance: each arm that holds the object with others moves its EE target away from
-#: the internal force its wrist measures beyond COMPLY_N [N], at COMPLY_GAIN [m/(N s)] per
-#: newton over it, by at most COMPLY_MAX_M [m] from where the mode puts it (the hands give
-#: where they disagree, as an admittance on the internal force)
+#: grasp compliance: each arm that holds the object moves its EE target away from the load
+#: its wrist measures beyond its share of the object's weight, from COMPLY_N [N] on, at
+#: COMPLY_GAIN [m/(N s)] per newton over it, by at most COMPLY_MAX_M [m] from where the mode
+#: puts it (the hands give where they disagree, as an admittance on the internal force)
 COMPLY_N = 15.0
 COMPLY_GAIN = 4e-4
 COMPLY_MAX_M = 0.03
@@ -338,8 +338,9 @@ class TeamController:
         self._est_val: Estimate | None = None
         self._internal_max = 0.0
         self._slips: list[GraspEvent] = []
-        #: per holding arm: the sum of its internal force over this control step's samples
-        #: [N], the number of samples, and its EE target's compliance offset (world) [m]
+        #: per holding arm: the sum of its load beyond its share of the object's weight over
+        #: this control step's samples [N], the number of samples, and its EE target's
+        #: compliance offset (world) [m]
         self._strain_sum: dict[str, np.ndarray] = {}
         self._strain_n = 0
         self._comply: dict[str, np.ndarray] = {}
@@ -563,41 +564,62 @@ class TeamController:
             self._object_target = out.object_target
         return twists, targets, errors
 
+    def pressing_contacts(self, data: mujoco.MjData, at_least: float | None = None
+                          ) -> list[tuple[int, int, bool]]:
+        """The contacts of the last physics step in which the object is pressed against
+        something (more than ``at_least`` [N] along the normal, :data:`PRESS_N` by default;
+        the hands' own fingers do not count): (contact index, the other geom, whether the
+        object is the contact's geom1)."""
+        if at_least is None:
+            at_least = PRESS_N
+        if not data.ncon:
+            return []
+        geoms = data.contact.geom
+        on_obj = self._geom_on_object[geoms]  # (ncon, 2)
+        hit = np.flatnonzero(on_obj[:, 0] != on_obj[:, 1])
+        out = []
+        force = np.zeros(6)
+        for i in hit.tolist():  # none, usually (a walking base's feet are the contacts)
+            first = bool(on_obj[i, 0])
+            other = int(geoms[i, 1] if first else geoms[i, 0])
+            if other in self._hand_geoms:
+                continue
+            mujoco.mj_contactForce(self._model, data, i, force)
+            if force[0] >= at_least:
+                out.append((i, other, first))
+        return out
+
+    def _object_move(self, est: Estimate, targets: Mapping[str, np.ndarray | None],
+                     planned: Mapping[str, np.ndarray]) -> np.ndarray:
+        """How this step moves the held object (world, 4x4, applied on the left): with a hand
+        that holds it, to that hand's EE target, or with its base (``planned``: the bases at
+        the end of the period) when the arm holds its joints."""
+        st = est.state
+        hand = sorted(st.grasping)[0]
+        ee_now = st.ee_poses[hand]
+        nxt = targets.get(hand)
+        if nxt is None:  # the arm holds its joints: the hand moves with its base
+            nxt = planned[hand] @ np.linalg.inv(est.bases[hand]) @ ee_now
+        return np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
+
     def _presses(self, data: mujoco.MjData, est: Estimate,
                  targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
                  ) -> str:
         """Why this step's command would press the held object further into something it
         touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
-        carries more than :data:`PRESS_N` (the hands' own fingers do not count). The test:
-        where the step moves the contact point (the object moves with a hand that holds it: to
-        that hand's EE target, or with its base), along the contact's normal into the other
-        body, by more than :data:`PRESS_SLACK_M` over this period."""
-        st = est.state
-        if not data.ncon or not st.grasping:
+        carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test: where the
+        step moves the contact point (:meth:`_object_move`), along the contact's normal into
+        the other body, by more than :data:`PRESS_SLACK_M` over this period."""
+        if not est.state.grasping:
             return ""
-        geoms = data.contact.geom
-        on_obj = self._geom_on_object[geoms]  # (ncon, 2)
-        hit = np.flatnonzero(on_obj[:, 0] != on_obj[:, 1])
-        if not hit.size:  # the usual case (a walking base's feet are the contacts)
+        pressed = self.pressing_contacts(data)
+        if not pressed:
             return ""
-        hand = sorted(st.grasping)[0]
-        ee_now = st.ee_poses[hand]
-        nxt = targets.get(hand)
-        if nxt is None:  # the arm holds its joints: the hand moves with its base
-            base = self._planned_bases(est, twists)[hand]
-            nxt = base @ np.linalg.inv(est.bases[hand]) @ ee_now
-        move = np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
-        force = np.zeros(6)
+        move = self._object_move(est, targets, self._planned_bases(est, twists))
         worst, depth = "", PRESS_SLACK_M
-        for i in hit.tolist():
-            other = int(geoms[i, 1] if on_obj[i, 0] else geoms[i, 0])
-            if other in self._hand_geoms:
-                continue
-            mujoco.mj_contactForce(self._model, data, i, force)
-            if force[0] < PRESS_N:
-                continue
+        for i, other, first in pressed:
             n = np.array(data.contact.frame[i, :3], dtype=float)  # from geom1 towards geom2
-            if not on_obj[i, 0]:
+            if not first:
                 n = -n  # from the object into the other body
             p = np.array(data.contact.pos[i], dtype=float)
             dp = move[:3, :3] @ p + move[:3, 3] - p
@@ -615,10 +637,9 @@ class TeamController:
                    ) -> str:
         """Why this step's command would drive the held object into a robot's body (``''``:
         it would not): a base, leg or wheel geom within :data:`CLEAR_M` of the object whose
-        gap the step closes by more than :data:`PRESS_SLACK_M` (the object moves with a hand
-        that holds it, the robot's geom with its base)."""
-        st = est.state
-        if not st.grasping or not self._body_geoms.size or not self._obj_geoms.size:
+        gap the step closes by more than :data:`PRESS_SLACK_M` (the object moves as
+        :meth:`_object_move` says, the robot's geom with its base)."""
+        if not est.state.grasping or not self._body_geoms.size or not self._obj_geoms.size:
             return ""
         m = self._model
         xpos, rb = data.geom_xpos, m.geom_rbound
@@ -627,17 +648,11 @@ class TeamController:
         for o in self._obj_geoms.tolist():
             gap = (np.linalg.norm(xpos[self._body_geoms] - xpos[o], axis=1)
                    - rb[self._body_geoms] - rb[o])
-            near += [(o, int(g)) for g in self._body_geoms[gap < reach].tolist()]
+            near += [(o, g) for g in self._body_geoms[gap < reach].tolist()]
         if not near:
             return ""
-        hand = sorted(st.grasping)[0]
-        ee_now = st.ee_poses[hand]
-        nxt = targets.get(hand)
-        if nxt is None:  # the arm holds its joints: the hand moves with its base
-            nxt = self._planned_bases(est, twists)[hand] @ np.linalg.inv(
-                est.bases[hand]) @ ee_now
-        move_obj = np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
         planned = self._planned_bases(est, twists)
+        move_obj = self._object_move(est, targets, planned)
         fromto = np.zeros(6)
         for o, g in near:
             d = mujoco.mj_geomDistance(m, data, o, g, reach, fromto)
