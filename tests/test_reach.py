@@ -221,6 +221,43 @@ def test_pressing_the_held_object_into_what_it_rests_on_is_held(bumper, monkeypa
     env.close()
 
 
+DRAG_REPLAY = Path(__file__).parent / "data" / "paper_sim_drag.npz"
+
+
+@pytest.mark.parametrize("drag_test", [True, False])
+def test_dragging_the_held_object_along_what_it_rests_on_is_held(drag_test, monkeypatch):
+    """A recorded random-command episode on ``paper-sim`` (176 s, the soak's operator and
+    tracker): r2 has let go, and the Husky's Gen3 holds the bar alone with its far end on the
+    floor and its middle on the Husky's chassis. Group 1 then turns the Husky on the spot,
+    which would pivot the bar's end over the floor. The command is held with a note that names
+    the floor (and, at other times, the chassis), and the episode runs on. Let
+    through, the floor's friction loads the one grasp past its limit (ended measured at
+    175.6 s, 117 N)."""
+    import coopmanip.controllers.team as team
+
+    if not drag_test:
+        monkeypatch.setattr(team, "DRAG_SLACK_M", 1e9)
+    rec = np.load(DRAG_REPLAY)
+    env = _env("paper-sim", "ideal")
+    env.reset(seed=int(rec["e100025_seed"]))
+    term, dragged = "", []
+    for mode, axes, grip in zip(rec["e100025_mode"], rec["e100025_axes"],
+                                rec["e100025_grip"]):
+        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
+        dragged += [n for n in info["notes"] if "drag the object along" in n]
+        if terminated:
+            term = info["termination"]
+            break
+    if drag_test:
+        assert not term, term
+        assert any("along floor" in n for n in dragged), dragged[:3]
+        assert all("along floor" in n or "along r1/chassis" in n for n in dragged), dragged[:3]
+    else:
+        assert term.startswith("force limit"), term
+        assert not dragged
+    env.close()
+
+
 REACH_REPLAY = Path(__file__).parent / "data" / "paper_sim_reach.npz"
 
 

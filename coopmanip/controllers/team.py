@@ -69,8 +69,9 @@ UNREACHED_RAD = math.radians(5.0)
 #: target [m], [rad] and further than holding still would by more than the slack [m], [rad]
 REACH_MARGIN_M = 0.01
 REACH_MARGIN_RAD = math.radians(3.0)
-#: the same for an arm that holds the object with others: a rigid grasp turns every
-#: millimetre an arm falls short into internal force, so it stops sooner [m], [rad]
+#: the same for an arm that holds the object with others, or alone with the object pressed
+#: against something: a rigid grasp turns every millimetre an arm falls short into internal
+#: force, so it stops sooner [m], [rad]
 REACH_MARGIN_HELD_M = 0.003
 REACH_MARGIN_HELD_RAD = math.radians(1.5)
 REACH_SLACK_M = 0.001
@@ -108,6 +109,10 @@ FOLLOW_RECOVER_S = 1.0
 #: into it than the slack [m] over a control period is held
 PRESS_N = 5.0
 PRESS_SLACK_M = 0.0005
+#: a command that would slide the object over such a contact by more than this over a control
+#: period [m], more than it lifts it off, is held too: the hands would drag it against its
+#: friction (a bar's far end on the floor, pivoted by one hand's base)
+DRAG_SLACK_M = 0.0005
 #: grasp compliance: each arm that holds the object moves its EE target away from the load
 #: its wrist measures beyond its share of the object's weight, from COMPLY_N [N] on, at
 #: COMPLY_GAIN [m/(N s)] per newton over it, by at most COMPLY_MAX_M [m] from where the mode
@@ -467,7 +472,10 @@ class TeamController:
         events = self._grips(data, grip)
         est = self.estimate(data)
         g = est.state.grasping
-        self._holders = g if len(g) >= 2 else frozenset()
+        # an arm holds the object with others, or with what the object is pressed against
+        # (a bar's far end on the floor): either way it cannot move it alone
+        self._holders = g if len(g) >= 2 or (g and self.pressing_contacts(data)) \
+            else frozenset()
         refused = self._enter(model, data, mode_id, est)
         mode = self.mode
         follow_note = ""
@@ -609,28 +617,44 @@ class TeamController:
         touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
         carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test: where the
         step moves the contact point (:meth:`_object_move`), along the contact's normal into
-        the other body, by more than :data:`PRESS_SLACK_M` over this period."""
+        the other body (a robot's part moving with its base), by more than
+        :data:`PRESS_SLACK_M` over this period; or along the contact more than away from it,
+        by more than that: the hands would drag the object over it against its friction."""
         if not est.state.grasping:
             return ""
         pressed = self.pressing_contacts(data)
         if not pressed:
             return ""
-        move = self._object_move(est, targets, self._planned_bases(est, twists))
-        worst, depth = "", PRESS_SLACK_M
+        planned = self._planned_bases(est, twists)
+        move = self._object_move(est, targets, planned)
+        worst, depth, drag, slide = "", PRESS_SLACK_M, "", DRAG_SLACK_M
         for i, other, first in pressed:
             n = np.array(data.contact.frame[i, :3], dtype=float)  # from geom1 towards geom2
             if not first:
                 n = -n  # from the object into the other body
             p = np.array(data.contact.pos[i], dtype=float)
             dp = move[:3, :3] @ p + move[:3, 3] - p
+            k = int(self._geom_robot[other])
+            if k >= 0:  # a robot's part moves with its base (relative to it, the object)
+                robot = self.names[k]
+                move_g = planned[robot] @ np.linalg.inv(est.bases[robot])
+                dp -= move_g[:3, :3] @ p + move_g[:3, 3] - p
             d = float(dp @ n)
             if d > depth:
                 worst, depth = self._geom_label(other), d
-        if not worst:
-            return ""
-        return (f"command held: it would press the object further into {worst} (a contact "
-                "the object is already pressed against); a command that moves it away moves "
-                "again")
+            # along the contact more than away from it: the hands would drag the object over
+            # it against its friction (a held object leaves a contact it is lifted off)
+            t = float(np.linalg.norm(dp - d * n))
+            if d > -t and t > slide:
+                drag, slide = self._geom_label(other), t
+        if worst:
+            return (f"command held: it would press the object further into {worst} (a "
+                    "contact the object is already pressed against); a command that moves it "
+                    "away moves again")
+        if drag:
+            return (f"command held: it would drag the object along {drag} (a contact the "
+                    "object is pressed against); lift it off first")
+        return ""
 
     def _runs_into(self, data: mujoco.MjData, est: Estimate,
                    targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
@@ -769,7 +793,7 @@ class TeamController:
 
     def _margins(self, name: str) -> tuple[float, float]:
         """The reach margins of ``name``'s arm [m], [rad]: tighter while it holds the object
-        with others."""
+        with others (or alone, the object pressed against something)."""
         if name in self._holders:
             return REACH_MARGIN_HELD_M, REACH_MARGIN_HELD_RAD
         return REACH_MARGIN_M, REACH_MARGIN_RAD
@@ -904,7 +928,8 @@ class TeamController:
         return events
 
     def _hold_lagging(self, model: mujoco.MjModel, data: mujoco.MjData, est: Estimate) -> str:
-        """If an arm that holds the object with others is more than
+        """If an arm that holds the object with others (or alone, the object pressed against
+        something: the floor, a stand, a robot's body) is more than
         :data:`FOLLOW_LIMIT_RAD` behind the joint targets planned for it (at the end of the
         period its servo had to reach them) with a motor at its torque limit, the command is
         held for this step and the IK is planned again from the measured joints: a command
