@@ -258,6 +258,41 @@ def test_dragging_the_held_object_along_what_it_rests_on_is_held(drag_test, monk
     env.close()
 
 
+SHOULDER_REPLAY = Path(__file__).parent / "data" / "paper_sim_shoulder.npz"
+
+
+@pytest.mark.parametrize("shoulders", [True, False])
+def test_the_held_object_is_not_driven_into_a_robots_shoulder(shoulders, monkeypatch):
+    """A recorded random-command episode on ``paper-sim`` (137 s, the soak's operator and
+    tracker): at its end group 3 drives the omni base forward with the bar and lowers it
+    (x=+0.85, z=-0.84) towards the Husky's Gen3 shoulder. The clearance test covers an arm's
+    shoulder (the part its first joint turns), so the command is held before the bar reaches
+    it and the episode runs to its end. Without the shoulder in the test, the bar is driven
+    into it within one control step and a grasp is loaded past its limit (measured 130 N)."""
+    import coopmanip.controllers.team as team
+
+    if not shoulders:
+        monkeypatch.setattr(team, "CLEAR_ARM_JOINTS", 0)
+    rec = np.load(SHOULDER_REPLAY)
+    env = _env("paper-sim", "ideal")
+    env.reset(seed=int(rec["e100008_seed"]))
+    term, into = "", []
+    for mode, axes, grip in zip(rec["e100008_mode"], rec["e100008_axes"],
+                                rec["e100008_grip"]):
+        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
+        into += [n for n in info["notes"] if "drive the object into r1/arm/shoulder" in n]
+        if terminated:
+            term = info["termination"]
+            break
+    if shoulders:
+        assert not term, term
+        assert into
+    else:
+        assert term.startswith("force limit"), term
+        assert not into
+    env.close()
+
+
 REACH_REPLAY = Path(__file__).parent / "data" / "paper_sim_reach.npz"
 
 

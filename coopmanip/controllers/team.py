@@ -124,9 +124,12 @@ COMPLY_MAX_M = 0.03
 #: not to the to-and-fro of a base's start or a foot's touch-down
 COMPLY_FILTER_S = 0.2
 #: a command that would bring the held object closer than CLEAR_M [m] to a robot's base,
-#: legs or wheels (any part its arm joints do not move), closing by more than the press
-#: slack over a control period, is held: the object is not driven into a robot's body
+#: legs, wheels or shoulder (any part its arm joints do not move, or only the first), closing
+#: by more than the press slack over a control period, is held: the object is not driven
+#: into a robot's body
 CLEAR_M = 0.01
+#: the parts tested are those with at most this many arm joints above them (1: the shoulder)
+CLEAR_ARM_JOINTS = 1
 #: the parts tested are those within CLEAR_M plus this of the object [m]: more than a base
 #: or the object moves in a control period at full stick, the tracker's latency made up
 CLEAR_LOOKOUT_M = 0.05
@@ -320,18 +323,20 @@ class TeamController:
         self._geom_robot = np.array([tops.get(int(root_of[model.geom_bodyid[g]]), -1)
                                      for g in range(model.ngeom)])
         #: the object's colliding geoms, and the robots' geoms that can touch them and move
-        #: with their base (no arm joint above them), for the clearance test
-        arm_moved = np.zeros(model.nbody, bool)
+        #: with their base (no arm joint above them, or only the first: the shoulder, which
+        #: turns about its mount), for the clearance test
+        arm_joints_above = np.zeros(model.nbody, int)
         for rl in layout.robots:
             for j in rl.arm_joints:
-                arm_moved[int(model.joint(j).bodyid[0])] = True
+                arm_joints_above[int(model.joint(j).bodyid[0])] += 1
         for b in range(1, model.nbody):
-            arm_moved[b] |= arm_moved[int(model.body_parentid[b])]
+            arm_joints_above[b] += arm_joints_above[int(model.body_parentid[b])]
         ct, ca = model.geom_contype, model.geom_conaffinity
         self._obj_geoms = np.flatnonzero(self._geom_on_object & ((ct != 0) | (ca != 0)))
         self._body_geoms = np.array(
             [g for g in range(model.ngeom)
-             if self._geom_robot[g] >= 0 and not arm_moved[model.geom_bodyid[g]]
+             if self._geom_robot[g] >= 0
+             and arm_joints_above[model.geom_bodyid[g]] <= CLEAR_ARM_JOINTS
              and g not in self._hand_geoms
              and any((ct[g] & ca[o]) or (ct[o] & ca[g]) for o in self._obj_geoms.tolist())],
             dtype=int)
@@ -513,9 +518,10 @@ class TeamController:
             ahead = press = ""
             if np.any(axes) and any(np.any(t) for t in twists.values()):
                 ahead = self._out_of_reach_ahead(mode, axes, est, before, ik_res, twists)
+            presses = ""
             if np.any(axes):
-                press = (self._presses(data, est, targets, twists)
-                         or self._runs_into(data, est, targets, twists))
+                presses = self._presses(data, est, targets, twists)
+                press = presses or self._runs_into(data, est, targets, twists)
             if ahead or press or (np.any(axes) and self._beyond_margin(ik_res)):
                 # compare with this step held still: a command is held at the reach boundary
                 # when it leaves an arm further from its target than holding would
@@ -526,6 +532,10 @@ class TeamController:
                 twists, targets, formation_err = self._couple(mode, np.zeros(6), est, before)
                 ik_res = self._plan_arms(est, twists, targets)
                 planned = (self._planned_bases(est, moved[3]), self._planned_bases(est, twists))
+                if presses:  # only what the command adds to holding still (a base's station)
+                    press = (self._presses(data, est, moved[4], moved[3],
+                                           self._contact_moves(data, est, targets, twists))
+                             or self._runs_into(data, est, moved[4], moved[3]))
                 reach_note = (press
                               or self._out_of_reach(moved[6], ik_res, moved[4], targets, planned)
                               or ahead)
@@ -610,24 +620,21 @@ class TeamController:
             nxt = planned[hand] @ np.linalg.inv(est.bases[hand]) @ ee_now
         return np.asarray(nxt, dtype=float) @ np.linalg.inv(ee_now)
 
-    def _presses(self, data: mujoco.MjData, est: Estimate,
-                 targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
-                 ) -> str:
-        """Why this step's command would press the held object further into something it
-        touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
-        carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test: where the
-        step moves the contact point (:meth:`_object_move`), along the contact's normal into
-        the other body (a robot's part moving with its base), by more than
-        :data:`PRESS_SLACK_M` over this period; or along the contact more than away from it,
-        by more than that: the hands would drag the object over it against its friction."""
+    def _contact_moves(self, data: mujoco.MjData, est: Estimate,
+                       targets: Mapping[str, np.ndarray | None],
+                       twists: Mapping[str, np.ndarray]) -> list[tuple[int, int, float, float]]:
+        """How this step moves each contact the object is pressed against
+        (:meth:`pressing_contacts`): (contact index, the other geom, how far into the other
+        body along the contact's normal, how far along it) [m]. The object moves as
+        :meth:`_object_move` says, a robot's part with its base."""
         if not est.state.grasping:
-            return ""
+            return []
         pressed = self.pressing_contacts(data)
         if not pressed:
-            return ""
+            return []
         planned = self._planned_bases(est, twists)
         move = self._object_move(est, targets, planned)
-        worst, depth, drag, slide = "", PRESS_SLACK_M, "", DRAG_SLACK_M
+        out = []
         for i, other, first in pressed:
             n = np.array(data.contact.frame[i, :3], dtype=float)  # from geom1 towards geom2
             if not first:
@@ -640,13 +647,31 @@ class TeamController:
                 move_g = planned[robot] @ np.linalg.inv(est.bases[robot])
                 dp -= move_g[:3, :3] @ p + move_g[:3, 3] - p
             d = float(dp @ n)
-            if d > depth:
-                worst, depth = self._geom_label(other), d
-            # along the contact more than away from it: the hands would drag the object over
-            # it against its friction (a held object leaves a contact it is lifted off)
-            t = float(np.linalg.norm(dp - d * n))
-            if d > -t and t > slide:
-                drag, slide = self._geom_label(other), t
+            out.append((i, other, d, float(np.linalg.norm(dp - d * n))))
+        return out
+
+    def _presses(self, data: mujoco.MjData, est: Estimate,
+                 targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray],
+                 still: list[tuple[int, int, float, float]] | None = None) -> str:
+        """Why this step's command would press the held object further into something it
+        touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
+        carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test
+        (:meth:`_contact_moves`): the step moves the contact point into the other body by
+        more than :data:`PRESS_SLACK_M` over this period, or along the contact more than away
+        from it by more than :data:`DRAG_SLACK_M` (the hands would drag the object over it
+        against its friction); with ``still`` (the same contacts' moves with the step held
+        still: a base keeping its station, a walking trunk's sway) by that much more than
+        holding still would."""
+        worst, depth, drag, slide = "", PRESS_SLACK_M, "", DRAG_SLACK_M
+        base = {i: (d, t) for i, _, d, t in still or ()}
+        for i, other, d, t in self._contact_moves(data, est, targets, twists):
+            d0, t0 = base.get(i, (0.0, 0.0))
+            if d - max(d0, 0.0) > depth:
+                worst, depth = self._geom_label(other), d - max(d0, 0.0)
+            # along the contact more than away from it (a held object leaves a contact it is
+            # lifted off)
+            if d > -t and t - t0 > slide:
+                drag, slide = self._geom_label(other), t - t0
         if worst:
             return (f"command held: it would press the object further into {worst} (a "
                     "contact the object is already pressed against); a command that moves it "
@@ -660,9 +685,9 @@ class TeamController:
                    targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray]
                    ) -> str:
         """Why this step's command would drive the held object into a robot's body (``''``:
-        it would not): a base, leg or wheel geom within :data:`CLEAR_M` of the object whose
-        gap the step closes by more than :data:`PRESS_SLACK_M` (the object moves as
-        :meth:`_object_move` says, the robot's geom with its base)."""
+        it would not): a base, leg, wheel or shoulder geom within :data:`CLEAR_M` of the
+        object whose gap the step closes by more than :data:`PRESS_SLACK_M` (the object moves
+        as :meth:`_object_move` says, the robot's geom with its base)."""
         if not est.state.grasping or not self._body_geoms.size or not self._obj_geoms.size:
             return ""
         m = self._model
