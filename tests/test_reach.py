@@ -293,6 +293,42 @@ def test_the_held_object_is_not_driven_into_a_robots_shoulder(shoulders, monkeyp
     env.close()
 
 
+SHORTFALL_REPLAY = Path(__file__).parent / "data" / "fixed_pair_shortfall.npz"
+
+
+@pytest.mark.parametrize("watch_shift", [True, False])
+def test_a_command_that_moves_an_arms_shortfall_sideways_is_held(watch_shift, monkeypatch):
+    """A recorded random-command episode on ``fixed-pair`` (119 s, the soak's operator and
+    tracker): r2's Panda is at its shoulder's limit, its EE short of its target. Group 4 then
+    turns the bar another way (y=-0.94, roll, pitch): r2's error shrinks, so the reach test
+    lets the command through, but it changes direction, and r2's hand moves against r1's
+    through the bar. The command is held with a note that names r2 and the episode runs to its
+    end. Without that test the internal force rose from 9 to 58 N in 0.15 s and a grasp
+    slipped past its 60 N limit."""
+    import coopmanip.controllers.team as team
+
+    if not watch_shift:
+        monkeypatch.setattr(team, "SHORTFALL_SHIFT_M", 1e9)
+    rec = np.load(SHORTFALL_REPLAY)
+    env = _env("fixed-pair", "ideal")
+    env.reset(seed=int(rec["e200011_seed"]))
+    term, shifted = "", []
+    for mode, axes, grip in zip(rec["e200011_mode"], rec["e200011_axes"],
+                                rec["e200011_grip"]):
+        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
+        shifted += [n for n in info["notes"] if "shortfall" in n]
+        if terminated:
+            term = info["termination"]
+            break
+    if watch_shift:
+        assert not term, term
+        assert shifted and all("r2's EE" in n for n in shifted), shifted[:3]
+    else:
+        assert term.startswith("force limit"), term
+        assert not shifted
+    env.close()
+
+
 REACH_REPLAY = Path(__file__).parent / "data" / "paper_sim_reach.npz"
 
 
@@ -304,11 +340,13 @@ def test_a_stretched_arm_whose_error_grows_is_held_at_its_reach(watch_growth, mo
     shoulder, which the reach test lets through while the IK folds the elbow back; here the
     arm's joints are at their limits and its error grows from step to step (7 to 38 mm
     measured), so the command is held once it grows, and the grasps stay under their limit
-    (measured peak 28 N). Let through regardless, the bar is pulled apart (force limit)."""
+    (measured peak 28 N). Let through regardless (nor held for moving the arm's shortfall
+    sideways), the bar is pulled apart (force limit)."""
     import coopmanip.controllers.team as team
 
-    if not watch_growth:
+    if not watch_growth:  # nor the shortfall-shift test, which holds it too
         monkeypatch.setattr(team, "FOLD_BACK_GROWTH_M", 1e9)
+        monkeypatch.setattr(team, "SHORTFALL_SHIFT_M", 1e9)
     rec = np.load(REACH_REPLAY)
     env = _env("paper-sim", "ideal")
     env.reset(seed=int(rec["e100010_seed"]))

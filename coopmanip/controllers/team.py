@@ -101,6 +101,10 @@ REACH_AHEAD_EXTRA_M = 0.002
 #: joints put it [m]
 FOLLOW_LIMIT_RAD = math.radians(3.0)
 FOLLOW_LIMIT_M = 0.01
+#: a co-holding arm short of its target beyond its margin: a command that would change its
+#: error by this much more than it shrinks it [m] is held (the shortfall moved sideways
+#: strains the object between the hands)
+SHORTFALL_SHIFT_M = 0.003
 #: after such a hold the command comes back to full over this long [s] (stopped and started
 #: at once, the bases and arms jerked the grasps at every stop)
 FOLLOW_RECOVER_S = 1.0
@@ -874,6 +878,42 @@ class TeamController:
                 return (f"command held at {n}'s reach: it would leave {n}'s EE "
                         f"{100 * p:.1f} cm / {math.degrees(r):.0f} deg from its target "
                         f"({why}); a command back into reach moves again")
+        return self._shifts_shortfall(moved, held, targets, held_targets, planned)
+
+    def _shifts_shortfall(self, moved: IKResult, held: IKResult,
+                          targets: Mapping[str, np.ndarray | None],
+                          held_targets: Mapping[str, np.ndarray | None],
+                          planned: tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray]]
+                          ) -> str:
+        """Why the command would move a co-holding arm's shortfall sideways (``''``: it would
+        not): an arm short of its target beyond its margin (at its joint limits, say) whose
+        error, with the command, changes by more than it shrinks, by more than
+        :data:`SHORTFALL_SHIFT_M`. Its hand then moves against the others' through the object
+        (the grasps' give and the hands' compliance had taken the error as it was), even
+        while its own error shrinks; a command that shrinks the error along itself, or
+        brings a stretched arm's target closer to its shoulder, is taken."""
+        short = [n for n in sorted(self._holders)
+                 if targets.get(n) is not None and held_targets.get(n) is not None
+                 and moved.pos_error.get(n, 0.0) > self._margins(n)[0]
+                 # a stretched arm's target brought closer: the IK bends it back
+                 and not self._folds_back(n, targets.get(n), held_targets.get(n),
+                                          planned[0][n], planned[1][n])]
+        if not short:
+            return ""
+        ach_m = self.ik.forward(dict(planned[0]), {n: moved.q[n] for n in short})
+        ach_h = self.ik.forward(dict(planned[1]), {n: held.q[n] for n in short})
+        for n in short:
+            e_m = ach_m[n][:3, 3] - np.asarray(targets[n])[:3, 3]
+            e_h = ach_h[n][:3, 3] - np.asarray(held_targets[n])[:3, 3]
+            m, h = float(np.linalg.norm(e_m)), float(np.linalg.norm(e_h))
+            shift = float(np.linalg.norm(e_m - e_h)) - max(h - m, 0.0)
+            if shift > SHORTFALL_SHIFT_M:
+                why = self._why_short(n, moved.q[n], "beyond its workspace or held back by a "
+                                      "collision limit")
+                return (f"command held at {n}'s reach: {n}'s EE is {100 * m:.1f} cm short of "
+                        f"its target ({why}) and the command would move that shortfall "
+                        f"{100 * shift:.1f} cm sideways, against the other hands; a command "
+                        f"that brings it back moves again")
         return ""
 
     def _out_of_reach_ahead(self, mode: Mode, axes: np.ndarray, est: Estimate,
