@@ -31,13 +31,18 @@ def _relative(a, b) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, b[2] - a[2]])
 
 
+@pytest.mark.parametrize("group", [5, 6])
 @pytest.mark.parametrize("scene", ["paper-real", "paper-sim"])
-def test_group5_holds_the_formation_at_full_stick_forward_turning_and_random(scene):
+def test_groups_5_and_6_hold_the_formation_at_full_stick(scene, group):
+    """Groups 5 (the bases with the object) and 6 (the bases about the fixed object) at full
+    stick: 10 s forward, 10 s turning, 10 s random; the bases' relative pose (ground truth)
+    stays within 3 cm / 2 deg RMS, 6 cm at most, with no fall, drop or force limit."""
     env = Session(scene=scene, base_fidelity="gait", task="teleop", localisation=HALL,
                   seed=0).make_env()
     try:
         e = coop_env(env)
-        mode = next(i for i, m in enumerate(e.modes) if m.group == 5 and len(m.bases) == 2)
+        mode = next(i for i, m in enumerate(e.modes)
+                    if m.group == group and len(m.bases) == 2)
         leader, follower = e.modes[mode].bases
         env.reset(seed=0, options={"mode": mode})
         r0 = _relative(_true_planar(e, leader), _true_planar(e, follower))

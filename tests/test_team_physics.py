@@ -153,6 +153,50 @@ def test_two_bases_driven_into_each_other_touch_and_stop(fidelity):
     env.close()
 
 
+def test_an_arm_driven_into_the_other_robots_base_is_stopped_not_passed_through():
+    """paper-real, free start, ``ideal``: the Aliengo (r2) walks to beside the A1 (r1), as in
+    the test above; then group 1 drives r1's open hand sideways at full stick towards the
+    Aliengo's trunk for 15 s (lowered, level, raised). The hand stops at the trunk's side:
+    the IK's collision limit holds the arm off it (the note names r1's reach), nothing of one
+    robot is ever more than 1 cm inside the other (the physics' contacts), and the hand ends
+    short of the trunk's centre line (measured: it stops 9 cm short, with no contact)."""
+    from coopmanip.localisation import TrackerConfig
+
+    env = CoopManipEnv(scene="paper-real", base_fidelity="ideal", start="free",
+                       localisation=TrackerConfig(volume=((-5, 5), (-5, 5), (0, 2.5))))
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    owner = env.team._geom_robot
+    walk = next(x for x in env.modes if x.group == 1 and x.bases == ("r2",) and not x.arms)
+    for axes, seconds in (((0, -1, 0, 0, 0, 0), 6.0), ((1, 0, 0, 0, 0, 0), 5.2),
+                          ((0, 1, 0, 0, 0, 0), 6.0)):
+        act = {"mode": walk.id, "axes": np.asarray(axes, np.float32),
+               "grip": np.zeros(2, np.int8)}
+        for _ in range(int(round(seconds / env.control_dt))):
+            env.step(act)
+    t2 = m.body("r2/trunk").id
+    ee = m.site(env.layout.robot("r1").ee_site).id
+    y0 = float(d.site_xpos[ee][1])
+    arm = next(x for x in env.modes if x.group == 1 and x.arms == ("r1",))
+    deepest, held = 0.0, 0
+    for axes in ((0, 1, -0.5, 0, 0, 0), (0, 1, 0, 0, 0, 0), (0, 1, 0.5, 0, 0, 0)):
+        act = {"mode": arm.id, "axes": np.asarray(axes, np.float32),
+               "grip": np.zeros(2, np.int8)}
+        for _ in range(100):
+            _, _, terminated, _, info = env.step(act)
+            assert not terminated, info["termination"]
+            held += any(n.startswith("command held at r1's reach") for n in info["notes"])
+            for c in d.contact[:d.ncon]:
+                if {int(owner[c.geom1]), int(owner[c.geom2])} == {0, 1}:
+                    deepest = min(deepest, float(c.dist))
+    y = float(d.site_xpos[ee][1])
+    assert y > y0 + 0.02, (y0, y)  # it moved towards the trunk
+    assert y < float(d.xpos[t2][1]) - 0.05, (y, d.xpos[t2][1])  # and stopped short of it
+    assert deepest > -0.01, deepest
+    assert held > 0
+    env.close()
+
+
 ROCKING = Path(__file__).parent / "data" / "paper_real_rocking.npz"
 
 
