@@ -221,6 +221,31 @@ def test_pressing_the_held_object_into_what_it_rests_on_is_held(bumper, monkeypa
     env.close()
 
 
+def _replay(path: Path, scene: str, episode: str, noted: str = ""
+            ) -> tuple[str, list[str], float, float]:
+    """Replay a recorded soak episode (``episode``: its key in the file, the soak's operator and
+    tracker) on ``scene`` at ``ideal``: its termination (``''``: it ran to its end), the notes
+    that contain ``noted``, the peak internal force and the grasps' force limit [N]."""
+    rec = np.load(path)
+    env = _env(scene, "ideal")
+    try:
+        env.reset(seed=int(rec[f"{episode}_seed"]))
+        term, notes, peak = "", [], 0.0
+        for mode, axes, grip in zip(rec[f"{episode}_mode"], rec[f"{episode}_axes"],
+                                    rec[f"{episode}_grip"]):
+            _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes,
+                                                  "grip": grip})
+            peak = max(peak, info["internal_force"])
+            if noted:
+                notes += [n for n in info["notes"] if noted in n]
+            if terminated:
+                term = info["termination"]
+                break
+        return term, notes, peak, env.grasp.config.force_limit
+    finally:
+        env.close()
+
+
 DRAG_REPLAY = Path(__file__).parent / "data" / "paper_sim_drag.npz"
 
 
@@ -237,17 +262,8 @@ def test_dragging_the_held_object_along_what_it_rests_on_is_held(drag_test, monk
 
     if not drag_test:
         monkeypatch.setattr(team, "DRAG_SLACK_M", 1e9)
-    rec = np.load(DRAG_REPLAY)
-    env = _env("paper-sim", "ideal")
-    env.reset(seed=int(rec["e100025_seed"]))
-    term, dragged = "", []
-    for mode, axes, grip in zip(rec["e100025_mode"], rec["e100025_axes"],
-                                rec["e100025_grip"]):
-        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
-        dragged += [n for n in info["notes"] if "drag the object along" in n]
-        if terminated:
-            term = info["termination"]
-            break
+    term, dragged, _, _ = _replay(DRAG_REPLAY, "paper-sim", "e100025",
+                                  "drag the object along")
     if drag_test:
         assert not term, term
         assert any("along floor" in n for n in dragged), dragged[:3]
@@ -255,7 +271,6 @@ def test_dragging_the_held_object_along_what_it_rests_on_is_held(drag_test, monk
     else:
         assert term.startswith("force limit"), term
         assert not dragged
-    env.close()
 
 
 SHOULDER_REPLAY = Path(__file__).parent / "data" / "paper_sim_shoulder.npz"
@@ -273,24 +288,14 @@ def test_the_held_object_is_not_driven_into_a_robots_shoulder(shoulders, monkeyp
 
     if not shoulders:
         monkeypatch.setattr(team, "CLEAR_ARM_JOINTS", 0)
-    rec = np.load(SHOULDER_REPLAY)
-    env = _env("paper-sim", "ideal")
-    env.reset(seed=int(rec["e100008_seed"]))
-    term, into = "", []
-    for mode, axes, grip in zip(rec["e100008_mode"], rec["e100008_axes"],
-                                rec["e100008_grip"]):
-        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
-        into += [n for n in info["notes"] if "drive the object into r1/arm/shoulder" in n]
-        if terminated:
-            term = info["termination"]
-            break
+    term, into, _, _ = _replay(SHOULDER_REPLAY, "paper-sim", "e100008",
+                               "drive the object into r1/arm/shoulder")
     if shoulders:
         assert not term, term
         assert into
     else:
         assert term.startswith("force limit"), term
         assert not into
-    env.close()
 
 
 SHORTFALL_REPLAY = Path(__file__).parent / "data" / "fixed_pair_shortfall.npz"
@@ -309,24 +314,13 @@ def test_a_command_that_moves_an_arms_shortfall_sideways_is_held(watch_shift, mo
 
     if not watch_shift:
         monkeypatch.setattr(team, "SHORTFALL_SHIFT_M", 1e9)
-    rec = np.load(SHORTFALL_REPLAY)
-    env = _env("fixed-pair", "ideal")
-    env.reset(seed=int(rec["e200011_seed"]))
-    term, shifted = "", []
-    for mode, axes, grip in zip(rec["e200011_mode"], rec["e200011_axes"],
-                                rec["e200011_grip"]):
-        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
-        shifted += [n for n in info["notes"] if "shortfall" in n]
-        if terminated:
-            term = info["termination"]
-            break
+    term, shifted, _, _ = _replay(SHORTFALL_REPLAY, "fixed-pair", "e200011", "shortfall")
     if watch_shift:
         assert not term, term
         assert shifted and all("r2's EE" in n for n in shifted), shifted[:3]
     else:
         assert term.startswith("force limit"), term
         assert not shifted
-    env.close()
 
 
 REACH_REPLAY = Path(__file__).parent / "data" / "paper_sim_reach.npz"
@@ -347,23 +341,12 @@ def test_a_stretched_arm_whose_error_grows_is_held_at_its_reach(watch_growth, mo
     if not watch_growth:  # nor the shortfall-shift test, which holds it too
         monkeypatch.setattr(team, "FOLD_BACK_GROWTH_M", 1e9)
         monkeypatch.setattr(team, "SHORTFALL_SHIFT_M", 1e9)
-    rec = np.load(REACH_REPLAY)
-    env = _env("paper-sim", "ideal")
-    env.reset(seed=int(rec["e100010_seed"]))
-    peak, term = 0.0, ""
-    for mode, axes, grip in zip(rec["e100010_mode"], rec["e100010_axes"],
-                                rec["e100010_grip"]):
-        _, _, terminated, _, info = env.step({"mode": int(mode), "axes": axes, "grip": grip})
-        peak = max(peak, info["internal_force"])
-        if terminated:
-            term = info["termination"]
-            break
+    term, _, peak, limit = _replay(REACH_REPLAY, "paper-sim", "e100010")
     if watch_growth:
         assert not term, term
-        assert peak < env.grasp.config.force_limit, peak
+        assert peak < limit, peak
     else:
         assert term.startswith("force limit"), (term, peak)
-    env.close()
 
 
 def test_a_base_is_not_driven_into_the_object_it_holds():
