@@ -522,9 +522,10 @@ class TeamController:
             ahead = press = ""
             if np.any(axes) and any(np.any(t) for t in twists.values()):
                 ahead = self._out_of_reach_ahead(mode, axes, est, before, ik_res, twists)
-            presses = ""
+            presses, contact_moves = "", []
             if np.any(axes):
-                presses = self._presses(data, est, targets, twists)
+                contact_moves = self._contact_moves(data, est, targets, twists)
+                presses = self._presses(contact_moves)
                 press = presses or self._runs_into(data, est, targets, twists)
             if ahead or press or (np.any(axes) and self._beyond_margin(ik_res)):
                 # compare with this step held still: a command is held at the reach boundary
@@ -537,7 +538,7 @@ class TeamController:
                 ik_res = self._plan_arms(est, twists, targets)
                 planned = (self._planned_bases(est, moved[3]), self._planned_bases(est, twists))
                 if presses:  # only what the command adds to holding still (a base's station)
-                    press = (self._presses(data, est, moved[4], moved[3],
+                    press = (self._presses(contact_moves,
                                            self._contact_moves(data, est, targets, twists))
                              or self._runs_into(data, est, moved[4], moved[3]))
                 reach_note = (press
@@ -654,21 +655,20 @@ class TeamController:
             out.append((i, other, d, float(np.linalg.norm(dp - d * n))))
         return out
 
-    def _presses(self, data: mujoco.MjData, est: Estimate,
-                 targets: Mapping[str, np.ndarray | None], twists: Mapping[str, np.ndarray],
+    def _presses(self, moves: list[tuple[int, int, float, float]],
                  still: list[tuple[int, int, float, float]] | None = None) -> str:
         """Why this step's command would press the held object further into something it
         touches (``''``: it would not): the floor, a stand or a robot's body, a contact that
-        carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test
-        (:meth:`_contact_moves`): the step moves the contact point into the other body by
-        more than :data:`PRESS_SLACK_M` over this period, or along the contact more than away
-        from it by more than :data:`DRAG_SLACK_M` (the hands would drag the object over it
-        against its friction); with ``still`` (the same contacts' moves with the step held
-        still: a base keeping its station, a walking trunk's sway) by that much more than
-        holding still would."""
+        carries more than :data:`PRESS_N` (:meth:`pressing_contacts`). The test, on the
+        contacts' ``moves`` (:meth:`_contact_moves`): the step moves the contact point into
+        the other body by more than :data:`PRESS_SLACK_M` over this period, or along the
+        contact more than away from it by more than :data:`DRAG_SLACK_M` (the hands would drag
+        the object over it against its friction); with ``still`` (the same contacts' moves
+        with the step held still: a base keeping its station, a walking trunk's sway) by that
+        much more than holding still would."""
         worst, depth, drag, slide = "", PRESS_SLACK_M, "", DRAG_SLACK_M
         base = {i: (d, t) for i, _, d, t in still or ()}
-        for i, other, d, t in self._contact_moves(data, est, targets, twists):
+        for i, other, d, t in moves:
             d0, t0 = base.get(i, (0.0, 0.0))
             if d - max(d0, 0.0) > depth:
                 worst, depth = self._geom_label(other), d - max(d0, 0.0)
