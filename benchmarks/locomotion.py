@@ -43,8 +43,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from coopmanip.controllers.estimation import EstimatorConfig, TrunkEstimator
 from coopmanip.controllers.locomotion import GaitConfig, LeggedController, gait_config
 from coopmanip.geometry import yaw_of_mat
+from coopmanip.localisation import TrackerConfig, make_localiser
 from coopmanip.models.config import RobotConfig, SceneConfig, scene_preset
 from coopmanip.models.robots import base_spec
 from coopmanip.models.scene import SceneLayout, build_scene, reset_to_start, scene_layout
@@ -74,9 +76,19 @@ class World:
     arm_home: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tcp: int = -1
     trunk: int = -1
+    est: TrunkEstimator | None = None
+    loc: object | None = None
 
 
-def make_world(base: str, config: GaitConfig | None = None) -> World:
+#: the estimators a world can run: the free joint, or the Kalman filter on the robot's own
+#: sensors with the optical tracker's pose (the env's default) or without it
+ESTIMATORS = ("ground-truth", "kalman", "kalman-no-tracker")
+#: a capture volume that holds every walk here
+VOLUME = ((-30.0, 30.0), (-30.0, 30.0), (0.0, 3.0))
+
+
+def make_world(base: str, config: GaitConfig | None = None,
+               estimator: str = "ground-truth", seed: int = 0) -> World:
     cfg = SceneConfig((RobotConfig("r1", base, ARMS[base]),), start="free")
     model = build_scene(cfg)
     layout = scene_layout(cfg)
@@ -92,14 +104,23 @@ def make_world(base: str, config: GaitConfig | None = None) -> World:
                 model.geom_contype[g] = model.geom_conaffinity[g] = 0
     mujoco.mj_forward(model, data)
     ctrl = LeggedController(model, "r1/", base_spec(base), config)
-    ctrl.reset(data)
     rl = layout.robots[0]
+    est = loc = None
+    if estimator == "ground-truth":
+        ctrl.reset(data)
+    else:
+        loc = make_localiser(TrackerConfig(volume=VOLUME), model, [rl.base_body], seed)
+        loc.reset(data, seed)
+        cfg_e = EstimatorConfig(use_tracker=estimator == "kalman")
+        est = TrunkEstimator(model, ctrl, cfg_e, loc, rl.base_body)
+        ctrl.reset(data, est.reset(data, seed=seed))
     return World(
         base, model, data, layout, ctrl,
         arm_act=np.array([model.actuator(a).id for a in rl.arm_actuators]),
         arm_home=np.array(rl.arm_home),
         tcp=model.site(rl.ee_site).id,
         trunk=model.body(rl.base_body).id,
+        est=est, loc=loc,
     )
 
 
@@ -118,6 +139,10 @@ class Episode:
     fell_at: float | None
     ctrl_s: np.ndarray  # wall time per compute call that updated (not a hold) [s]
     step_s: np.ndarray  # wall time per mj_step [s]
+    # per gait update with an estimator: its error against the simulator's state: velocity
+    # norm [m/s], height [m], tilt [deg], heading [deg]; and its wall time [s]
+    est_err: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    est_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Episode:
@@ -133,6 +158,8 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
     lo = m.actuator_ctrlrange[w.arm_act, 0]
     hi = m.actuator_ctrlrange[w.arm_act, 1]
     k = 0
+    est_err: list = []
+    est_s: list = []
     for k in range(n):
         t = d.time
         cmd = command(t)
@@ -144,11 +171,27 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
         if arm is not None:
             d.ctrl[w.arm_act] = np.clip(arm(t), lo, hi)
         update = c.due(d.time)  # else compute holds the last torques
-        t0 = time.perf_counter()
-        c.compute(d)
-        t1 = time.perf_counter()
+        if w.est is None:
+            t0 = time.perf_counter()
+            c.compute(d)
+            t1 = time.perf_counter()
+        else:
+            w.est.sample(d)
+            if update:
+                te = time.perf_counter()
+                s_, enc = w.est.update(d)
+                t0 = time.perf_counter()
+                est_s.append(t0 - te)
+                c.compute(d, s_, encoders=enc)
+                t1 = time.perf_counter()
+                w.est.after_update(c)
+                est_err.append(_estimate_error(w, s_))
+            else:
+                t0 = t1 = time.perf_counter()
         mujoco.mj_step(m, d)
         t2 = time.perf_counter()
+        if w.loc is not None:
+            w.loc.update(d)
         ts[k] = t2 - t1
         if update:
             tc[k] = t1 - t0
@@ -158,7 +201,23 @@ def simulate(w: World, duration: float, command, arm=None, disturb=None) -> Epis
             fell = float(d.time)
             break
     k += 1
-    return Episode(log[:k], cmds[:k], fell, tc[:k][np.isfinite(tc[:k])], ts[:k])
+    return Episode(log[:k], cmds[:k], fell, tc[:k][np.isfinite(tc[:k])], ts[:k],
+                   np.array(est_err).reshape(-1, 4), np.array(est_s))
+
+
+def _estimate_error(w: World, s) -> tuple[float, float, float, float]:
+    """The estimate ``s`` against the simulator's trunk: velocity error norm [m/s], height
+    error [m], tilt error [deg] (the angle between the up axes), heading error [deg]."""
+    d, c = w.data, w.ctrl
+    qa, va = c._root_q, c._root_v
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, d.qpos[qa + 3 : qa + 7])
+    Re = np.empty(9)
+    mujoco.mju_quat2Mat(Re, s.quat)
+    up = float(np.clip(R[[2, 5, 8]] @ Re[[2, 5, 8]], -1.0, 1.0))
+    dyaw = (yaw_of_mat(Re) - yaw_of_mat(R) + math.pi) % (2 * math.pi) - math.pi
+    return (float(np.linalg.norm(s.lin_vel - d.qvel[va : va + 3])),
+            float(s.pos[2] - d.qpos[qa + 2]), math.degrees(math.acos(up)), math.degrees(dyaw))
 
 
 def cycle_errors(ep: Episode, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -228,20 +287,35 @@ def stand_case(base: str, seconds: float) -> dict:
             "stepping_at_end": w.ctrl.walking}
 
 
-def tracking_case(base: str, seconds: float, cmds=TRACK_CMDS) -> dict:
+def tracking_case(base: str, seconds: float, cmds=TRACK_CMDS,
+                  estimator: str = "ground-truth") -> dict:
     rows = []
-    lin_all, yaw_all = [], []
-    for cmd in cmds:
-        w = make_world(base)
+    lin_all, yaw_all, errs = [], [], []
+    for j, cmd in enumerate(cmds):
+        w = make_world(base, estimator=estimator, seed=j)
         ep = simulate(w, seconds, lambda t, c=cmd: c if t >= 0.5 else (0.0, 0.0, 0.0))
         lin, yaw = cycle_errors(ep, w.ctrl.config.period)
         lin, yaw = lin[1:], yaw[1:]  # the cycles of the zero command before 0.5 s drop out
         lin_all.append(lin)
         yaw_all.append(yaw)
+        errs.append(ep.est_err)
         rows.append({"cmd": cmd, "lin_rms": rms(lin), "yaw_rms": rms(yaw), "cycles": len(lin),
                      "fell": ep.fell_at is not None})
-    return {"per_command": rows, "lin_rms": rms(np.concatenate(lin_all)),
-            "yaw_rms": rms(np.concatenate(yaw_all))}
+    out = {"per_command": rows, "lin_rms": rms(np.concatenate(lin_all)),
+           "yaw_rms": rms(np.concatenate(yaw_all))}
+    if estimator != "ground-truth":
+        out["estimate_error"] = estimate_error_stats(np.concatenate(errs))
+    return out
+
+
+def estimate_error_stats(e: np.ndarray) -> dict:
+    """RMS and 99th percentile of the estimator's errors (rows of ``_estimate_error``)."""
+    out = {}
+    for j, name in enumerate(("velocity_m_s", "height_m", "tilt_deg", "heading_deg")):
+        col = np.abs(e[:, j])
+        out[name] = {"rms": rms(col), "p99": float(np.percentile(col, 99)),
+                     "mean": float(np.mean(e[:, j]))}
+    return out
 
 
 def disturbance_case(base: str, seconds: float) -> list[dict]:
@@ -299,11 +373,12 @@ def margin_case(base: str, seconds: float, forces=(5, 10, 15, 20, 25, 30, 35, 40
     return {"max_lateral_survived_N": survived, "tried": list(forces)}
 
 
-def random_case(base: str, episodes: int, seconds: float, seed: int) -> dict:
+def random_case(base: str, episodes: int, seconds: float, seed: int,
+                estimator: str = "ground-truth") -> dict:
     rng = np.random.default_rng(seed)
-    falls, lin_all, yaw_all, tc, ts = [], [], [], [], []
-    for _ in range(episodes):
-        w = make_world(base)
+    falls, lin_all, yaw_all, tc, ts, errs, tes = [], [], [], [], [], [], []
+    for j in range(episodes):
+        w = make_world(base, estimator=estimator, seed=1000 * seed + j)
         ep = simulate(w, seconds, random_commands(rng, seconds),
                       arm=random_arm(rng, w.arm_home))
         falls.append(ep.fell_at)
@@ -312,8 +387,16 @@ def random_case(base: str, episodes: int, seconds: float, seed: int) -> dict:
         yaw_all.append(yaw)
         tc.append(ep.ctrl_s)
         ts.append(ep.step_s)
+        errs.append(ep.est_err)
+        tes.append(ep.est_s)
     tc_a, ts_a = np.concatenate(tc), np.concatenate(ts)
-    return {
+    extra: dict = {}
+    if estimator != "ground-truth":
+        te = np.concatenate(tes)
+        extra = {"estimate_error": estimate_error_stats(np.concatenate(errs)),
+                 "estimator_us_p50": float(np.percentile(te, 50) * 1e6),
+                 "estimator_us_p99": float(np.percentile(te, 99) * 1e6)}
+    return extra | {
         "episodes": episodes, "seconds": seconds, "falls": sum(f is not None for f in falls),
         "fell_at": [f for f in falls if f is not None],
         "lin_rms": rms(np.concatenate(lin_all)), "yaw_rms": rms(np.concatenate(yaw_all)),
@@ -397,9 +480,36 @@ def rate_case(base: str, seconds: float) -> dict:
     return out
 
 
-def main(quick: bool = False) -> dict:
+def estimator_cases(base: str, quick: bool) -> dict:
+    """The gait on its estimator (with and without the tracker): stand, tracking, random."""
+    n_ep, ep_s = (3, 10.0) if quick else (20, 30.0)
+    out = {}
+    for est in ESTIMATORS[1:]:
+        t0 = time.perf_counter()
+        w = make_world(base, estimator=est)
+        ep = simulate(w, 5.0 if quick else 10.0, lambda t: (0.0, 0.0, 0.0))
+        drift = float(np.hypot(*(ep.log[-1, 1:3] - ep.log[0, 1:3])))
+        r = {"stand": {"drift_m": drift, "fell": ep.fell_at is not None},
+             "tracking": tracking_case(base, 6.0 if quick else 10.0, estimator=est)}
+        if est == "kalman" or not quick:
+            r["random"] = random_case(base, n_ep, ep_s, seed=1 if base == "a1" else 2,
+                                      estimator=est)
+        r["wall_s"] = time.perf_counter() - t0
+        out[est] = r
+    return out
+
+
+def main(quick: bool = False, only_estimators: bool = False) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     n_ep, ep_s = (3, 10.0) if quick else (20, 30.0)
+    if only_estimators:  # the estimator cases, merged into the last full results
+        res = json.loads(OUT.read_text())
+        for base in ("a1", "aliengo"):
+            res[base]["estimators"] = estimator_cases(base, quick)
+        report(res)
+        if not quick:
+            OUT.write_text(json.dumps(res, indent=2, default=float))
+        return res
     res: dict = {"quick": quick}
     for base in ("a1", "aliengo"):
         t0 = time.perf_counter()
@@ -420,6 +530,7 @@ def main(quick: bool = False) -> dict:
             r["lateral_margin_no_arm_wrench"] = margin_case(
                 base, 6.0, config=replace(cfg, use_arm_wrench=False))
             r["rates"] = rate_case(base, 8.0)
+        r["estimators"] = estimator_cases(base, quick)
         r["wall_s"] = time.perf_counter() - t0
         res[base] = r
     res["pair_paper_real"] = pair_case(8.0 if quick else 14.0)
@@ -470,6 +581,26 @@ def report(res: dict) -> None:
             for k, v in r["rates"].items():
                 print(f"control at {k}: fell_at {v['fell_at']}, "
                       f"{v['ctrl_us_per_physics_step']:.0f} us controller per physics step")
+        for est, e in r.get("estimators", {}).items():
+            label = ("Kalman estimator with the tracker (the env's default)" if est == "kalman"
+                     else "Kalman estimator without the tracker")
+            tr = e["tracking"]
+            print(f"{label}: stand drift {e['stand']['drift_m'] * 100:.2f} cm; tracking lin RMS "
+                  f"{tr['lin_rms']:.4f} m/s, yaw RMS {tr['yaw_rms']:.4f} rad/s"
+                  + ("  FELL" if any(x["fell"] for x in tr["per_command"]) else ""))
+            if "random" in e:
+                rr = e["random"]
+                print(f"  random episodes: {rr['falls']} falls in {rr['episodes']} x "
+                      f"{rr['seconds']:.0f} s; lin RMS {rr['lin_rms']:.4f} m/s, yaw RMS "
+                      f"{rr['yaw_rms']:.4f} rad/s; estimator p50 {rr['estimator_us_p50']:.0f} us")
+                ee = rr["estimate_error"]
+            else:
+                ee = tr["estimate_error"]
+            print(f"  estimate vs the simulator (RMS / p99): velocity "
+                  f"{ee['velocity_m_s']['rms']:.4f} / {ee['velocity_m_s']['p99']:.4f} m/s, "
+                  f"height {ee['height_m']['rms'] * 100:.2f} / {ee['height_m']['p99'] * 100:.2f}"
+                  f" cm, tilt {ee['tilt_deg']['rms']:.2f} / {ee['tilt_deg']['p99']:.2f} deg, "
+                  f"heading {ee['heading_deg']['rms']:.2f} / {ee['heading_deg']['p99']:.2f} deg")
     p = res["pair_paper_real"]
     print(f"\npaper-real, both legged robots holding the bar, {p['seconds']:.0f} s: fell_at "
           f"{p['fell_at']}; r1 arm force x up to {p['max_arm_force_x_r1_N']:.1f} N; "
@@ -480,4 +611,7 @@ def report(res: dict) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter, fewer episodes")
-    main(ap.parse_args().quick)
+    ap.add_argument("--estimators", action="store_true",
+                    help="only the estimator cases, merged into the last full results")
+    a = ap.parse_args()
+    main(a.quick, a.estimators)

@@ -200,13 +200,13 @@ def test_an_arm_driven_into_the_other_robots_base_is_stopped_not_passed_through(
 ROCKING = Path(__file__).parent / "data" / "paper_real_rocking.npz"
 
 
-def _replay_tilts(episode: str, shift_filter: float | None = None
-                  ) -> tuple[dict[str, float], str]:
+def _replay_tilts(episode: str, shift_filter: float | None = None,
+                  estimator: str = "kalman") -> tuple[dict[str, float], str]:
     """Replay a recorded random-command episode on ``paper-real`` at ``gait`` (the soak's
     operator and tracker; ``shift_filter``: replaces both robots' tuned one): the largest
     trunk tilt of each robot [deg] and the termination, if any."""
     rec = np.load(ROCKING)
-    env = CoopManipEnv(scene="paper-real", base_fidelity="gait",
+    env = CoopManipEnv(scene="paper-real", base_fidelity="gait", estimator=estimator,
                        localisation=TrackerConfig(volume=((-20.0, 20.0), (-20.0, 20.0),
                                                           (0.0, 2.5))))
     if shift_filter is not None:
@@ -248,10 +248,11 @@ def test_footholds_that_chase_the_internal_force_rock_the_trunks(monkeypatch):
     control period (as the arm's wrench itself is) rocks a trunk over within 12 s (measured
     46 deg; under 5 deg with the default filter). The hands' compliance is off here: it
     relieves the internal force the footholds chase (with it, the same run tilts a trunk
-    44 deg and does not fall)."""
+    44 deg and does not fall). Shown on the exact trunk state (the episode was recorded
+    so): on the Kalman estimate the same run drops the object first, at 7 deg of tilt."""
     import coopmanip.controllers.team as team
 
     monkeypatch.setattr(team, "COMPLY_GAIN", 0.0)
-    tilt, term = _replay_tilts("e500011", shift_filter=0.01)
+    tilt, term = _replay_tilts("e500011", shift_filter=0.01, estimator="ground-truth")
     assert term.startswith("fall"), (term, tilt)
     assert max(tilt.values()) > 45.0, tilt

@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterable
 import mujoco
 import numpy as np
 
+from coopmanip.controllers.estimation import TrunkEstimator
 from coopmanip.controllers.locomotion import BaseState, GaitConfig, LeggedController, gait_config
 from coopmanip.errors import ConfigError, InvalidState
 from coopmanip.geometry import yaw_of_mat, yaw_of_quat
@@ -165,7 +166,11 @@ class LeggedDriver(BaseDriver):
     """The model-based gait of :mod:`coopmanip.controllers.locomotion`, updated at
     ``CONTROL_HZ`` (it holds its torques between updates; 100 Hz walks and rejects the
     benchmark's pushes as well as 200 Hz, see ``benchmarks/locomotion.py``'s rate case, at half
-    the cost)."""
+    the cost).
+
+    With an :attr:`estimator` (:meth:`use_estimator`; the env's ``estimator='kalman'``) the
+    gait computes on the estimator's trunk state and noisy encoders; without one it reads the
+    trunk's free joint and exact encoders (``estimator='ground-truth'``)."""
 
     fidelity = "gait"
     CONTROL_HZ = 1.0 / GaitConfig.control_dt
@@ -175,10 +180,21 @@ class LeggedDriver(BaseDriver):
         self.spec = base_spec(base)
         config = dataclasses.replace(gait_config(base), control_dt=1.0 / self.CONTROL_HZ)
         self.controller = LeggedController(model, robot.prefix, self.spec, config)
+        #: the trunk state estimator the gait computes on (``None``: ground truth)
+        self.estimator: TrunkEstimator | None = None
+        self._seed = 0
 
-    def reset(self, data: mujoco.MjData) -> None:
+    def use_estimator(self, estimator: TrunkEstimator | None) -> None:
+        """Compute the gait on ``estimator``'s state (``None``: on the free joint)."""
+        self.estimator = estimator
+
+    def reset(self, data: mujoco.MjData, seed: int = 0) -> None:
+        """Start standing still; ``seed`` draws the sensors' offsets and noise."""
         super().reset(data)
-        self.controller.reset(data)
+        if self.estimator is None:
+            self.controller.reset(data)
+        else:
+            self.controller.reset(data, self.estimator.reset(data, seed=seed))
 
     def set_twist(self, twist: np.ndarray) -> None:
         super().set_twist(twist)
@@ -187,6 +203,14 @@ class LeggedDriver(BaseDriver):
     def apply(self, data: mujoco.MjData, state: BaseState | None = None) -> None:
         # between updates the torques written last stay in data.ctrl (the controller's own
         # zero-order hold, without the call)
+        est = self.estimator
+        if est is not None and state is None:
+            est.sample(data)
+            if self.controller.due(data.time):
+                s, enc = est.update(data)
+                self.controller.compute(data, s, encoders=enc)
+                est.after_update(self.controller)
+            return
         if self.controller.due(data.time):
             self.controller.compute(data, state)
 

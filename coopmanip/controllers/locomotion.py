@@ -62,7 +62,7 @@ import numpy as np
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
 from coopmanip.models.robots import LEG_NAMES, BaseSpec
 
-__all__ = ["BaseState", "GaitConfig", "LeggedController", "gait_config", "is_fallen"]
+__all__ = ["BaseState", "GaitConfig", "LegReading", "LeggedController", "gait_config", "is_fallen"]
 
 _G = 9.81
 _COS45 = math.cos(math.radians(45.0))
@@ -103,6 +103,18 @@ class BaseState:
         object.__setattr__(self, "quat", self.quat / norm)
 
     @classmethod
+    def trusted(cls, pos: np.ndarray, quat: np.ndarray, lin_vel: np.ndarray,
+                ang_vel: np.ndarray) -> BaseState:
+        """A state from arrays the caller vouches for (float, shapes (3,), (4,) unit, (3,),
+        (3,), finite), made without the checks (an estimator's, at every gait update)."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "pos", pos)
+        object.__setattr__(self, "quat", quat)
+        object.__setattr__(self, "lin_vel", lin_vel)
+        object.__setattr__(self, "ang_vel", ang_vel)
+        return self
+
+    @classmethod
     def from_data(cls, model: mujoco.MjModel, data: mujoco.MjData, root_joint: str) -> BaseState:
         """The ground-truth state of the free joint ``root_joint`` (e.g. ``'r1/root'``)."""
         j = model.joint(root_joint)
@@ -136,6 +148,18 @@ class BaseState:
         v_b = data.sensordata[vel.adr[0] : vel.adr[0] + 3]
         w_b = data.sensordata[gyro.adr[0] : gyro.adr[0] + 3].copy()
         return cls(np.asarray(pos, dtype=float), q, R.reshape(3, 3) @ v_b, w_b)
+
+
+@dataclass(frozen=True)
+class LegReading:
+    """What the gait reads of its legs when it does not read the simulator: the 12 joint
+    angles [rad] and velocities [rad/s] (encoders) and the legs' bias torques [N m] (gravity,
+    Coriolis and centrifugal, worked out from the readings and the trunk's estimated state),
+    in ``spec.joints`` order, as Python lists."""
+
+    q: list[float]
+    qd: list[float]
+    bias: list[float]
 
 
 @dataclass(frozen=True)
@@ -590,6 +614,7 @@ class LeggedController:
         data: mujoco.MjData,
         base_state: BaseState | None = None,
         external_wrench: np.ndarray | None = None,
+        encoders: LegReading | None = None,
     ) -> np.ndarray:
         """Leg torques for this instant, written into ``data.ctrl``; returns them, shape (12,)
         [N m], in ``spec.joints`` order. Call it at every physics step (or at least every
@@ -604,6 +629,10 @@ class LeggedController:
                 [N] and torque [N m] about the mount point, world frame, shape (6,); ``None``
                 reads the mount force/torque sensor (:meth:`arm_wrench`) if the config says to
                 compensate the arm, else zeros.
+            encoders: the legs' joint readings and the bias torques worked out from them and
+                ``base_state`` (:class:`LegReading`, e.g. a
+                :class:`~coopmanip.controllers.estimation.TrunkEstimator`'s noisy encoders);
+                ``None`` reads the joints and ``qfrc_bias`` from ``data`` (exact).
         """
         # An update is the stages below, in this order. They work on Python floats and tuples:
         # on 3-vectors and 3x3 matrices a numpy call costs more than the arithmetic it does.
@@ -630,7 +659,11 @@ class LeggedController:
 
         pos, rot, vel, omega_b = self._state_estimate(base_state)
         yaw = math.atan2(rot[3], rot[0])
-        kin = self._leg_states(self._d_q.tolist())
+        if encoders is None:
+            q_l, qd_l, bias_l = self._d_q.tolist(), None, None
+        else:
+            q_l, qd_l, bias_l = encoders.q, encoders.qd, encoders.bias
+        kin = self._leg_states(q_l)
         com, arm_force, arm_torque = self._arm_load(data, external_wrench, pos, rot, dt)
         v_d, pos_err, yaw_err = self._track_reference(dt, pos, yaw)
         stance, phases, idx, rel = self._contact_schedule(dt, kin, pos, rot, com, vel, v_d)
@@ -641,8 +674,9 @@ class LeggedController:
                  else (0.0, 0.0))
         if len(idx) < 4:
             self._swing_forces(forces_b, stance, phases, pos, rot, vel, omega_b, kin,
-                               self._d_qd.tolist(), v_d, yaw, shift)
-        out = self._joint_torques(kin, forces_b, self._d_bias.tolist())
+                               self._d_qd.tolist() if qd_l is None else qd_l, v_d, yaw, shift)
+        out = self._joint_torques(kin, forces_b,
+                                  self._d_bias.tolist() if bias_l is None else bias_l)
         self._tau = out
         tau = np.array(out)
         self._d_ctrl[:] = tau
@@ -1321,6 +1355,7 @@ class LeggedController:
         data: mujoco.MjData,
         base_state: BaseState | None = None,
         external_wrench: np.ndarray | None = None,
+        encoders: LegReading | None = None,
     ) -> np.ndarray:
         """One update of :meth:`compute` (as if it were due), written plainly in numpy, stage
         by stage: the reference the fast stages are held to (equal to round-off; the stance
@@ -1341,7 +1376,13 @@ class LeggedController:
 
         p, R, v, omega_b = self._plain_state_estimate(data, base_state)
         yaw = math.atan2(R[1, 0], R[0, 0])
-        feet_b, J = self.leg_kinematics(data.qpos[self._q_idx])  # (4, 3), (4, 3, 3)
+        if encoders is None:
+            q, qd_all, bias = (data.qpos[self._q_idx], data.qvel[self._v_idx],
+                               data.qfrc_bias[self._v_idx])
+        else:
+            q, qd_all, bias = (np.array(encoders.q), np.array(encoders.qd),
+                               np.array(encoders.bias))
+        feet_b, J = self.leg_kinematics(q)  # (4, 3), (4, 3, 3)
         com, arm_force, arm_torque = self._plain_arm_load(data, external_wrench, p, R, dt)
         v_d, pos_err, yaw_err = self._plain_track_reference(dt, p[:2], yaw)
         stance, phases, feet_w = self._plain_contact_schedule(dt, feet_b, p, R, v, v_d)
@@ -1357,12 +1398,12 @@ class LeggedController:
         shift = (np.array(self._filtered_shift(com[2], (*arm_force, *arm_torque[:2]), dt))
                  if c.foot_shift else np.zeros(2))
         if idx.size < 4:
-            qd = data.qvel[self._v_idx].reshape(4, 3)
+            qd = qd_all.reshape(4, 3)
             for i in np.flatnonzero(~stance):
                 forces_b[i] = self._plain_swing_force(int(i), phases[i], p, R, v, omega_b,
                                                       feet_b[i], J[i] @ qd[i], v_d, yaw, shift)
         # joint torques: J^T F plus the legs' bias forces, clipped to the motors
-        tau = np.einsum("lji,lj->li", J, forces_b).ravel() + data.qfrc_bias[self._v_idx]
+        tau = np.einsum("lji,lj->li", J, forces_b).ravel() + bias
         tau = np.clip(tau, self._lo, self._hi)
         self._tau = tau.tolist()
         data.ctrl[self._u_idx] = tau

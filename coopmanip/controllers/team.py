@@ -37,7 +37,7 @@ import numpy as np
 
 from coopmanip.controllers.arm_ik import ArmIK, IKConfig, IKResult
 from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
-from coopmanip.controllers.bases import make_driver
+from coopmanip.controllers.bases import LeggedDriver, make_driver
 from coopmanip.controllers.coupling import (
     Captured,
     RateLimits,
@@ -46,6 +46,7 @@ from coopmanip.controllers.coupling import (
     couple,
     follower_twist,
 )
+from coopmanip.controllers.estimation import EstimatorConfig, TrunkEstimator, check_estimator
 from coopmanip.controllers.formation import FormationController, FormationGains
 from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
@@ -265,14 +266,21 @@ class TeamController:
         modes: the scene's modes (:func:`~coopmanip.controllers.modes.enumerate_modes`).
         control_dt: the control period [s] (a whole number of physics steps).
         rate_limits, ik, servo, grasp, formation: controller configs (``None``: defaults).
+        estimator: how the legged bases' gaits know their trunks: ``'kalman'`` (default; an
+            :class:`~coopmanip.controllers.estimation.TrunkEstimator` on the robot's IMU,
+            encoders and the localiser's pose), ``'ground-truth'`` (the free joint) or an
+            :class:`~coopmanip.controllers.estimation.EstimatorConfig`.
     """
 
     def __init__(self, scene: CompiledScene, localiser, modes: tuple[Mode, ...],
                  control_dt: float, rate_limits: RateLimits | None = None,
                  ik: IKConfig | None = None, servo: ServoConfig | None = None,
                  grasp: GraspConfig | None = None,
-                 formation: FormationGains | None = None) -> None:
+                 formation: FormationGains | None = None,
+                 estimator: str | EstimatorConfig = "kalman") -> None:
         model, layout = scene.model, scene.layout
+        #: the estimator kind in use (``'kalman'`` or ``'ground-truth'``) and its config
+        self.estimator, self.estimator_config = check_estimator(estimator)
         self.scene = scene
         self.layout = layout
         self.localiser = localiser
@@ -284,6 +292,12 @@ class TeamController:
         self.grasp = GraspManager(model, layout, grasp)
         self.drivers = [make_driver(model, rl, rc.base if rc.custom is None else None)
                         for rl, rc in zip(layout.robots, scene.config.robots)]
+        if self.estimator_config is not None:
+            for drv, rl in zip(self.drivers, layout.robots):
+                if isinstance(drv, LeggedDriver):
+                    drv.use_estimator(TrunkEstimator(model, drv.controller,
+                                                     self.estimator_config, localiser,
+                                                     rl.base_body))
         self.formation_gains = formation or FormationGains()
         self.names = tuple(r.name for r in layout.robots)
         self._timestep = float(model.opt.timestep)
@@ -388,12 +402,18 @@ class TeamController:
 
     # ------------------------------------------------------------------ episode
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int) -> Estimate:
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, mode_id: int,
+              seed: int = 0) -> Estimate:
         """Start an episode from ``data`` (the localiser already reset): drivers, servo, IK and
-        the mode state; returns the first estimate."""
+        the mode state; returns the first estimate. ``seed`` draws the legged bases' sensor
+        noise (each robot's from its own stream)."""
         self._est_key = None
-        for drv in self.drivers:
-            drv.reset(data)
+        for i, drv in enumerate(self.drivers):
+            if isinstance(drv, LeggedDriver):
+                drv.reset(data, seed=int(np.random.SeedSequence([int(seed), i])
+                                         .generate_state(1)[0]))
+            else:
+                drv.reset(data)
         self.servo.reset(data)
         self.ik.sync(model, data)
         self._set_holding(data)

@@ -29,6 +29,7 @@ from coopmanip.controllers.arm_ik import IKConfig
 from coopmanip.controllers.arm_servo import ServoConfig
 from coopmanip.controllers.bases import check_drivable
 from coopmanip.controllers.coupling import RateLimits, TeamState
+from coopmanip.controllers.estimation import EstimatorConfig, check_estimator
 from coopmanip.controllers.formation import FormationGains
 from coopmanip.controllers.grasp import GraspConfig
 from coopmanip.controllers.modes import Mode, enumerate_modes
@@ -82,6 +83,11 @@ class CoopManipEnv(gym.Env):
             ``'optitrack'`` (or a dict without ``volume``) the task's own capture volume is
             used if it has one (:attr:`Task.tracker_volume`: Carry's 8 m x 8 m hall); a
             ``TrackerConfig`` is used as given.
+        estimator: how a legged base's gait knows its trunk: ``'kalman'`` (default; a
+            Kalman filter on the robot's simulated IMU, encoders and the tracker's pose,
+            :mod:`coopmanip.controllers.estimation`), ``'ground-truth'`` (the trunk's free
+            joint, labelled ideal) or an :class:`~coopmanip.controllers.estimation.
+            EstimatorConfig`; :attr:`estimator` names the one in use.
         start: ``'grasped'`` (default) or ``'free'``; overrides the scene's.
         control_hz: operator command rate [Hz] (default 20); must divide the physics rate.
         render_mode: ``None``, ``'rgb_array'`` or ``'human'`` (needs a window: without a
@@ -106,6 +112,7 @@ class CoopManipEnv(gym.Env):
         scene: SceneConfig | str = "paper-real",
         base_fidelity: str | None = None,
         localisation: str | TrackerConfig = "optitrack",
+        estimator: str | EstimatorConfig = "kalman",
         start: str | None = None,
         control_hz: float = 20.0,
         render_mode: str | None = None,
@@ -122,6 +129,8 @@ class CoopManipEnv(gym.Env):
         height: int = 480,
     ) -> None:
         task_obj = make_task(task, task_params)
+        #: the trunk estimator of the legged bases at gait fidelity: 'kalman' or 'ground-truth'
+        self.estimator, estimator_cfg = check_estimator(estimator)
         cfg, localisation, n_sub = self._check_options(
             scene, base_fidelity, start, render_mode, task_obj, localisation, control_hz,
             {"rate_limits": rate_limits, "ik": ik, "servo": servo, "grasp": grasp,
@@ -151,7 +160,8 @@ class CoopManipEnv(gym.Env):
         localiser = make_localiser(localisation, self.model, self._tracked, 0)
         self.team = TeamController(self.scene, localiser, self.modes, self.control_dt,
                                    rate_limits=rate_limits, ik=ik, servo=servo, grasp=grasp,
-                                   formation=formation)
+                                   formation=formation,
+                                   estimator=estimator_cfg or "ground-truth")
         volume = getattr(getattr(localiser, "config", None), "volume", None)
         if volume is not None and self.limits.fence_margin is not None:
             self.team.fence = (volume, float(self.limits.fence_margin))
@@ -408,7 +418,7 @@ class CoopManipEnv(gym.Env):
         mode = options.get("mode", 0)
         if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(self.modes)):
             raise ConfigError(f"options['mode'] must be a mode id in 0..{len(self.modes) - 1}")
-        est = self.team.reset(m, d, int(mode))
+        est = self.team.reset(m, d, int(mode), seed=tracker_seed)
         state, worst = est.state, est.tracking
         obj = state.object_pose
         assert obj is not None
