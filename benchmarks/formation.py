@@ -54,7 +54,11 @@ def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerC
     rel0: list[np.ndarray] = []
     sim = [0.0]
 
+    used: list[str] = []
+
     def each_step(u) -> None:
+        if not used:
+            used.append(u.estimator)
         bodies = [r.base_body for r in u.layout.robots]
         rel = se2_relative(_planar_truth(u, bodies[0]), _planar_truth(u, bodies[1]))
         if not rel0:  # after the reset: the formation held from mode entry on
@@ -80,7 +84,8 @@ def run_group5(fidelity: str, forward_s: float, turn_s: float, tracker: TrackerC
         return float(np.sqrt(np.mean(a ** 2))) if a.size else 0.0
 
     return {
-        "fidelity": fidelity, "seconds": sim[0], "wall_s": wall,
+        "fidelity": fidelity, "estimator": used[0] if used else "", "seconds": sim[0],
+        "wall_s": wall,
         "termination": info.get("termination", ""),
         "held": bool(obs["grasped"].all()), "leader_moved_m": moved,
         "bridged_steps": statuses.count("bridged"), "lost_steps": statuses.count("lost"),

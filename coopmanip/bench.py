@@ -217,20 +217,26 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         n = len(env.layout.robots)
         grip = np.ones(n, np.int8)
         ik, loco, track_u, track_e = _Clock(), _Clock(), _Clock(), _Clock()
+        est_clock = _Clock()
         ik.wrap(env.ik, "solve")
         n_legged = 0
         for drv in env.drivers:
             ctrl = getattr(drv, "controller", None)
             if ctrl is not None and loco.wrap(ctrl, "compute"):
                 n_legged += 1
+            est = getattr(drv, "estimator", None)
+            if est is not None:
+                est_clock.wrap(est, "update")
         track_u.wrap(env.localiser, "update")
         track_e.wrap(env.localiser, "estimate")
         step_s, ik_step, loco_step, track_step = [], [], [], []
         terminations: list[str] = []
         loco_first = 0  # the first timed call (the gait runs at a fraction of the physics rate)
+        est_first = 0
         for k in range(warmup + steps):
             if k == warmup:
                 loco_first = len(loco.calls)
+                est_first = len(est_clock.calls)
             a = {"mode": mode, "axes": axes_of(env.data.time), "grip": grip}
             marks = (ik.total, loco.total, track_u.total + track_e.total)
             t0 = time.perf_counter()
@@ -251,11 +257,13 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         rtf = env.control_dt / mean_step
         bare_rtf = env.model.opt.timestep / mj
         loco_calls = loco.calls[loco_first:]
+        est_calls = est_clock.calls[est_first:]
         return {
             "scene": scene if isinstance(scene, str) else scene.name,
             "fidelity": fidelity, "robots": n, "legged_bases": n_legged,
             "mode": env.modes[mode].label,
-            "localisation": env.localisation_kind, "control_hz": 1.0 / env.control_dt,
+            "localisation": env.localisation_kind, "estimator": env.estimator,
+            "control_hz": 1.0 / env.control_dt,
             "physics_hz": 1.0 / env.model.opt.timestep, "steps": steps,
             "build_s": build_s,
             "env_steps_per_s": 1.0 / mean_step, "env_rtf": rtf,
@@ -270,6 +278,8 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "locomotion_us_per_call_p99": _scaled(1e6, loco_calls, 99),
             "locomotion_ms_per_step_p50": _scaled(1e3, loco_step, 50) if n_legged else None,
             "locomotion_ms_per_step_p99": _scaled(1e3, loco_step, 99) if n_legged else None,
+            "estimator_us_per_call_p50": _scaled(1e6, est_calls, 50),
+            "estimator_us_per_call_p99": _scaled(1e6, est_calls, 99),
             "tracker_us_per_step_p50": 1e6 * (_pct(track_step, 50) or math.nan),
             "tracker_us_per_step_p99": 1e6 * (_pct(track_step, 99) or math.nan),
             "tracker_share": (_mean(track_step) or 0.0) / mean_step,
@@ -292,8 +302,11 @@ def _speed_configs() -> list[tuple[str, str]]:
 def speed(quick: bool) -> list[dict[str, Any]]:
     steps, warmup, bare = (20, 4, 250) if quick else (400, 20, 2000)
     rows = []
-    for preset, fid in _speed_configs():
-        row = speed_row(preset, fid, steps, warmup, bare)
+    # each preset at its fidelities with the defaults; then what the trunk estimator costs:
+    # paper-real's gait on the free joint
+    for preset, fid, kw in [(p, f, {}) for p, f in _speed_configs()] + [
+            ("paper-real", "gait", {"estimator": "ground-truth"})]:
+        row = speed_row(preset, fid, steps, warmup, bare, **kw)
         from coopmanip.models.config import scene_preset
 
         if not any(r.kind == "legged" for r in scene_preset(preset).robots):
@@ -303,24 +316,32 @@ def speed(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+def _est(r: dict[str, Any]) -> str:
+    """A row's trunk estimator, as the tables name it (``-`` without a legged gait)."""
+    return str(r.get("estimator", "-")) if r.get("legged_bases") and r["fidelity"] == "gait" \
+        else "-"
+
+
 def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
     a = table(
-        ["scene", "fidelity", "robots", "env steps/s", "env RTF", "step p50 / p99 [ms]",
-         "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
-        [[r["scene"], r["fidelity"], r["robots"], _fmt(r["env_steps_per_s"], ".1f"),
+        ["scene", "fidelity", "estimator", "robots", "env steps/s", "env RTF",
+         "step p50 / p99 [ms]", "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
+        [[r["scene"], r["fidelity"], _est(r), r["robots"], _fmt(r["env_steps_per_s"], ".1f"),
           _fmt(r["env_rtf"], ".2f"),
           f"{_fmt(r['env_step_ms_p50'], '.1f')} / {_fmt(r['env_step_ms_p99'], '.1f')}",
           _fmt(r["mj_step_us"], ".0f"), _fmt(r["bare_rtf"], ".1f"),
           _fmt(r["bare_over_env"], ".1f"), _fmt(r["physics_share"], ".0%", 1.0)]
          for r in rows])
     b = table(
-        ["scene", "fidelity", "IK per step p50 / p99 [ms]",
-         "gait per call p50 / p99 [us]", "gait per step p50 / p99 [ms]",
-         "tracker per step p50 / p99 [us]", "tracker share"],
-        [[r["scene"], r["fidelity"],
+        ["scene", "fidelity", "estimator", "IK per step p50 / p99 [ms]",
+         "gait per call p50 / p99 [us]", "estimator per call p50 / p99 [us]",
+         "gait per step p50 / p99 [ms]", "tracker per step p50 / p99 [us]", "tracker share"],
+        [[r["scene"], r["fidelity"], _est(r),
           f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
           f"{_fmt(r['locomotion_us_per_call_p50'], '.0f')} / "
           f"{_fmt(r['locomotion_us_per_call_p99'], '.0f')}",
+          f"{_fmt(r.get('estimator_us_per_call_p50'), '.0f')} / "
+          f"{_fmt(r.get('estimator_us_per_call_p99'), '.0f')}",
           f"{_fmt(r['locomotion_ms_per_step_p50'])} / {_fmt(r['locomotion_ms_per_step_p99'])}",
           f"{_fmt(r['tracker_us_per_step_p50'], '.0f')} / "
           f"{_fmt(r['tracker_us_per_step_p99'], '.0f')}",

@@ -99,9 +99,12 @@ def _wrap_prose(text: str, width: int = 96) -> str:
                                    break_long_words=False))
 
 
-def _speed(res: Results, scene: str, fidelity: str) -> dict[str, Any]:
+def _speed(res: Results, scene: str, fidelity: str,
+           estimator: str = "kalman") -> dict[str, Any]:
+    """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator)."""
     return next(r for r in res("bench")["speed"]
-                if r["scene"] == scene and r["fidelity"] == fidelity)
+                if r["scene"] == scene and r["fidelity"] == fidelity
+                and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
 
 
 def _quality(res: Results, script: str) -> dict[str, Any]:
@@ -382,6 +385,37 @@ def _locomotion_random(res: Results) -> str:
                 f"{a['seconds']:.0f} s episodes each for the A1 and the Aliengo")
     return (f"A1: {a['falls']} falls in {a['episodes']} random {a['seconds']:.0f} s episodes; "
             f"Aliengo: {b['falls']} in {b['episodes']} of {b['seconds']:.0f} s")
+
+
+@_block("estimator")
+def _estimator(res: Results) -> str:
+    d = res("locomotion")
+    rows = []
+    for base, arm in (("a1", "coop6"), ("aliengo", "vx300s")):
+        for est, label in (("kalman", "Kalman + tracker (default)"),
+                           ("kalman-no-tracker", "Kalman, no tracker")):
+            e = d[base]["estimators"][est]
+            tr = e["tracking"]
+            rr = e.get("random")
+            ee = (rr or tr)["estimate_error"]
+            falls = f"{rr['falls']} / {rr['episodes']}" if rr else "-"
+            us = f"{rr['estimator_us_p50']:.0f}" if rr else "-"
+            rows.append(
+                f"| {base} + {arm} | {label} | {tr['lin_rms']:.4f} / {tr['yaw_rms']:.4f} | "
+                f"{falls} | {ee['velocity_m_s']['rms']:.3f} | "
+                f"{100 * ee['height_m']['rms']:.2f} | {ee['tilt_deg']['rms']:.2f} | "
+                f"{ee['heading_deg']['rms']:.2f} | {us} |")
+    a = d["a1"]
+    head = ("| robot | estimator | tracking RMS lin / yaw [m/s, rad/s] | falls in random "
+            f"{a['random']['seconds']:.0f} s episodes | velocity error RMS [m/s] | height error "
+            "RMS [cm] | tilt error RMS [deg] | heading error RMS [deg] | estimator per update "
+            "p50 [us] |\n|---|---|---|---|---|---|---|---|---|")
+    gt = ("With the free joint (`ground-truth`) the same tracking is "
+          f"{a['tracking']['lin_rms']:.4f} / {a['tracking']['yaw_rms']:.4f} (A1) and "
+          f"{d['aliengo']['tracking']['lin_rms']:.4f} / "
+          f"{d['aliengo']['tracking']['yaw_rms']:.4f} (Aliengo); the targets are 0.03 m/s "
+          "and 0.05 rad/s, and 0 falls.")
+    return head + "\n" + "\n".join(rows) + "\n\n" + gt
 
 
 @_block("soak-force-limit")

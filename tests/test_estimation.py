@@ -241,7 +241,7 @@ def test_the_imu_noise_has_the_stated_density():
 def test_the_encoders_are_quantised():
     noise = SensorNoise()
     env, est = _standing_estimator(noise)
-    q, qd = est._read_encoders(env.unwrapped.data, est._noise())
+    q, qd = est._read_encoders(env.unwrapped.data, est._noise().tolist())
     env.close()
-    steps = q / noise.encoder_resolution_rad
+    steps = np.array(q) / noise.encoder_resolution_rad
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)

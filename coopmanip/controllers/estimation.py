@@ -124,6 +124,13 @@ class EstimatorConfig:
         tilt_gain: how fast the tilt follows the accelerometer [1/s].
         tracker_gain: how fast the attitude follows the tracker [1/s]; the gyro offset's
             integral gain is a quarter of its square (a critically damped loop).
+        tracker_rate_hz: how often the tracker's pose is fused, at most [Hz] (its frames come
+            at 120 Hz; a read at the env's 20 Hz control steps is the one the team's
+            controllers make anyway, a read between them costs about as much as the filter's
+            own update).
+        bias_every: the legs' bias torques are worked out at every this many updates (2: at
+            50 Hz; in 10 ms a swinging leg's gravity torque changes by about 2%) and held in
+            between.
         accel_process: the velocity's process noise [m/s^2/sqrt(Hz)] (the accelerometer's
             error in the world, the filter's model error).
         position_process: the position's process noise [m/sqrt(s)].
@@ -140,6 +147,10 @@ class EstimatorConfig:
             ``trust`` rising linearly from 0 to 1 over the window (as the MIT Cheetah
             filter weighs its feet).
         suspect: that variance factor's largest extra (at ``trust = 0``).
+        ground_after_s: how long the tracker must have been silent before the height is held
+            to the ground level instead [s].
+        ground_height_noise: the error of that height [m] (uneven ground, the feet's give).
+        ground_filter_s: how slowly the ground level follows the tracker's height [s].
         velocity_gate: the legs' velocity further than this many standard deviations from
             the prediction counts as if it were at that distance (a slipping or bouncing
             foot); 0: no gate.
@@ -149,6 +160,8 @@ class EstimatorConfig:
     use_tracker: bool = True
     tilt_gain: float = 0.5
     tracker_gain: float = 4.0
+    tracker_rate_hz: float = 20.0
+    bias_every: int = 2
     accel_process: float = 0.1
     position_process: float = 0.002
     offset_process: float = 0.01
@@ -159,16 +172,26 @@ class EstimatorConfig:
     trust_window: float = 0.2
     suspect: float = 100.0
     velocity_gate: float = 3.0
+    ground_after_s: float = 0.1
+    ground_height_noise: float = 0.02
+    ground_filter_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.noise, SensorNoise):
             raise ConfigError(f"EstimatorConfig.noise must be a SensorNoise, got {self.noise!r}")
-        for name in ("tilt_gain", "tracker_gain", "accel_process", "position_process",
-                     "offset_process", "offset_start", "foot_velocity_noise",
+        if isinstance(self.bias_every, bool) or not isinstance(self.bias_every, int) or not (
+                1 <= self.bias_every <= 10):
+            raise ConfigError(f"EstimatorConfig.bias_every must be a whole number in 1..10, "
+                              f"got {self.bias_every!r}")
+        for name in ("tilt_gain", "tracker_gain", "tracker_rate_hz", "accel_process",
+                     "position_process", "offset_process", "offset_start", "foot_velocity_noise",
                      "vertical_velocity_factor",
-                     "tracker_position_noise", "trust_window", "suspect", "velocity_gate"):
+                     "tracker_position_noise", "trust_window", "suspect", "velocity_gate",
+                     "ground_after_s", "ground_height_noise", "ground_filter_s"):
             check_real("EstimatorConfig", name, getattr(self, name), 0.0, 1e4)
-        for name in ("foot_velocity_noise", "tracker_position_noise"):
+        for name in ("tracker_rate_hz", "foot_velocity_noise", "tracker_position_noise",
+                     "ground_height_noise",
+                     "ground_filter_s"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"EstimatorConfig.{name} must be > 0 (a measurement noise)")
 
@@ -299,7 +322,14 @@ class TrunkEstimator:
         self._quat = self._quat.copy()
         self._a_world = (0.0, 0.0, 0.0)
         self._trk_time = -math.inf
-        self._trk_last_used = float(data.time)
+        self._trk_last_used = -math.inf
+        self._bias_last: list[float] | None = None
+        self._n_upd = 0
+        self._trk_period = 1.0 / cf.tracker_rate_hz
+        # the level of the feet's centres at the start (the trunk stands on them)
+        r = _mat(self._quat)
+        feet_b, _ = self.controller.leg_kinematics(data.qpos[self._q_idx])
+        self._ground = float(pos[2]) + float(np.mean(feet_b @ np.array(r[6:9])))
         self.reset_count += 1
         self.state = BaseState(np.array(pos, dtype=float), self._quat.copy(), np.zeros(3),
                                np.zeros(3))
@@ -325,19 +355,21 @@ class TrunkEstimator:
         self._k = k + 1
         return self._block[k]
 
-    def _read_encoders(self, data: mujoco.MjData, e: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-        """The legs' encoder readings (angles, velocities), shape (12,) each, with noise
-        ``e[:12]``, ``e[12:24]`` and the angle quantum."""
+    def _read_encoders(self, data: mujoco.MjData, e: list[float]
+                       ) -> tuple[list[float], list[float]]:
+        """The legs' encoder readings (angles, velocities), 12 each, with noise ``e[:12]``,
+        ``e[12:24]`` (standard normal draws) and the angle quantum."""
         n = self.config.noise
-        q = data.qpos[self._q_idx]
-        qd = data.qvel[self._v_idx]
-        if n.encoder_noise_rad > 0:
-            q = q + n.encoder_noise_rad * e[:12]
-        if n.encoder_resolution_rad > 0:
-            q = np.round(q * (1.0 / n.encoder_resolution_rad)) * n.encoder_resolution_rad
-        if n.encoder_velocity_noise > 0:
-            qd = qd + n.encoder_velocity_noise * e[12:24]
+        q = data.qpos[self._q_idx].tolist()
+        qd = data.qvel[self._v_idx].tolist()
+        sq, res, sv = n.encoder_noise_rad, n.encoder_resolution_rad, n.encoder_velocity_noise
+        if sq > 0:
+            q = [v + sq * x for v, x in zip(q, e)]
+        if res > 0:
+            inv = 1.0 / res
+            q = [round(v * inv) * res for v in q]
+        if sv > 0:
+            qd = [v + sv * x for v, x in zip(qd, e[12:24])]
         return q, qd
 
     def _imu(self, data: mujoco.MjData, e: list[float]) -> tuple[list, list | None, list]:
@@ -386,8 +418,8 @@ class TrunkEstimator:
         if not 0.0 <= dt <= 0.1:
             dt = 0.0
         self._t_last = t
-        e_all = self._noise()
-        gyro_m, acc_m, gyro_last = self._imu(data, e_all.tolist())
+        e_all = self._noise().tolist()
+        gyro_m, acc_m, gyro_last = self._imu(data, e_all)
         be0, be1, be2 = self._bias_est.tolist()
         w0, w1, w2 = gyro_m[0] - be0, gyro_m[1] - be1, gyro_m[2] - be2
         quat = self._quat
@@ -435,15 +467,18 @@ class TrunkEstimator:
         r = _mat(quat)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
         # 2. position, velocity and feet
-        q_enc, qd_enc = self._read_encoders(data, e_all)
-        q_l, qd_l = q_enc.tolist(), qd_enc.tolist()
+        q_l, qd_l = self._read_encoders(data, e_all)
         kin = self.controller._leg_states(q_l)
         stance = self._stance
         fv = c.foot_velocity_noise ** 2
         rad = self.controller.foot_radius
         iv = vz0 = vz1 = vz2 = 0.0
+        n_st = 0
+        drop = 0.0  # the stance feet's centres below the trunk origin, summed [m]
         for i, (bx, by, bz, J) in enumerate(kin):
             if stance[i]:
+                n_st += 1
+                drop -= r20 * bx + r21 * by + r22 * bz
                 # the trunk velocity that keeps this foot's contact point still: the foot
                 # centre moves with -R (w x r + J qd), and the foot rolls on the ground with
                 # the calf's angular velocity wc: v = -R (w x r + J qd) + rad (wc_y, -wc_x, 0)
@@ -478,6 +513,15 @@ class TrunkEstimator:
             var = c.tracker_position_noise ** 2
             xy.update(h, (t0, t1), var)
             zf.update(h, (t2,), var)
+        if n_st:
+            h_rel = drop / n_st  # the trunk's height above its stance feet's centres
+            if trk is None and t - self._trk_last_used > c.ground_after_s:
+                # unseen by the tracker: the height above the start's ground level (the
+                # flat-ground assumption the MIT Cheetah's filter makes for its feet)
+                zf.update(_H_POS, (self._ground + h_rel,), c.ground_height_noise ** 2)
+            elif trk is not None:  # seen: the ground level under the stance feet, followed
+                g = zf.x[0][0] - h_rel
+                self._ground += min(1.0, dt / c.ground_filter_s) * (g - self._ground)
         (p0, v0, _), (p1, v1, _) = xy.x
         ((p2, v2, _),) = zf.x
         if dt > 0:
@@ -490,7 +534,11 @@ class TrunkEstimator:
         self.state = BaseState.trusted(
             np.array((p0, p1, p2)), quat.copy(), np.array((v0, v1, v2)),
             np.array((gyro_last[0] - be0, gyro_last[1] - be1, gyro_last[2] - be2)))
-        self.encoders = LegReading(q_l, qd_l, self._bias(q_enc, qd_enc, self.state))
+        self._n_upd += 1
+        if self._bias_last is None or self._n_upd >= c.bias_every:
+            self._bias_last = self._bias(q_l, qd_l, self.state)
+            self._n_upd = 0
+        self.encoders = LegReading(q_l, qd_l, self._bias_last, kin)
         return self.state, self.encoders
 
     def after_update(self, controller: LeggedController) -> None:
@@ -514,16 +562,18 @@ class TrunkEstimator:
         quaternion, its age [s] and the time since the last one used [s]."""
         if self.localiser is None or self.body is None:
             return None
+        if t - self._trk_last_used < self._trk_period - 1e-9:
+            return None
         est = self.localiser.estimate(self.body)
         if est.status != "tracked" or not est.time_s > self._trk_time:
             return None
         self._trk_time = float(est.time_s)
-        span = min(t - self._trk_last_used, 0.1)
+        span = min(t - self._trk_last_used, 0.1) if math.isfinite(self._trk_last_used) else 0.0
         self._trk_last_used = t
         return (np.asarray(est.pos, dtype=float), np.asarray(est.quat, dtype=float),
                 max(0.0, float(est.age_s)), max(span, 0.0))
 
-    def _bias(self, q: np.ndarray, qd: np.ndarray, s: BaseState) -> list[float]:
+    def _bias(self, q: list[float], qd: list[float], s: BaseState) -> list[float]:
         """The legs' gravity and velocity-product torques at the estimated trunk state and the
         encoder readings (``mj_rne`` in the private ``MjData``)."""
         d, m = self._priv, self.model
@@ -541,8 +591,9 @@ class TrunkEstimator:
         return self._bias_out[self._v_idx].tolist()
 
 
-#: the velocity measurement's row of the (position, velocity, offset) state
+#: the velocity and position measurements' rows of the (position, velocity, offset) state
 _H_VEL = (0.0, 1.0, 0.0)
+_H_POS = (1.0, 0.0, 0.0)
 
 
 class _AxisFilter:

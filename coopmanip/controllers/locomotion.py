@@ -160,6 +160,9 @@ class LegReading:
     q: list[float]
     qd: list[float]
     bias: list[float]
+    #: the legs' kinematics at ``q`` (:meth:`LeggedController._leg_states`), when the reader
+    #: has worked them out already (the gait then does not again)
+    kin: list | None = None
 
 
 @dataclass(frozen=True)
@@ -660,10 +663,11 @@ class LeggedController:
         pos, rot, vel, omega_b = self._state_estimate(base_state)
         yaw = math.atan2(rot[3], rot[0])
         if encoders is None:
-            q_l, qd_l, bias_l = self._d_q.tolist(), None, None
+            kin = self._leg_states(self._d_q.tolist())
+            qd_l = bias_l = None
         else:
-            q_l, qd_l, bias_l = encoders.q, encoders.qd, encoders.bias
-        kin = self._leg_states(q_l)
+            qd_l, bias_l = encoders.qd, encoders.bias
+            kin = encoders.kin if encoders.kin is not None else self._leg_states(encoders.q)
         com, arm_force, arm_torque = self._arm_load(data, external_wrench, pos, rot, dt)
         v_d, pos_err, yaw_err = self._track_reference(dt, pos, yaw)
         stance, phases, idx, rel = self._contact_schedule(dt, kin, pos, rot, com, vel, v_d)

@@ -68,7 +68,8 @@ MAX_RATE = 5.0
 #: ``tracking_residual`` and ``formation_error`` empty, no ``ee_targets``)
 INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_force",
              "formation_error", "tracking_residual", "ee_targets", "tracking_status",
-             "reward_terms", "is_success", "termination", "fidelity", "localisation")
+             "reward_terms", "is_success", "termination", "fidelity", "localisation",
+             "estimator")
 #: a task adds its own keys after these (:attr:`~coopmanip.envs.tasks.Task.info_keys`, e.g.
 #: Transport's ``phase``), present at reset and at every step as well
 
@@ -437,7 +438,8 @@ class CoopManipEnv(gym.Env):
                 "tracking_residual": {}, "ee_targets": dict.fromkeys(self._names),
                 "tracking_status": worst, "reward_terms": {},
                 "is_success": bool(self.task.success(view)), "termination": "",
-                "fidelity": self.cfg.base_fidelity, "localisation": self.localisation_kind}
+                "fidelity": self.cfg.base_fidelity, "localisation": self.localisation_kind,
+                "estimator": self.estimator}
         info.update(self._task_info(view))
         return self._obs(state, view), info
 
@@ -530,6 +532,7 @@ class CoopManipEnv(gym.Env):
             "termination": judged.termination,
             "fidelity": self.cfg.base_fidelity,
             "localisation": self.localisation_kind,
+            "estimator": self.estimator,
         }
 
     # ------------------------------------------------------------------ render
