@@ -263,6 +263,7 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "fidelity": fidelity, "robots": n, "legged_bases": n_legged,
             "mode": env.modes[mode].label,
             "localisation": env.localisation_kind, "estimator": env.estimator,
+            "terrain": env.cfg.terrain.kind,
             "control_hz": 1.0 / env.control_dt,
             "physics_hz": 1.0 / env.model.opt.timestep, "steps": steps,
             "build_s": build_s,
@@ -302,10 +303,12 @@ def _speed_configs() -> list[tuple[str, str]]:
 def speed(quick: bool) -> list[dict[str, Any]]:
     steps, warmup, bare = (20, 4, 250) if quick else (400, 20, 2000)
     rows = []
-    # each preset at its fidelities with the defaults; then what the trunk estimator costs:
-    # paper-real's gait on the free joint
+    # each preset at its fidelities with the defaults; then what the options cost on
+    # paper-real's gait: the free joint instead of the trunk estimator, uneven ground
     for preset, fid, kw in [(p, f, {}) for p, f in _speed_configs()] + [
-            ("paper-real", "gait", {"estimator": "ground-truth"})]:
+            ("paper-real", "gait", {"estimator": "ground-truth"}),
+            ("paper-real", "gait", {"terrain": "rough"}),
+            ("paper-real", "gait", {"terrain": "slope"})]:
         row = speed_row(preset, fid, steps, warmup, bare, **kw)
         from coopmanip.models.config import scene_preset
 
@@ -324,19 +327,20 @@ def _est(r: dict[str, Any]) -> str:
 
 def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
     a = table(
-        ["scene", "fidelity", "estimator", "robots", "env steps/s", "env RTF",
+        ["scene", "fidelity", "estimator", "terrain", "robots", "env steps/s", "env RTF",
          "step p50 / p99 [ms]", "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
-        [[r["scene"], r["fidelity"], _est(r), r["robots"], _fmt(r["env_steps_per_s"], ".1f"),
+        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r["robots"],
+          _fmt(r["env_steps_per_s"], ".1f"),
           _fmt(r["env_rtf"], ".2f"),
           f"{_fmt(r['env_step_ms_p50'], '.1f')} / {_fmt(r['env_step_ms_p99'], '.1f')}",
           _fmt(r["mj_step_us"], ".0f"), _fmt(r["bare_rtf"], ".1f"),
           _fmt(r["bare_over_env"], ".1f"), _fmt(r["physics_share"], ".0%", 1.0)]
          for r in rows])
     b = table(
-        ["scene", "fidelity", "estimator", "IK per step p50 / p99 [ms]",
+        ["scene", "fidelity", "estimator", "terrain", "IK per step p50 / p99 [ms]",
          "gait per call p50 / p99 [us]", "estimator per call p50 / p99 [us]",
          "gait per step p50 / p99 [ms]", "tracker per step p50 / p99 [us]", "tracker share"],
-        [[r["scene"], r["fidelity"], _est(r),
+        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"),
           f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
           f"{_fmt(r['locomotion_us_per_call_p50'], '.0f')} / "
           f"{_fmt(r['locomotion_us_per_call_p99'], '.0f')}",

@@ -104,6 +104,7 @@ def _speed(res: Results, scene: str, fidelity: str,
     """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator)."""
     return next(r for r in res("bench")["speed"]
                 if r["scene"] == scene and r["fidelity"] == fidelity
+                and r.get("terrain", "flat") == "flat"
                 and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
 
 
@@ -416,6 +417,23 @@ def _estimator(res: Results) -> str:
           f"{d['aliengo']['tracking']['yaw_rms']:.4f} (Aliengo); the targets are 0.03 m/s "
           "and 0.05 rad/s, and 0 falls.")
     return head + "\n" + "\n".join(rows) + "\n\n" + gt
+
+
+@_block("terrain")
+def _terrain(res: Results) -> str:
+    d = res("terrain")
+    lines = ["| terrain | episodes | falls | drops | formation RMS / max [cm] | climbed [cm] |",
+             "|---|---|---|---|---|---|"]
+    for c in d["cases"]:
+        cf = c["config"]
+        name = {"flat": "flat", "rough": f"rough, {100 * cf['amplitude_m']:.0f} cm",
+                "slope": f"slope, {cf['slope_deg']:.0f} deg"}[c["terrain"]]
+        lines.append(f"| {name} | {c['episodes']} x {c['seconds']:.0f} s | {c['falls']} | "
+                     f"{c['drops']} | {100 * c['formation_rms_m']:.1f} / "
+                     f"{100 * c['formation_max_m']:.1f} | {100 * c['climb_m_max']:.0f} |")
+    target = 100 * d["target_formation_rms_m"]
+    return "\n".join(lines) + (f"\n\nTargets: 0 falls, no drop, formation RMS <= {target:.0f} "
+                               "cm. Climbed: the highest a trunk rose above its start.")
 
 
 @_block("soak-force-limit")

@@ -53,6 +53,7 @@ estimate) or, if none is given, from the trunk's free joint.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import daqp
@@ -206,6 +207,16 @@ class GaitConfig:
             that internal force rock the trunks until one falls. Slower than a gait cycle, the
             shift follows what lasts and not the sway.
         stand_when_idle: stop stepping when the twist is zero and the feet are home.
+        terrain_adapt: estimate the ground as a plane through where the feet last stood (a
+            least-squares fit of the last ``terrain_points`` stance footholds, its slope
+            pulled towards level by ``terrain_ridge``) and walk on it: each swing foot lands
+            at that plane's height under its foothold, and the stance force QP's friction
+            pyramid is narrowed to the one that fits inside the tilted ground's friction cone.
+            Off, the ground is taken flat at the stance feet's mean height (what the gait was
+            tuned and measured on, ``benchmarks/locomotion.py``); the env turns it on for
+            ``terrain='rough'`` and ``'slope'``.
+        terrain_points: how many stance footholds the plane is fitted to.
+        terrain_ridge: the fit's pull of the slope towards level [m^2].
     """
 
     period: float = 0.33
@@ -238,6 +249,9 @@ class GaitConfig:
     foot_shift: bool = True
     shift_filter: float = 0.3
     stand_when_idle: bool = True
+    terrain_adapt: bool = False
+    terrain_points: int = 8
+    terrain_ridge: float = 0.01
 
     def __post_init__(self) -> None:
         pos = ("period", "step_height", "control_dt", "friction", "fz_max", "swing_kp",
@@ -252,6 +266,13 @@ class GaitConfig:
             raise ConfigError(
                 f"GaitConfig.fz_min {self.fz_min!r} must be in [0, fz_max={self.fz_max!r})"
             )
+        if isinstance(self.terrain_points, bool) or not isinstance(self.terrain_points, int) \
+                or not 3 <= self.terrain_points <= 64:
+            raise ConfigError(f"GaitConfig.terrain_points must be a whole number in 3..64, got "
+                              f"{self.terrain_points!r}")
+        if not (isinstance(self.terrain_ridge, (int, float)) and self.terrain_ridge >= 0):
+            raise ConfigError(f"GaitConfig.terrain_ridge must be >= 0, got "
+                              f"{self.terrain_ridge!r}")
         if len(self.qp_weights) != 6 or min(self.qp_weights) <= 0:
             raise ConfigError("GaitConfig.qp_weights must be six positive numbers")
         if len(self.max_step) != 2 or min(self.max_step) <= 0:
@@ -477,9 +498,18 @@ class LeggedController:
             T = np.tile(np.eye(3), (1, n))
             reg = lam * np.eye(3 * n)
             self._H0[n] = (T.T * np.array(self._Sf)) @ T + reg
-        # friction pyramid rows and bounds for 1..4 stance feet (simple bounds first: daqp)
+        self._pyramids(c.friction)
+        self._fz_lim = (float(c.fz_min), float(c.fz_max))
+        # swing timing (the same expressions as per call, so the same floats)
+        self._t_sw = (1.0 - c.duty) * c.period
+        self._t_st = c.duty * c.period
+        self._derived_from = c
+
+    def _pyramids(self, mu: float) -> None:
+        """The QP's friction pyramid rows and bounds for 1..4 stance feet (simple bounds
+        first: daqp), for the friction coefficient ``mu``."""
+        c = self.config
         self._qp_const = {}
-        mu = c.friction
         for n in range(1, 5):
             nv = 3 * n
             C = np.zeros((4 * n, nv))
@@ -497,11 +527,46 @@ class LeggedController:
                 bu[3 * i + 2] = c.fz_max
             self._qp_const[n] = (C, bu, bl, np.zeros(nv + 4 * n, dtype=np.int32))
         self._mu = float(mu)
-        self._fz_lim = (float(c.fz_min), float(c.fz_max))
-        # swing timing (the same expressions as per call, so the same floats)
-        self._t_sw = (1.0 - c.duty) * c.period
-        self._t_st = c.duty * c.period
-        self._derived_from = c
+
+    def _fit_ground(self) -> None:
+        """The ground plane through the recent stance footholds (foot centres, world):
+        ``self._plane = (x, y, z, slope_x, slope_y)`` (their centroid and the height's
+        gradient); the QP's friction narrowed for its tilt."""
+        pts = self._ground_pts
+        n = len(pts)
+        if n < 3:
+            return
+        mx = sum(p[0] for p in pts) / n
+        my = sum(p[1] for p in pts) / n
+        mz = sum(p[2] for p in pts) / n
+        sxx = syy = sxy = sxz = syz = 0.0
+        for x, y, z in pts:
+            dx, dy, dz = x - mx, y - my, z - mz
+            sxx += dx * dx
+            syy += dy * dy
+            sxy += dx * dy
+            sxz += dx * dz
+            syz += dy * dz
+        lam = self.config.terrain_ridge
+        a, b, d = sxx + lam, sxy, syy + lam
+        det = a * d - b * b
+        gx = (d * sxz - b * syz) / det
+        gy = (a * syz - b * sxz) / det
+        t = math.hypot(gx, gy)
+        t_max = math.tan(math.radians(20.0))
+        if t > t_max:
+            gx, gy, t = gx * t_max / t, gy * t_max / t, t_max
+        self._plane = (mx, my, mz, gx, gy)
+        # the widest world-aligned pyramid inside a cone of friction mu tilted by atan(t)
+        mu = self.config.friction
+        mu_eff = max(0.1, (mu - t) / (1.0 + mu * t))
+        if abs(mu_eff - self._mu) > 0.005:
+            self._pyramids(mu_eff)
+
+    def _ground_z(self, x: float, y: float) -> float:
+        """The fitted ground's foot-centre height at ``(x, y)`` [m]."""
+        mx, my, mz, gx, gy = self._plane
+        return mz + gx * (x - mx) + gy * (y - my)
 
     def _bind(self, data: mujoco.MjData) -> None:
         """Views of the parts of ``data`` that :meth:`compute` reads and writes (an ``MjData``'s
@@ -553,6 +618,11 @@ class LeggedController:
         self._shift = [0.0, 0.0]
         self._shift_init = False
         self._z_floor = float(base_state.pos[2]) - self.spec.height
+        self._ground_pts: deque = deque(maxlen=self.config.terrain_points)
+        zc = self._z_floor + self.foot_radius
+        self._plane = (float(base_state.pos[0]), float(base_state.pos[1]), zc, 0.0, 0.0)
+        if abs(self._mu - self.config.friction) > 1e-12:
+            self._pyramids(self.config.friction)
         self._last_forces = [0.0] * 12
         self.last_qp_status = 1
 
@@ -834,6 +904,7 @@ class LeggedController:
         idx = []
         rel = []
         zs = 0.0
+        fit = False
         for i in range(4):
             down = (not walking) or phases[i] < duty
             stance.append(down)
@@ -848,7 +919,12 @@ class LeggedController:
                     zs += z
                 else:  # lifts off now
                     start[i] = (x, y, z)
+                    if self.config.terrain_adapt:
+                        self._ground_pts.append((x, y, z))
+                        fit = True
         self._stance = stance
+        if fit:
+            self._fit_ground()
         if idx:
             self._z_floor = zs / len(idx) - self.foot_radius
         return stance, phases, idx, rel
@@ -1262,6 +1338,7 @@ class LeggedController:
         h = c.step_height
         kp, kd = c.swing_kp, c.swing_kd
         z_end = self._z_floor + self.foot_radius - 0.005  # aim slightly into the floor
+        adapt = c.terrain_adapt
         cy, sy = math.cos(yaw), math.sin(yaw)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         wx, wy, wzb = omega_b
@@ -1298,6 +1375,8 @@ class LeggedController:
             tx = hx + cy * lx - sy * ly
             ty = hy + sy * lx + cy * ly
             x0, y0, z0 = self._swing_start[i]
+            if adapt:  # land on the fitted ground under the foothold
+                z_end = self._ground_z(tx, ty) - 0.005
             pwx = x0 + (tx - x0) * blend - px
             pwy = y0 + (ty - y0) * blend - py
             pwz = z0 + (z_end - z0) * blend + hbump - pz
@@ -1458,8 +1537,13 @@ class LeggedController:
         phases = np.array(self._phases())
         stance = (phases < self.config.duty) | (not self._walking)
         feet_w = p + feet_b @ R.T
-        for i in np.flatnonzero(np.array(self._stance) & ~stance):  # lifting off now
+        lifting = np.flatnonzero(np.array(self._stance) & ~stance)
+        for i in lifting:  # lifting off now
             self._swing_start[i] = tuple(feet_w[i].tolist())
+            if self.config.terrain_adapt:
+                self._ground_pts.append(tuple(feet_w[i].tolist()))
+        if self.config.terrain_adapt and lifting.size:
+            self._fit_ground()
         self._stance = stance.tolist()
         if stance.any():
             self._z_floor = float(feet_w[stance, 2].mean()) - self.foot_radius
@@ -1552,7 +1636,8 @@ class LeggedController:
         R_h = _rot2(yaw)
         step = R_h.T @ (0.5 * self._t_st * v_hip + c.raibert_k * (v[:2] - v_d) + shift)
         target = hip + R_h @ np.clip(step, -np.array(c.max_step), c.max_step)
-        end = np.array([*target, self._z_floor + self.foot_radius - 0.005])
+        end = np.array([*target, (self._ground_z(*target) if self.config.terrain_adapt
+                                  else self._z_floor + self.foot_radius) - 0.005])
         start = np.array(self._swing_start[i])
         # a smoothstep from lift-off to the foothold, plus a bump of step_height
         blend, dblend = s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s) / t_sw

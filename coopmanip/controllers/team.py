@@ -292,6 +292,11 @@ class TeamController:
         self.grasp = GraspManager(model, layout, grasp)
         self.drivers = [make_driver(model, rl, rc.base if rc.custom is None else None)
                         for rl, rc in zip(layout.robots, scene.config.robots)]
+        if scene.config.terrain.kind != "flat":  # the gaits walk on the ground they measure
+            for drv in self.drivers:
+                if isinstance(drv, LeggedDriver):
+                    drv.controller.config = dataclasses.replace(drv.controller.config,
+                                                                terrain_adapt=True)
         if self.estimator_config is not None:
             for drv, rl in zip(self.drivers, layout.robots):
                 if isinstance(drv, LeggedDriver):

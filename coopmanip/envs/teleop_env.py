@@ -49,7 +49,14 @@ from coopmanip.errors import (
 )
 from coopmanip.geometry import yaw_of_mat
 from coopmanip.localisation import TrackerConfig, make_localiser
-from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
+from coopmanip.models.config import (
+    BASE_FIDELITIES,
+    OBJECT_STARTS,
+    TERRAINS,
+    SceneConfig,
+    TerrainConfig,
+    scene_preset,
+)
 from coopmanip.models.scene import compile_scene, reset_to_start
 
 __all__ = ["CoopManipEnv", "INFO_KEYS", "Limits", "LOCALISATIONS", "UNREACHED_M",
@@ -114,6 +121,7 @@ class CoopManipEnv(gym.Env):
         base_fidelity: str | None = None,
         localisation: str | TrackerConfig = "optitrack",
         estimator: str | EstimatorConfig = "kalman",
+        terrain: str | TerrainConfig | None = None,
         start: str | None = None,
         control_hz: float = 20.0,
         render_mode: str | None = None,
@@ -132,6 +140,15 @@ class CoopManipEnv(gym.Env):
         task_obj = make_task(task, task_params)
         #: the trunk estimator of the legged bases at gait fidelity: 'kalman' or 'ground-truth'
         self.estimator, estimator_cfg = check_estimator(estimator)
+        if terrain is not None:
+            scene_cfg = scene_preset(scene) if isinstance(scene, str) else scene
+            if isinstance(terrain, str):
+                terrain = TerrainConfig(kind=terrain)
+            if not isinstance(terrain, TerrainConfig):
+                raise ConfigError(f"terrain must be one of {', '.join(TERRAINS)} or a "
+                                  f"TerrainConfig, got {terrain!r}")
+            if isinstance(scene_cfg, SceneConfig):
+                scene = _replace(scene_cfg, terrain=terrain)
         cfg, localisation, n_sub = self._check_options(
             scene, base_fidelity, start, render_mode, task_obj, localisation, control_hz,
             {"rate_limits": rate_limits, "ik": ik, "servo": servo, "grasp": grasp,
@@ -226,6 +243,15 @@ class CoopManipEnv(gym.Env):
             raise ConfigError(f"{type(task_obj).__name__}.configure_scene must return a "
                               f"SceneConfig, got {cfg!r}")
         check_drivable(cfg.robots)
+        if cfg.terrain.kind != "flat":
+            planar = [r.name for r in cfg.robots if r.kind == "omni"
+                      or (r.kind == "legged" and cfg.base_fidelity == "ideal")]
+            if planar:
+                raise ConfigError(
+                    f"terrain={cfg.terrain.kind!r} needs bases that stand on the ground, but "
+                    f"{', '.join(planar)} move on planar joints at a fixed height (an omni "
+                    "base, or a legged base at base_fidelity='ideal'); allowed: legged bases "
+                    "at 'gait', skid-steer and fixed bases, or terrain='flat'")
         # the task owns its tracking volume (Carry's hall): applied to 'optitrack' and to a
         # dict of TrackerConfig fields without a volume; a TrackerConfig is used as given
         volume = task_obj.tracker_volume

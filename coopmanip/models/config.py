@@ -14,7 +14,7 @@ from pathlib import Path
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import wrap_angle
 from coopmanip.models.robots import ARMS, BASES, base_spec
-from coopmanip.validate import check_real
+from coopmanip.validate import check_int, check_real
 
 BASE_FIDELITIES = ("gait", "ideal")
 
@@ -188,6 +188,45 @@ class ObjectConfig:
             object.__setattr__(self, "goal_stand", tuple(float(v) for v in goal))
 
 
+#: the ground a scene can have
+TERRAINS = ("flat", "rough", "slope")
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """The ground the robots stand and walk on.
+
+    Attributes:
+        kind: ``'flat'`` (a level rigid floor), ``'rough'`` (a height field of random bumps
+            between ``-amplitude_m`` and 0, a few foot widths across) or ``'slope'`` (level
+            where the team starts, then a plane rising at ``slope_deg`` along +x from
+            ``slope_start_m``).
+        amplitude_m: the rough ground's height range [m], in (0, 0.1].
+        wavelength_m: the size of its bumps [m], in [0.05, 2].
+        slope_deg: the slope's angle [deg], in (0, 20].
+        slope_start_m: where along x the slope starts [m].
+        seed: the rough ground's random heights.
+    """
+
+    kind: str = "flat"
+    amplitude_m: float = 0.02
+    wavelength_m: float = 0.25
+    slope_deg: float = 5.0
+    slope_start_m: float = 1.2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.kind not in TERRAINS:
+            raise UnknownNameError("terrain", self.kind, TERRAINS)
+        check_real("TerrainConfig", "amplitude_m", self.amplitude_m, 0.0, 0.1, lo_open=True,
+                   unit="[m]")
+        check_real("TerrainConfig", "wavelength_m", self.wavelength_m, 0.05, 2.0, unit="[m]")
+        check_real("TerrainConfig", "slope_deg", self.slope_deg, 0.0, 20.0, lo_open=True,
+                   unit="[deg]")
+        check_real("TerrainConfig", "slope_start_m", self.slope_start_m, -8.0, 8.0, unit="[m]")
+        check_int("TerrainConfig", "seed", self.seed, 0)
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     """A whole scene.
@@ -211,6 +250,7 @@ class SceneConfig:
     base_fidelity: str = "gait"
     timestep: float = 0.005
     name: str = "custom"
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.robots, (str, bytes)) or not hasattr(self.robots, "__iter__"):
@@ -222,6 +262,9 @@ class SceneConfig:
                 raise ConfigError(f"SceneConfig.robots must hold RobotConfig entries, got {r!r}")
         if not isinstance(self.object, ObjectConfig):
             raise ConfigError(f"SceneConfig.object must be an ObjectConfig, got {self.object!r}")
+        if not isinstance(self.terrain, TerrainConfig):
+            raise ConfigError(f"SceneConfig.terrain must be a TerrainConfig, got "
+                              f"{self.terrain!r}")
         check_real("SceneConfig", "timestep", self.timestep, 0.0, 0.01, lo_open=True,
                    unit="[s]")
         object.__setattr__(self, "robots", robots)

@@ -35,6 +35,7 @@ from coopmanip.models.config import (
     ObjectConfig,
     RobotConfig,
     SceneConfig,
+    TerrainConfig,
     scene_preset,
 )
 from coopmanip.models.robots import arm_spec, base_spec
@@ -394,10 +395,84 @@ def _add_world(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
                      mark=mujoco.mjtMark.mjMARK_EDGE, markrgb=[0.45, 0.45, 0.45])
     mat = spec.add_material(name="floor", texrepeat=[8, 8], reflectance=0.1)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    terrain = cfg.terrain
+    floor_z = -terrain.amplitude_m if terrain.kind == "rough" else 0.0
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.05],
-                            material="floor", friction=[1.0, 0.005, 0.0001], condim=3)
+                            pos=[0.0, 0.0, floor_z], material="floor",
+                            friction=[1.0, 0.005, 0.0001], condim=3)
+    if terrain.kind == "rough":
+        _add_rough_ground(spec, terrain)
+    elif terrain.kind == "slope":
+        _add_slope(spec, terrain)
     spec.worldbody.add_light(name="key", pos=[0, -1.5, 4.0], dir=[0, 0.35, -1],
                              diffuse=[0.7, 0.7, 0.7], castshadow=True)
+
+
+#: the rough ground's extent (a square of this half-width about the origin) and cell [m]
+ROUGH_HALF_M = 6.0
+ROUGH_CELL_M = 0.04
+
+
+def rough_heights(terrain: TerrainConfig) -> np.ndarray:
+    """The rough ground's heights on its grid, (n, n) in [0, 1] (times ``amplitude_m``, less
+    ``amplitude_m``, they are metres): white noise smoothed over ``wavelength_m``, spread to
+    the whole range."""
+    n = int(round(2 * ROUGH_HALF_M / ROUGH_CELL_M)) + 1
+    rng = np.random.default_rng(terrain.seed)
+    h = rng.standard_normal((n, n))
+    # a Gaussian blur of sigma = wavelength / 4, separable, by FFT on the periodic grid
+    sigma = terrain.wavelength_m / 4.0 / ROUGH_CELL_M
+    f = np.fft.fftfreq(n)
+    g = np.exp(-2.0 * (math.pi * sigma * f) ** 2)
+    h = np.real(np.fft.ifft2(np.fft.fft2(h) * np.outer(g, g)))
+    h -= h.min()
+    return h / max(float(h.max()), 1e-12)
+
+
+def _add_rough_ground(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
+    h = rough_heights(terrain)
+    n = h.shape[0]
+    spec.add_hfield(name="rough", nrow=n, ncol=n,
+                    size=[ROUGH_HALF_M, ROUGH_HALF_M, terrain.amplitude_m, 0.05],
+                    userdata=h.ravel().tolist())
+    spec.worldbody.add_geom(name="rough_ground", type=mujoco.mjtGeom.mjGEOM_HFIELD,
+                            hfieldname="rough", pos=[0.0, 0.0, -terrain.amplitude_m],
+                            material="floor", friction=[1.0, 0.005, 0.0001], condim=3)
+
+
+def _add_slope(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
+    """A box whose top face rises at ``slope_deg`` along +x from ``slope_start_m`` (its lower
+    part below the floor)."""
+    a = math.radians(terrain.slope_deg)
+    length, thick = 8.0, 0.5
+    # the top face's start edge at (x0, 0); the box centre half a length up the face and
+    # half a thickness below it
+    x0 = terrain.slope_start_m
+    cx = x0 + 0.5 * length * math.cos(a) + 0.5 * thick * math.sin(a)
+    cz = 0.5 * length * math.sin(a) - 0.5 * thick * math.cos(a)
+    spec.worldbody.add_geom(name="slope", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            size=[0.5 * length, 6.0, 0.5 * thick], pos=[cx, 0.0, cz],
+                            euler=[0.0, -terrain.slope_deg, 0.0], material="floor",
+                            friction=[1.0, 0.005, 0.0001], condim=3)
+
+
+def ground_height(terrain: TerrainConfig, x: float, y: float) -> float:
+    """The ground's height at ``(x, y)`` [m] (the floor's, the slope's or the rough ground's,
+    bilinear between its grid points)."""
+    if terrain.kind == "slope":
+        return max(0.0, (x - terrain.slope_start_m) * math.tan(math.radians(terrain.slope_deg)))
+    if terrain.kind == "rough":
+        if abs(x) > ROUGH_HALF_M or abs(y) > ROUGH_HALF_M:
+            return -terrain.amplitude_m
+        h = rough_heights(terrain)
+        fx = (x + ROUGH_HALF_M) / ROUGH_CELL_M
+        fy = (y + ROUGH_HALF_M) / ROUGH_CELL_M
+        i, j = min(int(fy), h.shape[0] - 2), min(int(fx), h.shape[1] - 2)
+        ty, tx = fy - i, fx - j
+        v = ((1 - ty) * ((1 - tx) * h[i, j] + tx * h[i, j + 1])
+             + ty * ((1 - tx) * h[i + 1, j] + tx * h[i + 1, j + 1]))
+        return float(v) * terrain.amplitude_m - terrain.amplitude_m
+    return 0.0
 
 
 def _add_team_camera(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
