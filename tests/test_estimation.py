@@ -23,6 +23,7 @@ from coopmanip.controllers.estimation import (
     TrunkEstimator,
     check_estimator,
 )
+from coopmanip.controllers.locomotion import LeggedController
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import yaw_of_mat
 from coopmanip.localisation import Dropout, TrackerConfig
@@ -41,10 +42,37 @@ def _group5_full_stick(env) -> list[dict]:
     return out
 
 
+#: what the simulator derives from the bodies' poses and velocities: every body's, site's and
+#: geom's pose, the centre-of-mass quantities, velocities, forces and bias torques
+DERIVED = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis", "site_xpos",
+           "site_xmat", "geom_xpos", "geom_xmat", "subtree_com", "cinert", "cvel", "cdof",
+           "cdof_dot", "cacc", "cfrc_int", "cfrc_ext", "qfrc_bias", "qacc", "subtree_linvel",
+           "subtree_angmom")
+
+
+def _shadow(data, free_q, free_v, keep_sensors: bool):
+    """A copy of ``data`` whose free joints' ``qpos``/``qvel`` and everything derived from
+    the state (:data:`DERIVED`) read NaN; the joint encoders' entries (the hinges' ``qpos`` and
+    ``qvel``), the time and, with ``keep_sensors``, ``sensordata`` (the IMU) stay."""
+    shadow = copy.copy(data)
+    for q in free_q:
+        shadow.qpos[q] = np.nan
+    for v in free_v:
+        shadow.qvel[v] = np.nan
+    for name in DERIVED:
+        getattr(shadow, name)[...] = np.nan
+    if not keep_sensors:
+        shadow.sensordata[:] = np.nan
+    return shadow
+
+
 def _run(estimator, corrupt: bool, seed: int = 3) -> tuple[np.ndarray, str]:
     """The trunks' and the object's poses at every step of the full-stick run, and how the
-    episode ended. ``corrupt``: every legged driver computes on a copy of the simulation whose
-    free joints' ``qpos``/``qvel`` are NaN (their sensors and everything else as simulated)."""
+    episode ended. ``corrupt``: the legged gaits compute on copies of the simulation in which
+    the free joints and everything derived from the state read NaN (they get the sensors'
+    readings instead), and the trunk estimators update on such copies that keep the IMU's
+    readings and the leg encoders (the sensors: the mount force/torque sensor and the tracker
+    read the simulation itself)."""
     env = gym.make("coopmanip/Teleop-v0", scene="paper-real", estimator=estimator,
                    disable_env_checker=True)
     u = env.unwrapped
@@ -53,22 +81,25 @@ def _run(estimator, corrupt: bool, seed: int = 3) -> tuple[np.ndarray, str]:
               if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     free_v = [slice(int(m.jnt_dofadr[j]), int(m.jnt_dofadr[j]) + 6) for j in range(m.njnt)
               if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
-    orig = bases.LeggedDriver.apply
+    orig_compute = LeggedController.compute
+    orig_update = TrunkEstimator.update
 
-    def apply(self, data, state=None):
-        shadow = copy.copy(data)
-        for q in free_q:
-            shadow.qpos[q] = np.nan
-        for v in free_v:
-            shadow.qvel[v] = np.nan
-        orig(self, shadow, state)
+    def compute(self, data, *args, **kwargs):
+        shadow = _shadow(data, free_q, free_v, keep_sensors=False)
+        out = orig_compute(self, shadow, *args, **kwargs)
         data.ctrl[:] = shadow.ctrl
+        self._bound_data = None  # the shadow goes; bind again next time
+        return out
+
+    def update(self, data):
+        return orig_update(self, _shadow(data, free_q, free_v, keep_sensors=True))
 
     env.reset(seed=seed)
     poses, end = [], ""
     try:
         if corrupt:
-            bases.LeggedDriver.apply = apply
+            LeggedController.compute = compute
+            TrunkEstimator.update = update
         for a in _group5_full_stick(env):
             _, _, term, trunc, info = env.step(a)
             poses.append(np.concatenate([u.data.xpos[1:].ravel(), u.data.xquat[1:].ravel()]))
@@ -76,7 +107,8 @@ def _run(estimator, corrupt: bool, seed: int = 3) -> tuple[np.ndarray, str]:
                 end = info["termination"]
                 break
     finally:
-        bases.LeggedDriver.apply = orig
+        LeggedController.compute = orig_compute
+        TrunkEstimator.update = orig_update
         env.close()
     return np.array(poses), end
 
@@ -86,15 +118,17 @@ def test_with_the_kalman_estimator_no_controller_reads_the_free_joints():
     assert end == "" and len(clean) == 160
     dirty, end_dirty = _run("kalman", corrupt=True)
     # the same run, bit for bit: nothing the controllers computed came from the free joints
+    # or from anything the simulator derives from them
     assert end_dirty == ""
     np.testing.assert_array_equal(dirty, clean)
 
 
 def test_with_ground_truth_the_gait_reads_the_free_joints():
-    # the corruption above is seen where the gait reads the free joint (the test can fail)
-    with pytest.raises(Exception):  # noqa: B017 - any of the errors NaN state leads to
-        poses, end = _run("ground-truth", corrupt=True)
-        assert np.all(np.isfinite(poses)) and end == ""
+    # the corruption above is seen where the gait reads the free joint (the test can fail):
+    # its torques go NaN (MuJoCo warns and resets the state) and the run is another one
+    clean, _ = _run("ground-truth", corrupt=False)
+    dirty, end = _run("ground-truth", corrupt=True)
+    assert end != "" or dirty.shape != clean.shape or not np.array_equal(dirty, clean)
 
 
 def test_the_estimator_option():

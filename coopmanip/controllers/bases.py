@@ -208,7 +208,9 @@ class LeggedDriver(BaseDriver):
             est.sample(data)
             if self.controller.due(data.time):
                 s, enc = est.update(data)
-                self.controller.compute(data, s, encoders=enc)
+                # the sensors read the simulation; the gait computes on what they read
+                w = self.controller.mount_reading(data, s)
+                self.controller.compute(data, s, external_wrench=w, encoders=enc)
                 est.after_update(self.controller)
             return
         if self.controller.due(data.time):

@@ -35,8 +35,9 @@ Estimator (:class:`TrunkEstimator`), at every gait update (100 Hz):
    kinematics, as the open MIT Cheetah / Unitree controllers do, here without their feet's
    positions in the state (they cost more than the gait update itself in Python, and the
    gait's height and footholds are relative to its stance feet anyway). State: the trunk's
-   position and velocity in the world, per axis, one 2 x 2 covariance for the three axes (the
-   noise is the same on each). Prediction by the accelerometer (turned to the world with the
+   position and velocity in the world and the accelerometer's offset, per axis; one 3 x 3
+   covariance for x and y (their noise is the same), one for z. Prediction by the
+   accelerometer (turned to the world with the
    attitude, gravity added); measurements: the trunk velocity that keeps each stance foot
    (by the gait's contact schedule) still, from the leg's kinematics and encoders, weighted
    by how far the foot is through its stance (``trust_window``), as one weighted mean; and
@@ -151,6 +152,8 @@ class EstimatorConfig:
             to the ground level instead [s].
         ground_height_noise: the error of that height [m] (uneven ground, the feet's give).
         ground_filter_s: how slowly the ground level follows the tracker's height [s].
+        ground_correlation_s: how long that height's error lasts [s] (its variance counts
+            once over this time).
         velocity_gate: the legs' velocity further than this many standard deviations from
             the prediction counts as if it were at that distance (a slipping or bouncing
             foot); 0: no gate.
@@ -175,6 +178,7 @@ class EstimatorConfig:
     ground_after_s: float = 0.1
     ground_height_noise: float = 0.02
     ground_filter_s: float = 1.0
+    ground_correlation_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.noise, SensorNoise):
@@ -187,7 +191,8 @@ class EstimatorConfig:
                      "position_process", "offset_process", "offset_start", "foot_velocity_noise",
                      "vertical_velocity_factor",
                      "tracker_position_noise", "trust_window", "suspect", "velocity_gate",
-                     "ground_after_s", "ground_height_noise", "ground_filter_s"):
+                     "ground_after_s", "ground_height_noise", "ground_filter_s",
+                     "ground_correlation_s"):
             check_real("EstimatorConfig", name, getattr(self, name), 0.0, 1e4)
         for name in ("tracker_rate_hz", "foot_velocity_noise", "tracker_position_noise",
                      "ground_height_noise",
@@ -309,7 +314,8 @@ class TrunkEstimator:
         self._sig_walk = n.gyro_walk * math.sqrt(self._h)
         q = np.asarray(quat, dtype=float)
         self._quat = q / np.linalg.norm(q)
-        # the filter: position and velocity per axis, their shared covariance (pp, pv, vv)
+        # the filter: position, velocity and accelerometer offset per axis (x and y share a
+        # covariance, z has its own)
         p0 = (1e-6, 1e-4, cf.offset_start ** 2)
         self._xy = _AxisFilter([float(pos[0]), float(pos[1])], p0, qproc)
         self._z = _AxisFilter([float(pos[2])], p0, qproc)
@@ -325,6 +331,8 @@ class TrunkEstimator:
         self._trk_last_used = -math.inf
         self._bias_last: list[float] | None = None
         self._n_upd = 0
+        r0 = _mat(self._quat)
+        self._yaw_prev = math.atan2(r0[3], r0[0])
         self._trk_period = 1.0 / cf.tracker_rate_hz
         # the level of the feet's centres at the start (the trunk stands on them)
         r = _mat(self._quat)
@@ -452,7 +460,7 @@ class TrunkEstimator:
             kp = c.tracker_gain
             self._bias_est -= (0.25 * kp * kp * span) * e
             if dt > 0:
-                k = kp * span / dt
+                k = min(1.0, kp * span) / dt
                 x0, x1, x2 = e.tolist()
                 c0 += k * x0
                 c1 += k * x1
@@ -499,7 +507,15 @@ class TrunkEstimator:
         # the Kalman filter: per axis (position, velocity, accelerometer offset), one 3 x 3
         # covariance for x and y, one for z
         xy, zf = self._xy, self._z
+        yaw = math.atan2(r10, r00)
         if dt > 0 and acc_m is not None:  # predict, the accelerometer as the input
+            # the accelerometer's offset is the trunk's: its world estimate turns with the
+            # heading (the covariance, the same on x and y, does not change)
+            dy = yaw - self._yaw_prev
+            if dy:
+                cd, sd = math.cos(dy), math.sin(dy)
+                (_, _, bx), (_, _, by) = xy.x
+                xy.x[0][2], xy.x[1][2] = cd * bx - sd * by, sd * bx + cd * by
             a0, a1, a2 = acc_m
             xy.predict((r00 * a0 + r01 * a1 + r02 * a2, r10 * a0 + r11 * a1 + r12 * a2), dt)
             zf.predict((r20 * a0 + r21 * a1 + r22 * a2 - _G,), dt)
@@ -518,10 +534,15 @@ class TrunkEstimator:
             if trk is None and t - self._trk_last_used > c.ground_after_s:
                 # unseen by the tracker: the height above the start's ground level (the
                 # flat-ground assumption the MIT Cheetah's filter makes for its feet)
-                zf.update(_H_POS, (self._ground + h_rel,), c.ground_height_noise ** 2)
+                # its error lasts (a bump, the feet's give): counted once per
+                # ground_correlation_s, not as fresh noise at every update
+                var = c.ground_height_noise ** 2 * max(1.0, c.ground_correlation_s
+                                                       / max(dt, 1e-3))
+                zf.update(_H_POS, (self._ground + h_rel,), var)
             elif trk is not None:  # seen: the ground level under the stance feet, followed
                 g = zf.x[0][0] - h_rel
-                self._ground += min(1.0, dt / c.ground_filter_s) * (g - self._ground)
+                self._ground += min(1.0, trk[3] / c.ground_filter_s) * (g - self._ground)
+        self._yaw_prev = yaw
         (p0, v0, _), (p1, v1, _) = xy.x
         ((p2, v2, _),) = zf.x
         if dt > 0:

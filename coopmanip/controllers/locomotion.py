@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import daqp
@@ -311,11 +312,15 @@ def register_gait(base: str, config: GaitConfig) -> GaitConfig:
     return config
 
 
-def is_fallen(model: mujoco.MjModel, data: mujoco.MjData, prefix: str, spec: BaseSpec) -> bool:
+def is_fallen(model: mujoco.MjModel, data: mujoco.MjData, prefix: str, spec: BaseSpec,
+              ground: Callable[[float, float], float] | None = None) -> bool:
     """Whether the legged robot ``prefix`` (e.g. ``'r1/'``) has fallen: its trunk below half its
-    standing height above a floor at z = 0, or tilted over 45 degrees."""
+    standing height above the ground (``ground(x, y)`` [m], the floor at z = 0 when ``None``),
+    or tilted over 45 degrees."""
     b = model.body(prefix + spec.root_body).id
-    return bool(data.xpos[b, 2] < 0.5 * spec.height or data.xmat[b, 8] < _COS45)
+    x, y, z = data.xpos[b].tolist()
+    g = 0.0 if ground is None else ground(x, y)
+    return bool(z - g < 0.5 * spec.height or data.xmat[b, 8] < _COS45)
 
 
 class LeggedController:
@@ -349,6 +354,9 @@ class LeggedController:
         self.prefix = prefix
         self.spec = spec
         self.config = config if config is not None else gait_config(spec.name)
+        #: the ground's height under a point, ``ground(x, y)`` [m], for :meth:`is_fallen`
+        #: (``None``: the floor at z = 0); the scene's terrain sets it
+        self.ground: Callable[[float, float], float] | None = None
         self._lookup(model, prefix, spec, arm_root)
         self._inertial_model(model)
         self._allocate()
@@ -550,6 +558,8 @@ class LeggedController:
         lam = self.config.terrain_ridge
         a, b, d = sxx + lam, sxy, syy + lam
         det = a * d - b * b
+        if det <= 1e-12:  # footholds on a line (or one point) and no ridge: keep the last plane
+            return
         gx = (d * sxz - b * syz) / det
         gy = (a * syz - b * sxz) / det
         t = math.hypot(gx, gy)
@@ -1007,10 +1017,30 @@ class LeggedController:
                 for v, lo, hi in zip(raw, self._lo, self._hi)]
 
     def is_fallen(self, data: mujoco.MjData) -> bool:
-        """Whether this robot has fallen: trunk below half its standing height above the floor
-        at z = 0, or tilted over 45 degrees (ground truth from ``data``)."""
+        """Whether this robot has fallen: trunk below half its standing height above the
+        ground under it (:attr:`ground`; the floor at z = 0 when ``None``), or tilted over 45
+        degrees (ground truth from ``data``)."""
         b = self.trunk
-        return bool(data.xpos[b, 2] < 0.5 * self.spec.height or data.xmat[b, 8] < _COS45)
+        x, y, z = data.xpos[b].tolist()
+        g = 0.0 if self.ground is None else self.ground(x, y)
+        return bool(z - g < 0.5 * self.spec.height or data.xmat[b, 8] < _COS45)
+
+    def mount_reading(self, data: mujoco.MjData, base_state: BaseState) -> np.ndarray:
+        """The mount force/torque sensor's reading (:meth:`arm_wrench`, taken in the trunk
+        frame as a sensor would) turned to the world with ``base_state``'s rotation: force
+        [N] and torque about the mount point [N m], shape (6,); zeros without the arm's
+        compensation. What :meth:`compute` reads itself when ``external_wrench`` is ``None``:
+        this is the sensor's side of it, for a caller that keeps sensors and controller
+        apart."""
+        if data is not self._bound_data:
+            self._bind(data)
+        qw, qx, qy, qz = base_state.quat.tolist()
+        rot = (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
+               2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
+               1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+               2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
+               1.0 - 2.0 * (qx * qx + qy * qy))
+        return np.array(self._sensed_wrench(data, rot))
 
     def leg_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Foot centres in the trunk frame, shape (4, 3) [m], and their Jacobians with respect

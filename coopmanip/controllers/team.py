@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -52,7 +53,7 @@ from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import CoopManipError
 from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_of_mat
-from coopmanip.models.scene import CompiledScene, _hand_bodies
+from coopmanip.models.scene import CompiledScene, _hand_bodies, ground_height
 
 #: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
 #: heading loop steers out (it cannot move sideways; a larger need scales the command down)
@@ -293,10 +294,12 @@ class TeamController:
         self.drivers = [make_driver(model, rl, rc.base if rc.custom is None else None)
                         for rl, rc in zip(layout.robots, scene.config.robots)]
         if scene.config.terrain.kind != "flat":  # the gaits walk on the ground they measure
+            ground = functools.partial(ground_height, scene.config.terrain)
             for drv in self.drivers:
                 if isinstance(drv, LeggedDriver):
                     drv.controller.config = dataclasses.replace(drv.controller.config,
                                                                 terrain_adapt=True)
+                    drv.controller.ground = ground  # a fall is judged above the ground
         if self.estimator_config is not None:
             for drv, rl in zip(self.drivers, layout.robots):
                 if isinstance(drv, LeggedDriver):

@@ -12,6 +12,7 @@ holds the initial state (reset with :func:`reset_to_start`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -413,6 +414,7 @@ ROUGH_HALF_M = 6.0
 ROUGH_CELL_M = 0.04
 
 
+@functools.lru_cache(maxsize=8)
 def rough_heights(terrain: TerrainConfig) -> np.ndarray:
     """The rough ground's heights on its grid, (n, n) in [0, 1] (times ``amplitude_m``, less
     ``amplitude_m``, they are metres): white noise smoothed over ``wavelength_m``, spread to
@@ -426,7 +428,9 @@ def rough_heights(terrain: TerrainConfig) -> np.ndarray:
     g = np.exp(-2.0 * (math.pi * sigma * f) ** 2)
     h = np.real(np.fft.ifft2(np.fft.fft2(h) * np.outer(g, g)))
     h -= h.min()
-    return h / max(float(h.max()), 1e-12)
+    h /= max(float(h.max()), 1e-12)
+    h.setflags(write=False)  # cached: shared by every caller
+    return h
 
 
 def _add_rough_ground(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
@@ -451,7 +455,7 @@ def _add_slope(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
     cx = x0 + 0.5 * length * math.cos(a) + 0.5 * thick * math.sin(a)
     cz = 0.5 * length * math.sin(a) - 0.5 * thick * math.cos(a)
     spec.worldbody.add_geom(name="slope", type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[0.5 * length, 6.0, 0.5 * thick], pos=[cx, 0.0, cz],
+                            size=[0.5 * length, 8.0, 0.5 * thick], pos=[cx, 0.0, cz],
                             euler=[0.0, -terrain.slope_deg, 0.0], material="floor",
                             friction=[1.0, 0.005, 0.0001], condim=3)
 
