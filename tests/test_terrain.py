@@ -103,3 +103,53 @@ def test_the_gait_fits_the_slope_it_stands_on():
     env.close()
     assert gx == pytest.approx(math.tan(math.radians(5.0)), abs=0.03)
     assert abs(gy) < 0.03
+
+
+def test_the_feet_contact_sensors_carry_the_robots_weight():
+    env = CoopManipEnv(scene="paper-real", terrain="rough")
+    env.reset(seed=0)
+    for _ in range(20):  # 1 s standing
+        env.step({"mode": 0, "axes": np.zeros(6, np.float32), "grip": np.ones(2, np.int8)})
+    m, d = env.model, env.data
+    for drv in env.drivers:
+        c = drv.controller
+        load = sum(float(d.sensordata[a]) for a in c._touch_adr)
+        root = m.body(drv.layout.base_body).id
+        weight = float(m.body_subtreemass[root]) * 9.81
+        # the feet carry the robot and its share of the held object (4 kg bar, 2 robots)
+        assert weight < load < weight + 25.0, (drv.robot, load, weight)
+    env.close()
+
+
+def test_on_uneven_ground_a_foot_joins_the_stance_only_once_it_touches():
+    env = CoopManipEnv(scene="paper-real", terrain="rough",
+                       localisation={"volume": terrain_bench.VOLUME})
+    env.reset(seed=1)
+    ctrls = [d.controller for d in env.drivers if isinstance(d, LeggedDriver)]
+    cls = type(ctrls[0])
+    orig = cls._touch_adjust
+    seen = {"late": 0, "stance_in_air": 0}
+
+    def adjust(self, sched, phases, touch):
+        out = orig(self, sched, phases, touch)
+        duty = self.config.duty
+        for i in range(4):
+            seen["late"] += sched[i] and not out[i]
+            # a foot put down at the start of its stance is on the ground (its sensor)
+            if out[i] and not self._stance[i] and phases[i] < self.config.late_window * duty:
+                seen["stance_in_air"] += not touch[i]
+        return out
+
+    g5 = max((m for m in env.modes if m.group == 5), key=lambda m: len(m.bases)).id
+    cls._touch_adjust = adjust
+    try:
+        for _ in range(100):  # 5 s forward over the bumps
+            _, _, term, _, info = env.step(
+                {"mode": g5, "axes": np.array([0.8, 0, 0, 0, 0, 0], np.float32),
+                 "grip": np.ones(2, np.int8)})
+            assert not term, info["termination"]
+    finally:
+        cls._touch_adjust = orig
+        env.close()
+    assert seen["late"] > 0  # feet do arrive after the schedule on bumps, and wait
+    assert seen["stance_in_air"] == 0

@@ -216,8 +216,16 @@ class GaitConfig:
             Off, the ground is taken flat at the stance feet's mean height (what the gait was
             tuned and measured on, ``benchmarks/locomotion.py``); the env turns it on for
             ``terrain='rough'`` and ``'slope'``.
+            With it, the feet's contact sensors (``<leg>_touch``) decide what the schedule
+            cannot know: a swing foot that touches the ground in the second half of its swing
+            is in stance from then on (early touchdown), and a foot whose stance is due but
+            that has not touched yet stays out of the stance QP and reaches down (by up to
+            ``late_reach``) for the first ``late_window`` of its stance (late touchdown).
         terrain_points: how many stance footholds the plane is fitted to.
         terrain_ridge: the fit's pull of the slope towards level [m^2].
+        touch_threshold: the contact sensor's force that counts as a touchdown [N].
+        late_window: the fraction of a stance a late foot is waited for, at most.
+        late_reach: how far a late foot reaches below its planned landing height [m].
     """
 
     period: float = 0.33
@@ -253,6 +261,9 @@ class GaitConfig:
     terrain_adapt: bool = False
     terrain_points: int = 8
     terrain_ridge: float = 0.01
+    touch_threshold: float = 10.0
+    late_window: float = 0.25
+    late_reach: float = 0.03
 
     def __post_init__(self) -> None:
         pos = ("period", "step_height", "control_dt", "friction", "fz_max", "swing_kp",
@@ -446,6 +457,11 @@ class LeggedController:
         self._mount = self._id(mujoco.mjtObj.mjOBJ_SITE, spec.mount_site, "site")
         if model.site_bodyid[self._mount] != self.trunk:
             raise ConfigError(f"{prefix}{spec.mount_site} must be a site of the trunk")
+        # the feet's contact sensors (their sensordata addresses), if the model has them
+        touch = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}{leg}_touch")
+                 for leg in LEG_NAMES]
+        self._touch_adr = ([int(model.sensor_adr[t]) for t in touch] if min(touch) >= 0
+                           else None)
         # the mount site in the trunk frame (a site's pos/quat are relative to its body)
         self._mount_b = tuple(float(v) for v in model.site_pos[self._mount])
 
@@ -750,7 +766,10 @@ class LeggedController:
             kin = encoders.kin if encoders.kin is not None else self._leg_states(encoders.q)
         com, arm_force, arm_torque = self._arm_load(data, external_wrench, pos, rot, dt)
         v_d, pos_err, yaw_err = self._track_reference(dt, pos, yaw)
-        stance, phases, idx, rel = self._contact_schedule(dt, kin, pos, rot, com, vel, v_d)
+        touch = (self._touched(data) if c.terrain_adapt and self._touch_adr is not None
+                 else None)
+        stance, phases, idx, rel = self._contact_schedule(dt, kin, pos, rot, com, vel, v_d,
+                                                          touch)
         wrench = self._desired_wrench(pos, rot, vel, omega_b, v_d, pos_err, yaw_err,
                                       arm_force, arm_torque)
         forces_b = self._stance_forces(idx, rel, wrench, rot)
@@ -892,9 +911,33 @@ class LeggedController:
         self._yaw_d = yaw_d
         return (vdx, vdy), (ex, ey), yaw_err
 
+    def _touched(self, data: mujoco.MjData) -> list[bool]:
+        """Per foot, whether its contact sensor reads a touchdown (``touch_threshold``)."""
+        sd, th = data.sensordata, self.config.touch_threshold
+        return [float(sd[a]) > th for a in self._touch_adr or ()]
+
+    def _touch_adjust(self, scheduled: list[bool], phases: list[float],
+                      touch: list[bool] | None) -> list[bool]:
+        """The schedule's stance flags corrected by the feet's contact sensors (see
+        ``GaitConfig.terrain_adapt``): early touchdowns join the stance, late ones wait."""
+        if touch is None or not self._walking:
+            return scheduled
+        c = self.config
+        duty = c.duty
+        out = []
+        for i, (down, ph) in enumerate(zip(scheduled, phases)):
+            if not down and touch[i] and (ph - duty) / (1.0 - duty) >= 0.5:
+                down = True  # early touchdown
+            elif (down and not touch[i] and ph < c.late_window * duty
+                  and not self._stance[i]):
+                down = False  # late touchdown: not on the ground yet
+            out.append(down)
+        return out
+
     def _contact_schedule(self, dt: float, kin: list, pos: tuple[float, ...],
                           rot: tuple[float, ...], com: tuple[float, ...],
-                          vel: tuple[float, ...], v_d: tuple[float, float]
+                          vel: tuple[float, ...], v_d: tuple[float, float],
+                          touch: list[bool] | None = None
                           ) -> tuple[list[bool], list[float], list[int], list[tuple]]:
         """Advance the gait by ``dt`` [s] and say which feet are down: per leg whether it is in
         stance and its gait phase in [0, 1), the stance legs' indices and their feet from the
@@ -915,8 +958,11 @@ class LeggedController:
         rel = []
         zs = 0.0
         fit = False
+        sched = [(not walking) or phases[i] < duty for i in range(4)]
+        if touch is not None:
+            sched = self._touch_adjust(sched, phases, touch)
         for i in range(4):
-            down = (not walking) or phases[i] < duty
+            down = sched[i]
             stance.append(down)
             if down or was[i]:
                 bx, by, bz, _ = kin[i]  # the foot in the world
@@ -1377,7 +1423,12 @@ class LeggedController:
             if stance[i]:
                 continue
             phase = phases[i]
-            if phase != last_phase:  # the legs of a pair share these
+            if phase < duty:  # a late touchdown: at the foothold, reaching down for the ground
+                last_phase = None
+                tr, blend, dblend, hbump, hdbump = 0.0, 1.0, 0.0, 0.0, 0.0
+                ct, st = math.cos(yaw), math.sin(yaw)
+                hbump = -c.late_reach * min(1.0, phase / (c.late_window * duty))
+            elif phase != last_phase:  # the legs of a pair share these
                 last_phase = phase
                 s = (phase - duty) / (1.0 - duty)
                 tr = (1.0 - s) * t_sw
@@ -1498,7 +1549,9 @@ class LeggedController:
         feet_b, J = self.leg_kinematics(q)  # (4, 3), (4, 3, 3)
         com, arm_force, arm_torque = self._plain_arm_load(data, external_wrench, p, R, dt)
         v_d, pos_err, yaw_err = self._plain_track_reference(dt, p[:2], yaw)
-        stance, phases, feet_w = self._plain_contact_schedule(dt, feet_b, p, R, v, v_d)
+        touch = (self._touched(data) if c.terrain_adapt and self._touch_adr is not None
+                 else None)
+        stance, phases, feet_w = self._plain_contact_schedule(dt, feet_b, p, R, v, v_d, touch)
         wrench = self._plain_desired_wrench(p, R, v, omega_b, v_d, pos_err, yaw_err,
                                             arm_force, arm_torque)
         # stance forces: ground forces from the QP; the legs push with their opposite
@@ -1558,7 +1611,8 @@ class LeggedController:
         return p + R @ com_b, w[:3], w[3:] + np.cross(lever, w[:3])
 
     def _plain_contact_schedule(self, dt: float, feet_b: np.ndarray, p: np.ndarray,
-                                R: np.ndarray, v: np.ndarray, v_d: np.ndarray
+                                R: np.ndarray, v: np.ndarray, v_d: np.ndarray,
+                                touch: list[bool] | None = None
                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`_contact_schedule`, plainly: stance flags (4,), gait phases (4,) and the feet
         in the world (4, 3) [m]."""
@@ -1566,6 +1620,8 @@ class LeggedController:
         self._update_gait(dt, list(feet_b), ev[0], ev[1], v[0], v[1])
         phases = np.array(self._phases())
         stance = (phases < self.config.duty) | (not self._walking)
+        if touch is not None:
+            stance = np.array(self._touch_adjust(stance.tolist(), phases.tolist(), touch))
         feet_w = p + feet_b @ R.T
         lifting = np.flatnonzero(np.array(self._stance) & ~stance)
         for i in lifting:  # lifting off now
@@ -1653,7 +1709,8 @@ class LeggedController:
         foot (trunk frame) [N] toward its swing curve (``foot_vel_b``: the foot's velocity
         relative to the trunk, ``J qd``)."""
         c = self.config
-        s = (phase - c.duty) / (1.0 - c.duty)  # swing progress in [0, 1)
+        late = phase < c.duty  # a late touchdown: at the foothold, reaching down
+        s = 1.0 if late else (phase - c.duty) / (1.0 - c.duty)  # swing progress in [0, 1)
         t_sw = self._t_sw
         t_left = (1.0 - s) * t_sw  # to touchdown [s]
         wz = self._ref_cmd[2]
@@ -1674,6 +1731,10 @@ class LeggedController:
         u = s * (1.0 - s)
         bump = c.step_height * np.array([0.0, 0.0, 64.0 * u**3])
         dbump = c.step_height * np.array([0.0, 0.0, 192.0 * u * u * (1.0 - 2.0 * s) / t_sw])
+        if late:
+            dbump = 0.0 * dbump
+            bump = np.array([0.0, 0.0, -c.late_reach * min(1.0, phase / (c.late_window
+                                                                         * c.duty))])
         p_des = start + (end - start) * blend + bump
         v_des = (end - start) * dblend + dbump
         # relative to the trunk, in the trunk frame

@@ -21,7 +21,9 @@
   RR, RL; joints <leg>_hip (abduction, about x), <leg>_thigh (about y), <leg>_calf (about y);
   foot sphere geoms <leg>_foot; torque motors named like their joints; site `arm_mount` on top of
   the trunk (x forward, z up); site `imu` at the trunk centre with gyro, velocimeter and
-  accelerometer. The accelerometer also makes mj_step compute cfrc_int (mj_rnePostConstraint),
+  accelerometer; a foot contact sensor per foot (`<leg>_touch` on the hidden site
+  `<leg>_foot_touch`: the normal force on the foot, as the robot's foot force sensors read it).
+  The accelerometer also makes mj_step compute cfrc_int (mj_rnePostConstraint),
   which the legged controller reads as the arm's wrench on the trunk.
 
   Collisions: robot geoms have conaffinity 0, so they touch the floor and the world's other
@@ -73,6 +75,7 @@
             <joint name="FR_calf" class="knee"/>
             <geom type="capsule" size="0.012" fromto="0 0 0 0 0 -0.17"/>
             <geom name="FR_foot" class="foot" pos="0 0 -0.2"/>
+            <site name="FR_foot_touch" pos="0 0 -0.2" size="0.0260" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -91,6 +94,7 @@
             <joint name="FL_calf" class="knee"/>
             <geom type="capsule" size="0.012" fromto="0 0 0 0 0 -0.17"/>
             <geom name="FL_foot" class="foot" pos="0 0 -0.2"/>
+            <site name="FL_foot_touch" pos="0 0 -0.2" size="0.0260" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -109,6 +113,7 @@
             <joint name="RR_calf" class="knee"/>
             <geom type="capsule" size="0.012" fromto="0 0 0 0 0 -0.17"/>
             <geom name="RR_foot" class="foot" pos="0 0 -0.2"/>
+            <site name="RR_foot_touch" pos="0 0 -0.2" size="0.0260" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -127,6 +132,7 @@
             <joint name="RL_calf" class="knee"/>
             <geom type="capsule" size="0.012" fromto="0 0 0 0 0 -0.17"/>
             <geom name="RL_foot" class="foot" pos="0 0 -0.2"/>
+            <site name="RL_foot_touch" pos="0 0 -0.2" size="0.0260" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -152,5 +158,9 @@
     <gyro name="imu_gyro" site="imu"/>
     <velocimeter name="imu_vel" site="imu"/>
     <accelerometer name="imu_acc" site="imu"/>
+    <touch name="FR_touch" site="FR_foot_touch"/>
+    <touch name="FL_touch" site="FL_foot_touch"/>
+    <touch name="RR_touch" site="RR_foot_touch"/>
+    <touch name="RL_touch" site="RL_foot_touch"/>
   </sensor>
 </mujoco>

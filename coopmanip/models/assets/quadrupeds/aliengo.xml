@@ -19,7 +19,9 @@
   RR, RL; joints <leg>_hip (abduction, about x), <leg>_thigh (about y), <leg>_calf (about y);
   foot sphere geoms <leg>_foot; torque motors named like their joints; site `arm_mount` on top of
   the trunk (x forward, z up); site `imu` at the trunk centre with gyro, velocimeter and
-  accelerometer. The accelerometer also makes mj_step compute cfrc_int (mj_rnePostConstraint),
+  accelerometer; a foot contact sensor per foot (`<leg>_touch` on the hidden site
+  `<leg>_foot_touch`: the normal force on the foot, as the robot's foot force sensors read it).
+  The accelerometer also makes mj_step compute cfrc_int (mj_rnePostConstraint),
   which the legged controller reads as the arm's wrench on the trunk.
 
   Collisions: robot geoms have conaffinity 0, so they touch the floor and the world's other
@@ -72,6 +74,7 @@
             <joint name="FR_calf" class="knee"/>
             <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.22"/>
             <geom name="FR_foot" class="foot" pos="0 0 -0.25"/>
+            <site name="FR_foot_touch" pos="0 0 -0.25" size="0.0325" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -90,6 +93,7 @@
             <joint name="FL_calf" class="knee"/>
             <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.22"/>
             <geom name="FL_foot" class="foot" pos="0 0 -0.25"/>
+            <site name="FL_foot_touch" pos="0 0 -0.25" size="0.0325" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -108,6 +112,7 @@
             <joint name="RR_calf" class="knee"/>
             <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.22"/>
             <geom name="RR_foot" class="foot" pos="0 0 -0.25"/>
+            <site name="RR_foot_touch" pos="0 0 -0.25" size="0.0325" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -126,6 +131,7 @@
             <joint name="RL_calf" class="knee"/>
             <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.22"/>
             <geom name="RL_foot" class="foot" pos="0 0 -0.25"/>
+            <site name="RL_foot_touch" pos="0 0 -0.25" size="0.0325" group="4" rgba="0 0 0 0"/>
           </body>
         </body>
       </body>
@@ -151,5 +157,9 @@
     <gyro name="imu_gyro" site="imu"/>
     <velocimeter name="imu_vel" site="imu"/>
     <accelerometer name="imu_acc" site="imu"/>
+    <touch name="FR_touch" site="FR_foot_touch"/>
+    <touch name="FL_touch" site="FL_foot_touch"/>
+    <touch name="RR_touch" site="RR_foot_touch"/>
+    <touch name="RL_touch" site="RL_foot_touch"/>
   </sensor>
 </mujoco>
