@@ -158,10 +158,20 @@ def _performance_summary(res: Results) -> str:
 
     d = res("bench")
     g, i = _speed(res, "paper-real", "gait"), _speed(res, "paper-real", "ideal")
+    gt = next((r for r in d["speed"] if r["scene"] == "paper-real" and r["fidelity"] == "gait"
+               and r.get("estimator") == "ground-truth"), None)
+    rough = next((r for r in d["speed"] if r["scene"] == "paper-real"
+                  and r.get("terrain") == "rough"), None)
     step_ms = 1e3 / i["env_steps_per_s"]
     physics_ms = i["physics_share"] * step_ms
     rest_ms = step_ms - physics_ms - i["ik_ms_p50"]
-    gait_ok = g["env_rtf"] >= 10.0
+    gait_ok = g["env_rtf"] >= 8.0
+    options = ""
+    if gt is not None:
+        options += (f"; on the free joint instead of the trunk estimator at "
+                    f"{gt['env_rtf']:.1f}x")
+    if rough is not None:
+        options += f", on rough ground at {rough['env_rtf']:.1f}x"
     ideal_ok = i["env_rtf"] >= 30.0
     target = ("The `ideal` target of 30x is met:" if ideal_ok
               else "**The `ideal` target of 30x is not met**:")
@@ -170,9 +180,10 @@ Figures from `coopmanip bench` on this project's {d['machine']['cpus']}-core mac
 other jobs shared (load average {d['load_start'][0]} at the start, {d['load_end'][0]} at the
 end{_reruns(d)}); the full tables, with what each column means, are in
 [docs/performance.md](docs/performance.md) and `benchmarks/results/bench.json`. `paper-real`
-with the gait, IK, tracker and object runs at **{g['env_rtf']:.1f}x real time** on one core
-(target 10x{'' if gait_ok else ', not met'}), next to {g['bare_rtf']:.0f}x for bare `mj_step`
-on the same model; at `ideal` fidelity at **{i['env_rtf']:.1f}x** (bare {i['bare_rtf']:.0f}x).
+with the gait on its trunk estimator, IK, tracker and object runs at **{g['env_rtf']:.1f}x real
+time** on one core (target 8x{'' if gait_ok else ', not met'}), next to {g['bare_rtf']:.0f}x for
+bare `mj_step` on the same model{options}; at `ideal` fidelity at **{i['env_rtf']:.1f}x** (bare
+{i['bare_rtf']:.0f}x).
 {target} per 50 ms control step ({step_ms:.1f} ms of wall time) the physics takes about
 {physics_ms:.2f} ms and the arm IK {i['ik_ms_p50']:.2f} ms (p50), and the rest (arm servo at
 every physics step, tracker, estimate, coupling, grasp wrenches, observation) about

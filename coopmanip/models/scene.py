@@ -401,6 +401,10 @@ def _add_world(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 0.05],
                             pos=[0.0, 0.0, floor_z], material="floor",
                             friction=[1.0, 0.005, 0.0001], condim=3)
+    if terrain.kind != "flat":  # the uneven ground, a warmer grey to tell it from the floor
+        ground = spec.add_material(name="terrain", texrepeat=[8, 8], reflectance=0.05,
+                                   rgba=[0.85, 0.72, 0.55, 1.0])
+        ground.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     if terrain.kind == "rough":
         _add_rough_ground(spec, terrain)
     elif terrain.kind == "slope":
@@ -441,7 +445,7 @@ def _add_rough_ground(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
                     userdata=h.ravel().tolist())
     spec.worldbody.add_geom(name="rough_ground", type=mujoco.mjtGeom.mjGEOM_HFIELD,
                             hfieldname="rough", pos=[0.0, 0.0, -terrain.amplitude_m],
-                            material="floor", friction=[1.0, 0.005, 0.0001], condim=3)
+                            material="terrain", friction=[1.0, 0.005, 0.0001], condim=3)
 
 
 def _add_slope(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
@@ -456,7 +460,7 @@ def _add_slope(spec: mujoco.MjSpec, terrain: TerrainConfig) -> None:
     cz = 0.5 * length * math.sin(a) - 0.5 * thick * math.cos(a)
     spec.worldbody.add_geom(name="slope", type=mujoco.mjtGeom.mjGEOM_BOX,
                             size=[0.5 * length, 8.0, 0.5 * thick], pos=[cx, 0.0, cz],
-                            euler=[0.0, -terrain.slope_deg, 0.0], material="floor",
+                            euler=[0.0, -terrain.slope_deg, 0.0], material="terrain",
                             friction=[1.0, 0.005, 0.0001], condim=3)
 
 
