@@ -119,16 +119,9 @@ def main(quick: bool = False) -> dict:
 
 
 def table(res: dict) -> str:
-    lines = ["| terrain | episodes | falls | drops | formation RMS / max [cm] | climbed [cm] |",
-             "|---|---|---|---|---|---|"]
-    for c in res["cases"]:
-        cf = c["config"]
-        name = {"flat": "flat", "rough": f"rough, {100 * cf['amplitude_m']:.0f} cm",
-                "slope": f"slope, {cf['slope_deg']:.0f} deg"}[c["terrain"]]
-        lines.append(f"| {name} | {c['episodes']} x {c['seconds']:.0f} s | {c['falls']} | "
-                     f"{c['drops']} | {100 * c['formation_rms_m']:.1f} / "
-                     f"{100 * c['formation_max_m']:.1f} | {100 * c['climb_m_max']:.0f} |")
-    return "\n".join(lines)
+    from coopmanip.bench import terrain_table
+
+    return terrain_table(res)
 
 
 if __name__ == "__main__":

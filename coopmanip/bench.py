@@ -566,6 +566,20 @@ def peer_table(row: dict[str, Any], ours: dict[str, Any] | None) -> str:
 
 # ------------------------------------------------------------------------------ docs
 
+def terrain_table(res: dict[str, Any]) -> str:
+    """The table of ``benchmarks/terrain.py``'s results (``terrain.json``)."""
+    lines = ["| terrain | episodes | falls | drops | formation RMS / max [cm] | climbed [cm] |",
+             "|---|---|---|---|---|---|"]
+    for c in res["cases"]:
+        cf = c["config"]
+        name = {"flat": "flat", "rough": f"rough, {100 * cf['amplitude_m']:.0f} cm",
+                "slope": f"slope, {cf['slope_deg']:.0f} deg"}[c["terrain"]]
+        lines.append(f"| {name} | {c['episodes']} x {c['seconds']:.0f} s | {c['falls']} | "
+                     f"{c['drops']} | {100 * c['formation_rms_m']:.1f} / "
+                     f"{100 * c['formation_max_m']:.1f} | {100 * c['climb_m_max']:.0f} |")
+    return "\n".join(lines)
+
+
 def soak_table(soak: dict[str, Any]) -> str:
     """The soak's runs (``benchmarks/results/soak.json``) as a Markdown table."""
     rows = []

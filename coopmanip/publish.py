@@ -432,16 +432,10 @@ def _estimator(res: Results) -> str:
 
 @_block("terrain")
 def _terrain(res: Results) -> str:
+    from coopmanip.bench import terrain_table
+
     d = res("terrain")
-    lines = ["| terrain | episodes | falls | drops | formation RMS / max [cm] | climbed [cm] |",
-             "|---|---|---|---|---|---|"]
-    for c in d["cases"]:
-        cf = c["config"]
-        name = {"flat": "flat", "rough": f"rough, {100 * cf['amplitude_m']:.0f} cm",
-                "slope": f"slope, {cf['slope_deg']:.0f} deg"}[c["terrain"]]
-        lines.append(f"| {name} | {c['episodes']} x {c['seconds']:.0f} s | {c['falls']} | "
-                     f"{c['drops']} | {100 * c['formation_rms_m']:.1f} / "
-                     f"{100 * c['formation_max_m']:.1f} | {100 * c['climb_m_max']:.0f} |")
+    lines = [terrain_table(d)]
     target = 100 * d["target_formation_rms_m"]
     return "\n".join(lines) + (f"\n\nTargets: 0 falls, no drop, formation RMS <= {target:.0f} "
                                "cm. Climbed: the highest a trunk rose above its start.")
