@@ -248,6 +248,17 @@ def quat_from_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return q
 
 
+def quat_rows(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
+    """The rotation matrix of the unit quaternion ``(qw, qx, qy, qz)``, row-major, as nine
+    Python floats (where a numpy call costs more than the arithmetic: the gait's and the
+    trunk estimator's updates)."""
+    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
+            2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
+            1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
+            1.0 - 2.0 * (qx * qx + qy * qy))
+
+
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """The rotation matrix of a unit quaternion, shape (4,) -> (3, 3) (``mujoco.mju_quat2Mat``)."""
     import mujoco

@@ -65,7 +65,8 @@ import numpy as np
 
 from coopmanip.controllers.locomotion import BaseState, LeggedController, LegReading
 from coopmanip.errors import ConfigError, UnknownNameError
-from coopmanip.validate import check_real
+from coopmanip.geometry import quat_rows
+from coopmanip.validate import check_int, check_real
 
 __all__ = ["ESTIMATORS", "EstimatorConfig", "SensorNoise", "TrunkEstimator",
            "check_estimator"]
@@ -183,10 +184,7 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.noise, SensorNoise):
             raise ConfigError(f"EstimatorConfig.noise must be a SensorNoise, got {self.noise!r}")
-        if isinstance(self.bias_every, bool) or not isinstance(self.bias_every, int) or not (
-                1 <= self.bias_every <= 10):
-            raise ConfigError(f"EstimatorConfig.bias_every must be a whole number in 1..10, "
-                              f"got {self.bias_every!r}")
+        check_int("EstimatorConfig", "bias_every", self.bias_every, 1, 10)
         for name in ("tilt_gain", "tracker_gain", "tracker_rate_hz", "accel_process",
                      "position_process", "offset_process", "offset_start", "foot_velocity_noise",
                      "vertical_velocity_factor",
@@ -260,7 +258,6 @@ class TrunkEstimator:
         self._g_off = self._gyro_adr - self._s0
         self._a_off = self._acc_adr - self._s0
         self._sum = np.zeros(self._s1 - self._s0)
-        self._corr = np.zeros(3)
         self._past = np.zeros(4)
         self._e = np.zeros(3)
         self._omega = np.zeros(3)
@@ -274,7 +271,6 @@ class TrunkEstimator:
         self._priv = mujoco.MjData(model)
         self._bias_out = np.zeros(model.nv)
         self._rng = np.random.default_rng(0)
-        self.reset_count = 0
         self.state: BaseState | None = None
         self.encoders: LegReading | None = None
 
@@ -331,14 +327,12 @@ class TrunkEstimator:
         self._trk_last_used = -math.inf
         self._bias_last: list[float] | None = None
         self._n_upd = 0
-        r0 = _mat(self._quat)
-        self._yaw_prev = math.atan2(r0[3], r0[0])
+        r = _mat(self._quat)
+        self._yaw_prev = math.atan2(r[3], r[0])
         self._trk_period = 1.0 / cf.tracker_rate_hz
         # the level of the feet's centres at the start (the trunk stands on them)
-        r = _mat(self._quat)
         feet_b, _ = self.controller.leg_kinematics(data.qpos[self._q_idx])
         self._ground = float(pos[2]) + float(np.mean(feet_b @ np.array(r[6:9])))
-        self.reset_count += 1
         self.state = BaseState(np.array(pos, dtype=float), self._quat.copy(), np.zeros(3),
                                np.zeros(3))
         self.encoders = None
@@ -677,9 +671,4 @@ class _AxisFilter:
 
 def _mat(q: np.ndarray) -> tuple[float, ...]:
     """World from trunk, row-major, of the unit quaternion ``q`` (w, x, y, z)."""
-    qw, qx, qy, qz = q.tolist()
-    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
-            2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
-            1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
-            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
-            1.0 - 2.0 * (qx * qx + qy * qy))
+    return quat_rows(*q.tolist())

@@ -62,7 +62,9 @@ import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError
+from coopmanip.geometry import quat_rows
 from coopmanip.models.robots import LEG_NAMES, BaseSpec
+from coopmanip.validate import check_int, check_real
 
 __all__ = ["BaseState", "GaitConfig", "LegReading", "LeggedController", "gait_config", "is_fallen"]
 
@@ -278,13 +280,8 @@ class GaitConfig:
             raise ConfigError(
                 f"GaitConfig.fz_min {self.fz_min!r} must be in [0, fz_max={self.fz_max!r})"
             )
-        if isinstance(self.terrain_points, bool) or not isinstance(self.terrain_points, int) \
-                or not 3 <= self.terrain_points <= 64:
-            raise ConfigError(f"GaitConfig.terrain_points must be a whole number in 3..64, got "
-                              f"{self.terrain_points!r}")
-        if not (isinstance(self.terrain_ridge, (int, float)) and self.terrain_ridge >= 0):
-            raise ConfigError(f"GaitConfig.terrain_ridge must be >= 0, got "
-                              f"{self.terrain_ridge!r}")
+        check_int("GaitConfig", "terrain_points", self.terrain_points, 3, 64)
+        check_real("GaitConfig", "terrain_ridge", self.terrain_ridge, 0.0)
         if len(self.qp_weights) != 6 or min(self.qp_weights) <= 0:
             raise ConfigError("GaitConfig.qp_weights must be six positive numbers")
         if len(self.max_step) != 2 or min(self.max_step) <= 0:
@@ -803,12 +800,7 @@ class LeggedController:
             qw, qx, qy, qz = base_state.quat.tolist()
             vx, vy, vz = base_state.lin_vel.tolist()
             wbx, wby, wbz = base_state.ang_vel.tolist()
-        # world from trunk, of the unit quaternion
-        rot = (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
-               2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
-               1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
-               2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
-               1.0 - 2.0 * (qx * qx + qy * qy))
+        rot = quat_rows(qw, qx, qy, qz)  # world from trunk
         return (px, py, pz), rot, (vx, vy, vz), (wbx, wby, wbz)
 
     def _leg_states(self, q: list[float]) -> list[tuple]:
@@ -1080,13 +1072,7 @@ class LeggedController:
         apart."""
         if data is not self._bound_data:
             self._bind(data)
-        qw, qx, qy, qz = base_state.quat.tolist()
-        rot = (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz),
-               2.0 * (qx * qz + qw * qy), 2.0 * (qx * qy + qw * qz),
-               1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
-               2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx),
-               1.0 - 2.0 * (qx * qx + qy * qy))
-        return np.array(self._sensed_wrench(data, rot))
+        return np.array(self._sensed_wrench(data, quat_rows(*base_state.quat.tolist())))
 
     def leg_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Foot centres in the trunk frame, shape (4, 3) [m], and their Jacobians with respect

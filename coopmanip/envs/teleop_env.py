@@ -140,17 +140,8 @@ class CoopManipEnv(gym.Env):
         task_obj = make_task(task, task_params)
         #: the trunk estimator of the legged bases at gait fidelity: 'kalman' or 'ground-truth'
         self.estimator, estimator_cfg = check_estimator(estimator)
-        if terrain is not None:
-            scene_cfg = scene_preset(scene) if isinstance(scene, str) else scene
-            if isinstance(terrain, str):
-                terrain = TerrainConfig(kind=terrain)
-            if not isinstance(terrain, TerrainConfig):
-                raise ConfigError(f"terrain must be one of {', '.join(TERRAINS)} or a "
-                                  f"TerrainConfig, got {terrain!r}")
-            if isinstance(scene_cfg, SceneConfig):
-                scene = _replace(scene_cfg, terrain=terrain)
         cfg, localisation, n_sub = self._check_options(
-            scene, base_fidelity, start, render_mode, task_obj, localisation, control_hz,
+            scene, base_fidelity, terrain, start, render_mode, task_obj, localisation, control_hz,
             {"rate_limits": rate_limits, "ik": ik, "servo": servo, "grasp": grasp,
              "formation": formation, "limits": limits}, max_episode_seconds)
         self.scene = compile_scene(cfg)
@@ -210,6 +201,7 @@ class CoopManipEnv(gym.Env):
         self._reset_done = False
 
     def _check_options(self, scene: SceneConfig | str, base_fidelity: str | None,
+                       terrain: str | TerrainConfig | None,
                        start: str | None, render_mode: str | None, task_obj: Task,
                        localisation: Any, control_hz: float, configs: dict[str, Any],
                        max_episode_seconds: float | None) -> tuple[SceneConfig, Any, float]:
@@ -223,6 +215,13 @@ class CoopManipEnv(gym.Env):
             if base_fidelity not in BASE_FIDELITIES:
                 raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
             cfg = _replace(cfg, base_fidelity=base_fidelity)
+        if terrain is not None:
+            if isinstance(terrain, str):
+                terrain = TerrainConfig(kind=terrain)  # refuses an unknown kind, naming them
+            if not isinstance(terrain, TerrainConfig):
+                raise ConfigError(f"terrain must be one of {', '.join(TERRAINS)} or a "
+                                  f"TerrainConfig, got {terrain!r}")
+            cfg = _replace(cfg, terrain=terrain)
         if start is not None:
             if start not in OBJECT_STARTS:
                 raise UnknownNameError("start", start, OBJECT_STARTS)
