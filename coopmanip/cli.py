@@ -64,7 +64,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     res = replay(args.script, args.out, scene=args.scene, base_fidelity=args.fidelity,
                  seed=args.seed, video=args.video, plots=not args.no_plots,
-                 progress=None if not args.quiet else False)
+                 progress=None if not args.quiet else False, grasp=args.grasp)
     if args.scene and res.script.scene and res.script.scene != args.scene:
         print(f"scene {args.scene} from --scene (the script names {res.script.scene}; "
               "--scene wins)")
@@ -184,6 +184,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fidelity", default=None, choices=("gait", "ideal"),
                    help="legged base fidelity instead of the script's")
     p.add_argument("--seed", type=int, default=None, help="reset seed instead of the script's")
+    p.add_argument("--grasp", default=None, choices=("weld", "contact"),
+                   help="how the hands hold the object: weld (default) or contact (finger "
+                        "pad friction alone)")
     p.add_argument("--video", action="store_true", help="also write an mp4 (needs EGL)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,12 +1,28 @@
-"""Grasping the shared object: weld attach / release, and the wrench each hand applies.
+"""Grasping the shared object: attach / release, and the wrench each hand applies.
 
-A grasp is a weld equality between a hand and the object, declared by the scene builder for every
-(robot, grasp site) pair and switched at run time through ``data.eq_active``. Closing a gripper
-attaches it only when its EE is within a tolerance of a grasp site; the weld then keeps the
-relative pose the hand had at that moment (no snap). The wrench a hand applies to the object is
-read from the weld's constraint force plus the contact forces of its finger pads on the object.
-A grasp whose force or torque exceeds its limit slips: the weld is released, as a real gripper's
-fingers would slide off.
+Two kinds of grasp (:attr:`GraspConfig.kind`):
+
+``'weld'`` (the default)
+    A grasp is a weld equality between a hand and the object, declared by the scene builder for
+    every (robot, grasp site) pair and switched at run time through ``data.eq_active``. Closing
+    a gripper attaches it only when its EE is within a tolerance of a grasp site; the weld then
+    keeps the relative pose the hand had at that moment (no snap). The wrench a hand applies to
+    the object is read from the weld's constraint force. A grasp whose force or torque exceeds
+    its limit slips: the weld is released, as a real gripper's fingers would slide off.
+``'contact'``
+    The fingers hold the object by contact friction alone: no weld ever activates. The finger
+    pads get torsional friction (``condim`` 4), the pad friction and the stiffer contact of
+    :class:`GraspConfig`, and the scene's elliptic cones and high ``impratio`` keep static
+    friction from creeping; the gripper's force-limited position actuator squeezes. Slip,
+    in-hand rotation and drops are the physics'. The grasp's bookkeeping (which site a hand
+    holds, the object's pose in the hand once the fingers closed on it) lives in
+    ``data.userdata``; the wrench a hand applies is the sum of its pads' contact forces; a
+    grasp is reported as slipped when the object has slid or turned in the hand beyond
+    :attr:`GraspConfig.slip_distance` / :attr:`GraspConfig.slip_angle_deg`, or when fewer than
+    two pads press on it for :attr:`GraspConfig.slip_after_s`.
+
+Either way, :meth:`GraspManager.in_hand_motion` measures how far the object has moved in each
+hand since the grasp closed: for a weld that is the weld's give, for contact the slide.
 """
 
 from __future__ import annotations
@@ -18,41 +34,105 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from coopmanip.errors import UnknownNameError
+from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import mat_to_quat, rotation_angle
 from coopmanip.models.config import SceneConfig
-from coopmanip.models.scene import OBJECT_BODY, SceneLayout, scene_layout
-from coopmanip.validate import check_real
+from coopmanip.models.scene import GRASP_USERDATA, OBJECT_BODY, SceneLayout, scene_layout
+from coopmanip.validate import check_int, check_real
+
+
+#: the kinds of grasp (:attr:`GraspConfig.kind`)
+GRASPS = ("weld", "contact")
 
 
 @dataclass(frozen=True)
 class GraspConfig:
-    """Attach tolerances and slip limits.
+    """How the hands hold the object: the kind of grasp, attach tolerances and slip limits.
 
     Attributes:
+        kind: ``'weld'`` (default: a weld equality per hand) or ``'contact'`` (contact
+            friction of the finger pads only; see the module's docstring).
         max_distance: EE-to-grasp-site distance within which a closing gripper attaches [m].
         max_angle_deg: EE-to-grasp-site rotation within which it attaches [deg].
-        force_limit: force a grasp can transmit before it slips [N].
-        torque_limit: torque a grasp can transmit before it slips [N m].
+        force_limit: force a weld grasp can transmit before it slips [N] (a contact grasp's
+            limit is its friction).
+        torque_limit: torque a weld grasp can transmit before it slips [N m].
         slip_after_s: how long a limit must be exceeded before the grasp slips [s] (filters
-            the transients of foot touch-downs while the team walks).
+            the transients of foot touch-downs while the team walks); for a contact grasp,
+            how long fewer than two pads may press on the object.
+        pad_friction: a contact grasp's finger pad friction: sliding (rubber-like pads on a
+            dry surface), torsional [m] and rolling [m] coefficients.
+        pad_solref: a contact grasp's pad contact (time constant [s], damping ratio).
+        pad_solimp: its impedance (MuJoCo's ``solimp``: d0, d_width, width [m]).
+        slip_distance: a contact grasp slips once the object has slid this far in the hand
+            (at the EE) since the fingers closed on it [m].
+        slip_angle_deg: ... or turned this far in the hand [deg].
+        touch_force: the normal force at which a pad counts as pressing on the object [N].
+        close_time_s: how long a contact grasp's fingers may take to close on the object [s].
 
     The weld is a rigid grasp: the torque limit (15 N m) sits above what the arms' wrist servos
     can exert (4-10 N m), so in practice a grasp slips on force, or when the arms are forced
     apart; tighten it to model a weaker gripper.
     """
 
+    kind: str = "weld"
     max_distance: float = 0.02
     max_angle_deg: float = 15.0
     force_limit: float = 60.0
     torque_limit: float = 15.0
     slip_after_s: float = 0.1
+    pad_friction: tuple[float, float, float] = (1.5, 0.03, 0.0001)
+    pad_solref: tuple[float, float] = (0.01, 1.0)
+    pad_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
+    slip_distance: float = 0.02
+    slip_angle_deg: float = 15.0
+    touch_force: float = 1.0
+    close_time_s: float = 0.5
+    noslip_iterations: int = 0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.kind, str) or self.kind not in GRASPS:
+            raise UnknownNameError("grasp kind", self.kind, GRASPS)
         for name, unit in (("max_distance", "[m]"), ("max_angle_deg", "[deg]"),
-                           ("force_limit", "[N]"), ("torque_limit", "[N m]")):
+                           ("force_limit", "[N]"), ("torque_limit", "[N m]"),
+                           ("slip_distance", "[m]"), ("slip_angle_deg", "[deg]"),
+                           ("touch_force", "[N]"), ("close_time_s", "[s]")):
             check_real("GraspConfig", name, getattr(self, name), 0.0, lo_open=True, unit=unit)
         check_real("GraspConfig", "slip_after_s", self.slip_after_s, 0.0, unit="[s]")
+        _check_tuple("pad_friction", self.pad_friction, 3, (5.0, 0.1, 0.01))
+        _check_tuple("pad_solref", self.pad_solref, 2, (1.0, 10.0))
+        check_int("GraspConfig", "noslip_iterations", self.noslip_iterations, 0, 100)
+        _check_tuple("pad_solimp", self.pad_solimp, 3, (0.9999, 0.9999, 0.1))
+        if self.pad_solimp[0] > self.pad_solimp[1]:
+            raise ConfigError(f"GraspConfig.pad_solimp = {self.pad_solimp!r}: d0 must not exceed "
+                              "d_width; allowed: 0 < d0 <= d_width < 1, 0 < width <= 0.1 [m]")
+
+
+def _check_tuple(name: str, value: object, n: int, his: tuple[float, ...]) -> None:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
+        raise ConfigError(f"GraspConfig.{name} = {value!r} must be {n} numbers")
+    for k, (v, hi) in enumerate(zip(value, his)):  # type: ignore[call-overload]
+        check_real("GraspConfig", f"{name}[{k}]", v, 0.0, hi, lo_open=True)
+
+
+def check_grasp(value: object) -> GraspConfig:
+    """The env's ``grasp`` option: ``'weld'``, ``'contact'`` or a :class:`GraspConfig`
+    (``None``: the default weld).
+
+    Raises:
+        UnknownNameError: a name other than those of :data:`GRASPS`.
+        ConfigError: another type.
+    """
+    if value is None:
+        return GraspConfig()
+    if isinstance(value, GraspConfig):
+        return value
+    if isinstance(value, str):
+        if value not in GRASPS:
+            raise UnknownNameError("grasp", value, GRASPS)
+        return GraspConfig(kind=value)
+    raise ConfigError(f"grasp = {value!r} must be one of {', '.join(map(repr, GRASPS))} or a "
+                      "GraspConfig")
 
 
 @dataclass(frozen=True)
@@ -126,6 +206,14 @@ class GraspManager:
             fingers = [int(m.joint(j).bodyid[0]) for j in r.finger_joints]
             self._pad_mask[r.name] = np.isin(m.geom_bodyid, fingers)
         self._object_mask = m.geom_bodyid == self._object
+        #: a contact grasp (the pads' friction holds the object) rather than a weld
+        self.contact = self.config.kind == "contact"
+        n = len(self._names)
+        if self.contact and m.nuserdata < GRASP_USERDATA * n:
+            raise ConfigError(
+                f"grasp='contact' keeps its state in data.userdata, and this model has "
+                f"nuserdata={m.nuserdata} (needs {GRASP_USERDATA * n} for {n} robots): build "
+                "the model with coopmanip.models.scene.build_scene")
         # The weld is the grasp. Pads that also grip by friction are a second grip that
         # disagrees with the weld by however far the object moved in the weld before they
         # touched, and the two fight for as long as the grasp lasts (fixed-pair held still
@@ -133,15 +221,34 @@ class GraspManager:
         # moment; frictionless: 0.01 N). Frictionless pads (condim 1; they have contact
         # priority) still stop the closing fingers on the object and squeeze it, but carry no
         # load of their own.
+        # A contact grasp: the pads are the grasp, with torsional friction (condim 4: a pad
+        # resists the object turning about its normal), the configured friction and a stiffer
+        # contact than the default; the pads have contact priority, so theirs are used.
         for mask in self._pad_mask.values():
-            m.geom_condim[mask] = 1
+            if self.contact:
+                m.geom_condim[mask] = 4
+                m.geom_friction[mask] = self.config.pad_friction
+                m.geom_solref[mask] = self.config.pad_solref
+                m.geom_solimp[mask, :3] = self.config.pad_solimp
+                m.geom_priority[mask] = np.maximum(m.geom_priority[mask], 1)
+            else:
+                m.geom_condim[mask] = 1
+        if self.contact and self.config.noslip_iterations:
+            m.opt.noslip_iterations = self.config.noslip_iterations
         # While a weld holds, the pads need no contacts at all: the fingers are set to rest on
         # the object's faces (the gripper's hold set-point) and the pad contacts are switched
         # off, which takes 16 box-box contacts per pair of hands out of every physics step.
         self._pad_ids = {r: np.flatnonzero(mask) for r, mask in self._pad_mask.items()}
         self._pad_contype = m.geom_contype.copy()
         self._pad_conaffinity = m.geom_conaffinity.copy()
-        self._hold_ctrl = {r.name: self._hold_setpoint(r) for r in self.layout.robots}
+        holds = {r.name: self._hold_setpoint(r) for r in self.layout.robots}
+        self._hold_ctrl = {r: (None if h is None else h[0]) for r, h in holds.items()}
+        # the finger joints' positions at that set-point (a contact grasp starts there)
+        self._hold_q = {r: (None if h is None else h[1]) for r, h in holds.items()}
+        self._finger_qadr = {r.name: [int(m.joint(j).qposadr[0]) for j in r.finger_joints]
+                             for r in self.layout.robots}
+        self._finger_dof = {r.name: [int(m.joint(j).dofadr[0]) for j in r.finger_joints]
+                            for r in self.layout.robots}
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
         # wrenches() and grasped() run every few physics steps: per-robot lookups as plain
         # Python ints, and the pad-object geom pairs -> +(i + 1) when robot i's pad is geom1,
@@ -172,6 +279,11 @@ class GraspManager:
         # the build-time weld data, restored on reset (attach rewrites it)
         self._eq_data0 = m.eq_data.copy()
         self._over = dict.fromkeys(self._names, 0.0)
+        # contact grasps: time since attach, time with fewer than two pads pressing [s], and
+        # per robot index the normal force on each of its pad geoms at the last wrench reading
+        self._since = dict.fromkeys(self._names, 0.0)
+        self._lost = dict.fromkeys(self._names, 0.0)
+        self._pressing: dict[int, dict[int, float]] = {}
 
     # ------------------------------------------------------------------ queries
 
@@ -184,6 +296,9 @@ class GraspManager:
         eqs = self._eq.get(robot)
         if eqs is None:
             raise UnknownNameError("robot", robot, self._names)
+        if self.contact:
+            k = int(data.userdata[GRASP_USERDATA * self._names.index(robot)]) - 1
+            return k if k >= 0 else None
         active = data.eq_active
         for k, eq in enumerate(eqs):
             if active[eq]:
@@ -192,6 +307,8 @@ class GraspManager:
 
     def grasped(self, data: mujoco.MjData) -> np.ndarray:
         """Per robot, whether its hand holds the object, (n,) bool."""
+        if self.contact:
+            return self._contact_holding(data)[0].copy()
         active = data.eq_active
         key = active.tobytes()
         hit = self._holding.get(key)
@@ -218,9 +335,30 @@ class GraspManager:
         out = self._holding[key] = (mask, tuple(held))
         return out
 
-    def _hold_setpoint(self, r) -> float | None:
+    def _contact_holding(self, data: mujoco.MjData
+                         ) -> tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]:
+        """A contact grasp's :meth:`_holding_of`: from ``data.userdata`` (the weld entry of
+        each holding robot is -1)."""
+        n = len(self._names)
+        flags = data.userdata[0:GRASP_USERDATA * n:GRASP_USERDATA].tolist()
+        held = tuple((i, r, ee, -1) for i, ((r, ee, _), f) in enumerate(zip(self._eq_of, flags))
+                     if f > 0)
+        mask = np.array([f > 0 for f in flags], bool)
+        return mask, held
+
+    def _held(self, data: mujoco.MjData) -> tuple[tuple[int, str, int, int], ...]:
+        """(robot index, name, EE site, weld) of each robot that holds now."""
+        if self.contact:
+            return self._contact_holding(data)[1]
+        active = data.eq_active
+        key = active.tobytes()
+        hit = self._holding.get(key)
+        return (hit or self._holding_of(active, key))[1]
+
+    def _hold_setpoint(self, r) -> tuple[float, float] | None:
         """The gripper set-point at which the pads rest on the object's faces (the object's
-        width across the grasp site's y axis, plus 0.5 mm), from the gripper's kinematics."""
+        width across the grasp site's y axis, plus 0.5 mm), from the gripper's kinematics, and
+        the finger joints' position there."""
         m = self.model
         act = self._gripper[r.name]
         if act is None or not r.finger_joints or not len(self._pad_ids[r.name]):
@@ -264,13 +402,16 @@ class GraspManager:
                 a = mid
             else:
                 b = mid
-        _, length = gap(0.5 * (a + b))
+        q = 0.5 * (a + b)
+        _, length = gap(q)
         lo_c, hi_c = m.actuator_ctrlrange[act]
-        return float(np.clip(length, lo_c, hi_c))
+        return float(np.clip(length, lo_c, hi_c)), float(q)
 
     def _pads(self, data: mujoco.MjData, robot: str, held: bool) -> None:
         """Switch ``robot``'s pad contacts off while it holds (gripper at its hold set-point),
-        back on when it lets go."""
+        back on when it lets go. A contact grasp keeps them on: they are its grasp."""
+        if self.contact:
+            return
         ids = self._pad_ids[robot]
         hold = self._hold_ctrl[robot]
         if held and hold is not None:
@@ -290,17 +431,43 @@ class GraspManager:
                 or bool(self.model.geom_conaffinity[ids].any()))
 
     def hold_setpoint(self, robot: str) -> float | None:
-        """The gripper set-point used while ``robot`` holds (``None``: pads keep contacts)."""
+        """The gripper set-point used while ``robot`` holds (``None``: pads keep contacts,
+        as they always do in a contact grasp, whose gripper squeezes at its force limit)."""
         self._check(robot)
-        return self._hold_ctrl[robot]
+        return None if self.contact else self._hold_ctrl[robot]
 
     def reset(self, data: mujoco.MjData) -> None:
         """Restore the build-time weld data and slip timers (call after resetting ``data``);
         hands that start holding rest their fingers on the object."""
         self.model.eq_data[:] = self._eq_data0
         self._over = dict.fromkeys(self._names, 0.0)
+        if self.contact:
+            self._reset_contact(data)
+            return
         for r in self._names:
             self._pads(data, r, self.held_site(data, r) is not None)
+
+    def _reset_contact(self, data: mujoco.MjData) -> None:
+        """A contact grasp's reset: the scene's start welds become contact grasps (the welds
+        switched off, the fingers set on the object's faces, squeezing)."""
+        self._since = dict.fromkeys(self._names, 0.0)
+        self._lost = dict.fromkeys(self._names, 0.0)
+        self._pressing = {}
+        ud = data.userdata
+        ud[:GRASP_USERDATA * len(self._names)] = 0.0
+        for i, r in enumerate(self._names):
+            eqs = self._eq[r]
+            held = [k for k, eq in enumerate(eqs) if data.eq_active[eq]]
+            for eq in eqs:
+                data.eq_active[eq] = 0
+            if not held:
+                continue
+            ud[GRASP_USERDATA * i] = held[0] + 1
+            q = self._hold_q[r]
+            if q is not None:
+                data.qpos[self._finger_qadr[r]] = q
+            if self._gripper[r] is not None:
+                data.ctrl[self._gripper[r]] = 1.0
 
     # ------------------------------------------------------------------ commands
 
@@ -334,6 +501,14 @@ class GraspManager:
                 f"EE is {best_d * 100:.1f} cm and {best_a:.0f} deg from the nearest grasp site "
                 f"{site!r}; attach needs <= {self.config.max_distance * 100:.0f} cm and "
                 f"<= {self.config.max_angle_deg:.0f} deg")
+        if self.contact:
+            i = self._names.index(robot)
+            data.userdata[GRASP_USERDATA * i:GRASP_USERDATA * (i + 1)] = 0.0
+            data.userdata[GRASP_USERDATA * i] = best + 1
+            self._since[robot] = self._lost[robot] = 0.0
+            return GraspEvent(robot, "attached", site,
+                              f"within {best_d * 100:.1f} cm, {best_a:.0f} deg; the fingers "
+                              "close on it")
         eq = self._eq[robot][best]
         self._set_relpose(data, eq)
         data.eq_active[eq] = 1
@@ -351,7 +526,10 @@ class GraspManager:
         self._pads(data, robot, False)
         if held is None:
             return None
-        data.eq_active[self._eq[robot][held]] = 0
+        if self.contact:
+            data.userdata[GRASP_USERDATA * self._names.index(robot)] = 0.0
+        else:
+            data.eq_active[self._eq[robot][held]] = 0
         return GraspEvent(robot, "released", self.layout.grasp_sites[held], "gripper opened")
 
     def _set_relpose(self, data: mujoco.MjData, eq: int) -> None:
@@ -382,9 +560,13 @@ class GraspManager:
             self._views_of = weakref.ref(data)
             self._views = (data.eq_active, data.xpos, data.xmat, data.site_xpos)
         eq_active, xpos, xmat, site_xpos = self._views
-        key = eq_active.tobytes()
-        hit = self._holding.get(key)
-        held = (hit or self._holding_of(eq_active, key))[1]
+        if self.contact:
+            held = self._contact_holding(data)[1]
+            self._pressing = {h[0]: {} for h in held}
+        else:
+            key = eq_active.tobytes()
+            hit = self._holding.get(key)
+            held = (hit or self._holding_of(eq_active, key))[1]
         if not held:
             return out
         m = self.model
@@ -441,6 +623,7 @@ class GraspManager:
         pos = data.contact.pos
         frames = data.contact.frame
         c6 = self._c6
+        pressing = self._pressing if self.contact else None
         for ci, key in enumerate(zip(geom[0::2], geom[1::2])):
             c = pairs.get(key)
             if c is None:
@@ -449,6 +632,10 @@ class GraspManager:
             if w is None:
                 continue  # the pad's robot holds nothing
             mujoco.mj_contactForce(m, data, ci, c6)
+            if pressing is not None:  # the normal force on each pad, summed over its contacts
+                on = pressing[abs(c) - 1]
+                pad = key[0] if c > 0 else key[1]
+                on[pad] = on.get(pad, 0.0) + float(c6[0])
             # c6 is the force on geom2 in the contact frame (rows: normal, tangents); the
             # frame's rows are the contact axes, so the world vector is frame.T @ c6
             sign = 1.0 if c > 0 else -1.0
@@ -504,7 +691,14 @@ class GraspManager:
         At most one grasp slips per check: the one over its limit the longest (then the most
         overloaded: largest ratio of force or torque to its limit). Letting go changes the load
         on the other hands, so whether they slip too is decided on the next check, from
-        wrenches read after the release; their over-limit timers carry on meanwhile."""
+        wrenches read after the release; their over-limit timers carry on meanwhile.
+
+        A contact grasp has no force limit (its friction is one): it slips when the object has
+        slid or turned in the hand beyond the configured bounds, or when fewer than two of the
+        hand's pads have pressed on it (the pads read by the last :meth:`wrenches`) for
+        ``slip_after_s`` once the fingers have had ``close_time_s`` to close."""
+        if self.contact:
+            return self._check_contact_slip(data, dt)
         cfg = self.config
         over = self._over
         worst: tuple[float, float, str, float, float] | None = None
@@ -533,3 +727,94 @@ class GraspManager:
             r, "slipped", self.layout.grasp_sites[k],
             f"grasp force {fn:.0f} N / torque {tn:.1f} N m exceeded the limit "
             f"{cfg.force_limit:.0f} N / {cfg.torque_limit:.1f} N m")]
+
+    def _check_contact_slip(self, data: mujoco.MjData, dt: float) -> list[GraspEvent]:
+        cfg = self.config
+        events: list[GraspEvent] = []
+        ud = data.userdata
+        for i, r, _, _ in self._held(data):
+            b = GRASP_USERDATA * i
+            on = self._pressing.get(i, {})
+            pinched = sum(1 for f in on.values() if f >= cfg.touch_force) >= 2
+            self._since[r] += dt
+            self._lost[r] = 0.0 if pinched else self._lost[r] + dt
+            has_ref = ud[b + 4] != 0.0 or ud[b + 5] != 0.0 or ud[b + 6] != 0.0 \
+                or ud[b + 7] != 0.0
+            if pinched and not has_ref:
+                # the fingers closed on the object: its pose in the hand from now on is the
+                # reference of the slide (once the fingers have stopped, or closing took long)
+                still = all(abs(v) < 0.01 for v in data.qvel[self._finger_dof[r]].tolist())
+                if still or self._since[r] >= cfg.close_time_s:
+                    hand = self._hand[r]
+                    r_h = data.xmat[hand].reshape(3, 3)
+                    ud[b + 1:b + 4] = r_h.T @ (data.xpos[self._object] - data.xpos[hand])
+                    ud[b + 4:b + 8] = mat_to_quat(r_h.T @ data.xmat[self._object].reshape(3, 3))
+                    has_ref = True
+            reason = ""
+            if has_ref:
+                shift, turn = self._motion(data, i, r)
+                if shift > cfg.slip_distance or math.degrees(turn) > cfg.slip_angle_deg:
+                    reason = (f"the object slid {shift * 100:.1f} cm and turned "
+                              f"{math.degrees(turn):.0f} deg in the fingers (slip at "
+                              f"{cfg.slip_distance * 100:.1f} cm or {cfg.slip_angle_deg:.0f} deg)")
+            if not reason and self._lost[r] > cfg.slip_after_s \
+                    and (has_ref or self._since[r] > cfg.close_time_s):
+                pressing = sorted(f for f in on.values() if f >= cfg.touch_force)
+                reason = (f"the object slid out of the fingers: {len(pressing)} pad(s) pressing "
+                          f"at >= {cfg.touch_force:g} N for {self._lost[r]:.2f} s" if has_ref
+                          else f"the fingers closed without pinching the object within "
+                          f"{cfg.close_time_s:g} s")
+            if reason:
+                k = int(ud[b]) - 1
+                ud[b:b + GRASP_USERDATA] = 0.0
+                self._lost[r] = 0.0
+                events.append(GraspEvent(r, "slipped", self.layout.grasp_sites[k], reason))
+        return events
+
+    # ------------------------------------------------------------------ in-hand motion
+
+    def _reference(self, data: mujoco.MjData, i: int, r: str
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The object's pose in robot ``i``'s hand when its grasp closed (position, rotation
+        matrix), or ``None`` (not holding, or a contact grasp whose fingers are closing)."""
+        if self.contact:
+            b = GRASP_USERDATA * i
+            ref = data.userdata[b + 1:b + 8]
+            if data.userdata[b] <= 0 or not np.any(ref[3:7]):
+                return None
+            q = ref[3:7]
+        else:
+            k = self.held_site(data, r)
+            if k is None:
+                return None
+            ref = self.model.eq_data[self._eq[r][k], 3:10]
+            q = ref[3:7]
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
+        return np.array(ref[0:3]), mat.reshape(3, 3)
+
+    def _motion(self, data: mujoco.MjData, i: int, r: str) -> tuple[float, float]:
+        """How far the object has slid (at the EE) [m] and turned [rad] in robot ``i``'s hand
+        since its reference; (0, 0) without one."""
+        ref = self._reference(data, i, r)
+        if ref is None:
+            return 0.0, 0.0
+        p_ref, r_ref = ref
+        hand = self._hand[r]
+        r_h = data.xmat[hand].reshape(3, 3)
+        p_h = data.xpos[hand]
+        p_rel = r_h.T @ (data.xpos[self._object] - p_h)
+        r_rel = r_h.T @ data.xmat[self._object].reshape(3, 3)
+        e = r_h.T @ (data.site_xpos[self._ee[r]] - p_h)  # the EE in the hand's frame
+        x = r_ref.T @ (e - p_ref)  # the object's point that was at the EE
+        shift = float(np.linalg.norm(r_rel @ x + p_rel - e))
+        return shift, float(rotation_angle(r_ref.T @ r_rel))
+
+    def in_hand_motion(self, data: mujoco.MjData) -> dict[str, tuple[float, float]]:
+        """Per holding hand, how far the object has slid at the EE [m] and turned [deg] in the
+        hand since the grasp closed (a weld: since it attached; its give under load)."""
+        out = {}
+        for i, r, _, _ in self._held(data):
+            shift, turn = self._motion(data, i, r)
+            out[r] = (shift, math.degrees(turn))
+        return out

@@ -205,6 +205,10 @@ class TeamStatus:
         slips: the grasps that slipped during the step, in order.
         finite: the physics state is finite.
         internal_force: the largest internal force sampled in the step [N].
+        in_hand: per holding hand at the end of the step, how far the object has slid [m] and
+            turned [deg] in it since the grasp closed
+            (:meth:`~coopmanip.controllers.grasp.GraspManager.in_hand_motion`).
+        grasp: the kind of grasp (``'weld'`` or ``'contact'``).
     """
 
     fallen: tuple[str, ...]
@@ -214,6 +218,8 @@ class TeamStatus:
     slips: tuple[GraspEvent, ...]
     finite: bool
     internal_force: float
+    in_hand: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    grasp: str = "weld"
 
 
 
@@ -447,7 +453,8 @@ class TeamController:
 
         The estimate made at the end of a step is reused at the start of the next one while the
         simulation has not moved (same time, joint state and grasps); :meth:`reset` clears it."""
-        key = (data.time, data.qpos.tobytes(), data.eq_active.tobytes())
+        key = (data.time, data.qpos.tobytes(), data.eq_active.tobytes(),
+               data.userdata.tobytes())
         if key == self._est_key and self._est_val is not None:
             return self._est_val
         bases: dict[str, np.ndarray] = {}
@@ -1327,4 +1334,5 @@ class TeamController:
             mobile=any(drv.fidelity != "fixed" for drv in self.drivers),
             slips=tuple(self._slips),
             finite=bool(np.all(np.isfinite(data.qpos))),
-            internal_force=self._internal_max)
+            internal_force=self._internal_max,
+            in_hand=self.grasp.in_hand_motion(data), grasp=self.grasp.config.kind)

@@ -30,6 +30,9 @@ class Session:
             with ``wrap=True``, none without).
         render_mode: ``None``, ``'rgb_array'`` or ``'human'``.
         width, height: render size [px].
+        grasp: ``'weld'``, ``'contact'`` or a
+            :class:`~coopmanip.controllers.grasp.GraspConfig` (``None``: the env's default,
+            the weld).
     """
 
     scene: Any = "paper-real"
@@ -44,6 +47,7 @@ class Session:
     render_mode: str | None = None
     width: int = 640
     height: int = 480
+    grasp: Any = None
 
     def replace(self, **changes: Any) -> Session:
         return dataclasses.replace(self, **changes)
@@ -63,6 +67,8 @@ class Session:
             "localisation": self.localisation, "start": self.start,
             "control_hz": self.control_hz, "rate_limits": limits or RateLimits(),
             "render_mode": self.render_mode, "width": self.width, "height": self.height}
+        if self.grasp is not None:
+            kw["grasp"] = self.grasp
         return kw
 
     def make_env(self, *, wrap: bool = False) -> Any:

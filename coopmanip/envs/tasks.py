@@ -60,7 +60,8 @@ class Limits:
 
     Attributes:
         drop_height: the object below this height [m] is dropped.
-        stop_on_slip: a grasp slipping over its force limit ends the episode.
+        stop_on_slip: a grasp slipping ends the episode (``'force limit: ...'`` for a weld
+            over its force limit, ``'slip: ...'`` for a contact grasp's object sliding out).
         fence_margin: with the optical tracker, base commands are scaled so that no tracked
             base comes closer than this to the edge of the capture volume [m] (its origin; it
             slows down over the last metre and stops there), so a person at full stick stops
@@ -120,7 +121,10 @@ def _tracking_lost(s: TeamStatus, limits: Limits) -> str:
 
 
 def _force_limit(s: TeamStatus, limits: Limits) -> str:
-    return "force limit: " + s.slips[0].reason if s.slips and limits.stop_on_slip else ""
+    if not (s.slips and limits.stop_on_slip):
+        return ""
+    # a weld lets go past its force limit; a contact grasp's object slides in the fingers
+    return ("force limit: " if s.grasp == "weld" else "slip: ") + s.slips[0].reason
 
 
 def _diverged(s: TeamStatus, limits: Limits) -> str:

@@ -31,12 +31,13 @@ from coopmanip.controllers.bases import check_drivable
 from coopmanip.controllers.coupling import RateLimits, TeamState
 from coopmanip.controllers.estimation import EstimatorConfig, check_estimator
 from coopmanip.controllers.formation import FormationGains
-from coopmanip.controllers.grasp import GraspConfig
+from coopmanip.controllers.grasp import GraspConfig, check_grasp
 from coopmanip.controllers.modes import Mode, enumerate_modes
 from coopmanip.controllers.team import (
     UNREACHED_M,
     UNREACHED_RAD,
     ControlStep,
+    TeamStatus,
     TeamController,
 )
 from coopmanip.envs.tasks import Evaluation, Limits, StepView, Task, make_task
@@ -76,7 +77,7 @@ MAX_RATE = 5.0
 INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_force",
              "formation_error", "tracking_residual", "ee_targets", "tracking_status",
              "reward_terms", "is_success", "termination", "fidelity", "localisation",
-             "estimator")
+             "estimator", "grasp", "in_hand_motion")
 #: a task adds its own keys after these (:attr:`~coopmanip.envs.tasks.Task.info_keys`, e.g.
 #: Transport's ``phase``), present at reset and at every step as well
 
@@ -103,7 +104,11 @@ class CoopManipEnv(gym.Env):
             ``metadata['render_modes']`` leaves it out).
         task: ``'teleop'`` (default), ``'carry'``, ``'reorient'`` or a :class:`Task`.
         task_params: the task's parameter dataclass (``CarryParams``, ``ReorientParams``).
-        rate_limits, ik, servo, grasp, formation, limits: controller configs.
+        grasp: ``'weld'`` (default: each hand welded to the object while it holds),
+            ``'contact'`` (the finger pads hold it by contact friction alone, so it can slide,
+            turn in the hand and drop by physics) or a
+            :class:`~coopmanip.controllers.grasp.GraspConfig`; :attr:`grasp_kind` names it.
+        rate_limits, ik, servo, formation, limits: controller configs.
         max_episode_seconds: truncation time [s] (``None``: never truncates).
         width, height: render size [px].
 
@@ -130,7 +135,7 @@ class CoopManipEnv(gym.Env):
         rate_limits: RateLimits | None = None,
         ik: IKConfig | None = None,
         servo: ServoConfig | None = None,
-        grasp: GraspConfig | None = None,
+        grasp: str | GraspConfig | None = None,
         formation: FormationGains | None = None,
         limits: Limits | None = None,
         max_episode_seconds: float | None = None,
@@ -140,6 +145,9 @@ class CoopManipEnv(gym.Env):
         task_obj = make_task(task, task_params)
         #: the trunk estimator of the legged bases at gait fidelity: 'kalman' or 'ground-truth'
         self.estimator, estimator_cfg = check_estimator(estimator)
+        grasp = check_grasp(grasp)
+        #: how the hands hold the object: 'weld' or 'contact'
+        self.grasp_kind = grasp.kind
         cfg, localisation, n_sub = self._check_options(
             scene, base_fidelity, terrain, start, render_mode, task_obj, localisation, control_hz,
             {"rate_limits": rate_limits, "ik": ik, "servo": servo, "grasp": grasp,
@@ -464,7 +472,9 @@ class CoopManipEnv(gym.Env):
                 "tracking_status": worst, "reward_terms": {},
                 "is_success": bool(self.task.success(view)), "termination": "",
                 "fidelity": self.cfg.base_fidelity, "localisation": self.localisation_kind,
-                "estimator": self.estimator}
+                "estimator": self.estimator, "grasp": self.grasp_kind,
+                "in_hand_motion": {r: (0.0, 0.0) for r, g in
+                                   zip(self._names, self.grasp.grasped(self.data)) if g}}
         info.update(self._task_info(view))
         return self._obs(state, view), info
 
@@ -531,22 +541,22 @@ class CoopManipEnv(gym.Env):
         truncated = (self.max_episode_seconds is not None
                      and self._steps * self.control_dt >= self.max_episode_seconds - 1e-9
                      and not judged.terminated)
-        info = self._info(control, status.slips, status.internal_force, est.tracking, judged)
+        info = self._info(control, status, est.tracking, judged)
         info.update(self._task_info(view))
         obs = self._obs(est.state, view)
         if self.render_mode == "human":
             self.render()
         return obs, judged.reward, judged.terminated, bool(truncated), info
 
-    def _info(self, control: ControlStep, slips: tuple, internal_force: float, tracking: str,
+    def _info(self, control: ControlStep, status: TeamStatus, tracking: str,
               judged: Evaluation) -> dict[str, Any]:
         """A step's ``info``: the keys of :data:`INFO_KEYS`, in that order."""
         return {
-            "grasp_events": control.grasp_events + list(slips),
+            "grasp_events": control.grasp_events + list(status.slips),
             "notes": control.notes,
             "mode_refused": control.refused,
             "mode_label": control.mode.label,
-            "internal_force": internal_force,
+            "internal_force": status.internal_force,
             "formation_error": control.formation_error,
             "tracking_residual": dict(control.ik.pos_error),
             "ee_targets": {n: (None if T is None else np.asarray(T)[:3, 3].copy())
@@ -558,6 +568,8 @@ class CoopManipEnv(gym.Env):
             "fidelity": self.cfg.base_fidelity,
             "localisation": self.localisation_kind,
             "estimator": self.estimator,
+            "grasp": self.grasp_kind,
+            "in_hand_motion": status.in_hand,
         }
 
     # ------------------------------------------------------------------ render

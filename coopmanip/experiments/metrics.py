@@ -22,6 +22,9 @@ All metrics come from ground truth (the :class:`~coopmanip.experiments.trajector
   base pose error the group-5 checks bound); the largest follower each step.
 - ``object_motion_max_mm`` (groups 2, 6, where the object should stay fixed in the world): how
   far the object moved from where it was when the mode was entered.
+- ``in_hand_shift_max_mm``, ``in_hand_turn_max_deg``: how far the object has slid (at the EE)
+  and turned in any hand since that hand's grasp closed (a weld's give; a contact grasp's slide
+  on its pads), the largest over the holding hands.
 - ``drops``, ``falls``: 1 if the run ended that way within the samples; ``slips``: grasps that
   slipped.
 """
@@ -240,6 +243,9 @@ def metrics_of(traj: Trajectory, s: Samples, rows: np.ndarray) -> dict[str, Any]
     out["formation_yaw_max_deg"] = _scaled(_max(s.formation_yaw[rows]), 180.0 / math.pi)
     out["formation_controller_pos_rms_cm"] = _scaled(_rms(traj.formation_pos[rows]), 100.0)
     out["object_motion_max_mm"] = _scaled(_max(s.object_motion[rows]), 1e3)
+    ih = traj.in_hand
+    out["in_hand_shift_max_mm"] = None if ih is None else _max(ih[rows, :, 0].ravel())
+    out["in_hand_turn_max_deg"] = None if ih is None else _max(ih[rows, :, 1].ravel())
     last = len(traj) - 1
     ended_here = bool(traj.termination) and bool(rows[last])
     out["falls"] = int(ended_here and traj.termination.startswith("fall"))
@@ -287,10 +293,11 @@ class CheckResult:
         return f"{mark} check {self.check} [{self.where}]: {self.metric} = {v} (<= {self.bound:g})"
 
 
-def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check]
-             ) -> tuple[dict[str, Any], list[CheckResult]]:
+def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check],
+             grasp: str = "weld") -> tuple[dict[str, Any], list[CheckResult]]:
     """Metrics JSON (overall, per segment, per mode group present, per check: every metric over
-    the check's rows, and the bounded ones as ``values``) and every check's result."""
+    the check's rows, and the bounded ones as ``values``) and every check's result, for a run
+    whose hands held by ``grasp`` (checks for another grasp kind are left out)."""
     modes = timeline.modes
     s = samples(traj, timeline, modes)
     overall = metrics_of(traj, s, traj.segment >= 0)
@@ -318,6 +325,8 @@ def evaluate(traj: Trajectory, timeline: Timeline, checks: Sequence[Check]
     results: list[CheckResult] = []
     check_json = []
     for ch in checks:
+        if not ch.applies(grasp):
+            continue
         got = metrics_of(traj, s, check_rows(traj, timeline, modes, ch))
         for metric, bound in ch.max.items():
             results.append(CheckResult(ch.index, ch.describe(), metric, got[metric], bound))

@@ -133,19 +133,20 @@ class ReplayResult:
 
 
 def make_env(script: Script, scene: str | None = None, base_fidelity: str | None = None,
-             render: bool = False) -> Any:
+             render: bool = False, grasp: Any = None) -> Any:
     """The env a script runs in (an unwrapped ``CoopManipEnv``), from its :class:`Session`."""
-    return session_of(script, scene, base_fidelity, render).make_env()
+    return session_of(script, scene, base_fidelity, render, grasp).make_env()
 
 
 def session_of(script: Script, scene: str | None = None, base_fidelity: str | None = None,
-               render: bool = False) -> Session:
+               render: bool = False, grasp: Any = None) -> Session:
     """The :class:`~coopmanip.envs.session.Session` a script states (scene, fidelity,
-    localisation, rates, seed), with ``scene`` / ``base_fidelity`` overriding the script's."""
+    localisation, rates, seed), with ``scene`` / ``base_fidelity`` overriding the script's
+    and ``grasp`` (``'weld'``, ``'contact'``, a ``GraspConfig``; ``None``: the weld) chosen."""
     return Session(scene=script.scene_config(scene, base_fidelity), task=script.task,
                    localisation=script.localisation, control_hz=script.control_hz,
                    rate_limits=dict(script.rate_limits), seed=script.seed,
-                   render_mode="rgb_array" if render else None)
+                   render_mode="rgb_array" if render else None, grasp=grasp)
 
 
 def run_timeline(env: Any, timeline: Timeline, seed: int,
@@ -181,7 +182,7 @@ def _unique_out(out: Path) -> None:
 def replay(script: Script | str | Path, out: str | Path | None = None, *,
            scene: str | None = None, base_fidelity: str | None = None,
            seed: int | None = None, video: bool = False, plots: bool = True,
-           progress: bool | None = None) -> ReplayResult:
+           progress: bool | None = None, grasp: Any = None) -> ReplayResult:
     """Replay ``script`` headless and write its outputs into ``out``.
 
     Args:
@@ -189,6 +190,7 @@ def replay(script: Script | str | Path, out: str | Path | None = None, *,
         out: the output folder (created); ``None`` writes nothing.
         scene / base_fidelity: override the script's.
         seed: override the script's seed.
+        grasp: ``'weld'`` (default), ``'contact'`` or a ``GraspConfig``.
         video: also render an mp4 (needs EGL and the ``video`` extra).
         plots: draw the PNG plots.
         progress: show a progress bar on stderr (default: when stderr is a terminal).
@@ -207,7 +209,7 @@ def replay(script: Script | str | Path, out: str | Path | None = None, *,
         from coopmanip._gl import set_default_gl
 
         set_default_gl()
-    env = make_env(script, scene, base_fidelity, render=video)
+    env = make_env(script, scene, base_fidelity, render=video, grasp=grasp)
     frames: list | None = [] if video else None
     bar = Progress(timeline.duration, script.name,
                    enabled=sys.stderr.isatty() if progress is None else progress)
@@ -219,13 +221,14 @@ def replay(script: Script | str | Path, out: str | Path | None = None, *,
         env.close()
     wall = time.perf_counter() - t0
     bar.close(float(traj.t[-1]))
-    doc, results = evaluate(traj, timeline, script.checks)
+    doc, results = evaluate(traj, timeline, script.checks, grasp=env.grasp_kind)
     doc = {
         "script": script.name, "source": script.source, "scene": cfg.name,
         "base_fidelity": cfg.base_fidelity, "localisation": script.localisation,
         "legged": any(r.kind == "legged" for r in cfg.robots),
         "base_kinds": sorted({r.kind for r in cfg.robots}),
         "seed": script.seed if seed is None else seed, "control_hz": script.control_hz,
+        "grasp": env.grasp_kind,
         "duration_s": timeline.duration, "simulated_s": float(traj.t[-1]),
         "wall_s": wall, **doc,
     }

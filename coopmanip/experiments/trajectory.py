@@ -77,6 +77,9 @@ class Trajectory:
         refused: the mode was refused in that step, (N+1,) bool.
         slips: number of grasps that slipped in that step, (N+1,).
         termination: why the run ended early ('' when it ran to the end).
+        in_hand: how far the object has slid [mm] and turned [deg] in each hand since its
+            grasp closed, (N+1, n, 2); NaN where the hand does not hold it (``None``: not
+            recorded, as in files written before it was).
     """
 
     robots: tuple[str, ...]
@@ -99,6 +102,7 @@ class Trajectory:
     refused: np.ndarray
     slips: np.ndarray
     termination: str = ""
+    in_hand: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -116,6 +120,9 @@ class Trajectory:
             cols += [f"{r}_ee_target_{c}" for c in "xyz"]
         cols += [f"object_{c}" for c in "xyz"] + [f"object_q{c}" for c in "wxyz"]
         cols += ["internal_force", "formation_pos_err", "formation_yaw_err", "refused", "slips"]
+        if self.in_hand is not None:
+            for r in self.robots:
+                cols += [f"{r}_in_hand_mm", f"{r}_in_hand_deg"]
         return cols
 
     def write_csv(self, path: str | Path) -> Path:
@@ -140,6 +147,8 @@ class Trajectory:
                 row += [repr(float(self.internal_force[k])), repr(float(self.formation_pos[k])),
                         repr(float(self.formation_yaw[k])), int(self.refused[k]),
                         int(self.slips[k])]
+                if self.in_hand is not None:
+                    row += [repr(float(v)) for v in self.in_hand[k].ravel()]
                 w.writerow(row)
         return path
 
@@ -177,6 +186,8 @@ def read_csv(path: str | Path) -> Trajectory:
         internal_force=num("internal_force"), formation_pos=num("formation_pos_err"),
         formation_yaw=num("formation_yaw_err"), refused=num("refused").astype(bool),
         slips=num("slips").astype(int),
+        in_hand=(per_robot("{r}_in_hand_{c}", ("mm", "deg"))
+                 if robots and f"{robots[0]}_in_hand_mm" in col else None),
     )
 
 
@@ -202,7 +213,8 @@ class TrajectoryLogger:
         self.termination = ""
 
     def _sample(self, mode: int, label: str, segment: int, axes: np.ndarray, grip: np.ndarray,
-                internal: float, form: dict, refused: bool, slips: int) -> None:
+                internal: float, form: dict, refused: bool, slips: int,
+                in_hand: dict | None = None) -> None:
         d = self.env.data
         n = len(self.robots)
         base = np.array([[d.xpos[b][0], d.xpos[b][1], yaw_of_mat(d.xmat[b])]
@@ -227,6 +239,9 @@ class TrajectoryLogger:
             "object_pos": d.xpos[self._obj].copy(), "object_quat": d.xquat[self._obj].copy(),
             "internal_force": float(internal), "formation_pos": float(fp),
             "formation_yaw": float(fy), "refused": bool(refused), "slips": int(slips),
+            "in_hand": np.array([[1e3 * v[0], v[1]] if v is not None else [np.nan, np.nan]
+                                 for v in ((in_hand or {}).get(r) for r in self.robots)],
+                                dtype=float).reshape(n, 2),
         }
         for k, v in row.items():
             self._rows.setdefault(k, []).append(v)
@@ -238,7 +253,7 @@ class TrajectoryLogger:
         self.termination = ""
         self._sample(self.env.mode.id, info.get("mode_label", self.env.mode.label), -1,
                      np.zeros(6), self.env.grasp.grasped(self.env.data).astype(int), 0.0, {},
-                     False, 0)
+                     False, 0, info.get("in_hand_motion"))
 
     def step(self, action: dict, info: dict, segment: int = -1) -> None:
         """Record the state after one ``env.step(action)`` that returned ``info``."""
@@ -247,7 +262,7 @@ class TrajectoryLogger:
             self.probe.last = {n: _target_position(T) for n, T in info["ee_targets"].items()}
         self._sample(int(action["mode"]), info["mode_label"], segment, action["axes"],
                      action["grip"], info["internal_force"], info.get("formation_error", {}),
-                     bool(info.get("mode_refused")), slips)
+                     bool(info.get("mode_refused")), slips, info.get("in_hand_motion"))
         if info.get("termination"):
             self.termination = info["termination"]
 
@@ -265,6 +280,7 @@ class TrajectoryLogger:
             formation_pos=np.array(r["formation_pos"]),
             formation_yaw=np.array(r["formation_yaw"]), refused=np.array(r["refused"]),
             slips=np.array(r["slips"], dtype=int), termination=self.termination,
+            in_hand=np.array(r["in_hand"]),
         )
 
 

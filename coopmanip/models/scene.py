@@ -56,6 +56,8 @@ _STAND_GAP = 0.0005
 #: command, a trunk swaying) into 40 N or more of internal force; a softer one lets the EEs
 #: wander further from their targets when a rotation of the held object reverses.
 WELD_SOLREF = (0.02, 1.0)
+#: ``data.userdata`` entries per robot for its contact grasp's state
+GRASP_USERDATA = 8
 
 
 @dataclass(frozen=True)
@@ -793,6 +795,10 @@ def _build(cfg: SceneConfig) -> CompiledScene:
                               data=_weld_data(model, rl, sites[k],
                                               _site_quat(cfg.object.shape, site_yaws[k])))
     _exclude_palm_contacts(spec, model, layout)
+    # per robot, the contact grasp's state (coopmanip.controllers.grasp: the grasp site held
+    # and the object's pose in the hand when the fingers closed on it), kept in the MjData so
+    # that it resets and copies with the rest of the simulation
+    spec.nuserdata = GRASP_USERDATA * len(layout.robots)
     # the start keyframe's values need the compiled scene (its arms solved onto the grasp
     # sites): the key is declared before this compile and filled in the model and the spec after
     key = spec.add_key(name=START_KEY)

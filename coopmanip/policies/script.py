@@ -61,7 +61,7 @@ CHECK_METRICS = (
     "ee_tracking_rms_mm", "ee_tracking_max_mm", "circle_error_max_mm", "radial_error_max_mm",
     "internal_force_max_N", "formation_pos_rms_cm", "formation_pos_max_cm",
     "formation_yaw_rms_deg", "formation_yaw_max_deg", "object_motion_max_mm", "drops", "falls",
-    "slips",
+    "slips", "in_hand_shift_max_mm", "in_hand_turn_max_deg",
 )
 STEP_FIELDS = ("time", "duration", "mode", "axes", "grip", "label")
 TOP_FIELDS = ("name", "description", "scene", "task", "base_fidelity", "localisation", "start",
@@ -69,7 +69,9 @@ TOP_FIELDS = ("name", "description", "scene", "task", "base_fidelity", "localisa
               "plot")
 RATE_LIMIT_FIELDS = ("ee_linear", "object_linear", "object_angular", "base_vx", "base_vy",
                      "base_yaw_rate")
-WHERE_FIELDS = ("groups", "labels", "from", "until")
+WHERE_FIELDS = ("groups", "labels", "from", "until", "grasp")
+#: the grasp kinds a check's ``where: {grasp: [...]}`` may name
+CHECK_GRASPS = ("weld", "contact")
 _TIME_TOL = 1e-6  # [control periods]: how far a time may be from a multiple of the period
 
 
@@ -108,6 +110,8 @@ class Check:
         groups: mode groups the segments must be in (empty: any).
         labels: step labels the segments must carry (empty: any).
         t_from / t_until: only samples with ``t_from <= t < t_until`` [s].
+        grasps: the grasp kinds (``'weld'``, ``'contact'``) of the runs the check applies to
+            (empty: any); in a run with another grasp the check is left out.
         max: metric name -> upper bound (see :data:`CHECK_METRICS`).
     """
 
@@ -116,7 +120,12 @@ class Check:
     labels: tuple[str, ...] = ()
     t_from: float = 0.0
     t_until: float = math.inf
+    grasps: tuple[str, ...] = ()
     max: Mapping[str, float] = field(default_factory=dict)
+
+    def applies(self, grasp: str) -> bool:
+        """Whether the check applies to a run whose hands hold by ``grasp``."""
+        return not self.grasps or grasp in self.grasps
 
     def describe(self) -> str:
         parts = []
@@ -128,6 +137,8 @@ class Check:
             parts.append(f"t >= {self.t_from:g} s")
         if math.isfinite(self.t_until):
             parts.append(f"t < {self.t_until:g} s")
+        if self.grasps:
+            parts.append("grasp " + ", ".join(self.grasps))
         return "; ".join(parts) or "all"
 
 
@@ -324,6 +335,11 @@ def _parse_check(raw: object, index: int) -> Check:
                     raise ScriptError(f"{where}: field 'labels' must list step labels, got "
                                       f"{v!r}")
                 kw["labels"] = tuple(v)
+            elif k == "grasp":
+                if not (isinstance(v, list) and v and all(g in CHECK_GRASPS for g in v)):
+                    raise ScriptError(f"{where}: field 'grasp' must list grasp kinds "
+                                      f"({choices(CHECK_GRASPS)}), got {v!r}")
+                kw["grasps"] = tuple(v)
             elif k == "from":
                 kw["t_from"] = _number(v, f"{where}: field 'from'", lo=0.0)
             else:

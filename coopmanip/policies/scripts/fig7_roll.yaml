@@ -5,6 +5,8 @@ description: >
   paper's simulated team (Husky + Kinova Gen3, Dingo-O + ViperX 300 s), bases standing still,
   ground-truth localisation as in the paper's simulation. The first 3 s let the grasps settle
   after reset (as the arm tests' harness does); the checks start after them.
+  Replayed with the contact grasp (--grasp contact), the bar may slide at most 5 mm and turn
+  at most 2 degrees in the fingers during the roll.
 scene: paper-sim
 localisation: ground-truth
 seed: 0
@@ -22,4 +24,6 @@ checks:
     max: {circle_error_max_mm: 3}
   - where: all
     max: {drops: 0, falls: 0, slips: 0}
+  - where: {labels: [roll up, hold, roll back], grasp: [contact]}
+    max: {in_hand_shift_max_mm: 5, in_hand_turn_max_deg: 2}
 plot: circle

@@ -5,6 +5,8 @@ description: >
   the initial EE distance. The paper's simulated team (Husky + Kinova Gen3, Dingo-O + ViperX
   300 s), bases standing still, ground-truth localisation. The first 3 s let the grasps settle
   after reset; the checks start after them.
+  Replayed with the contact grasp (--grasp contact), the bar may slide at most 5 mm and turn
+  at most 2 degrees in the fingers during the yaw.
 scene: paper-sim
 localisation: ground-truth
 seed: 0
@@ -22,4 +24,6 @@ checks:
     max: {circle_error_max_mm: 3}
   - where: all
     max: {drops: 0, falls: 0, slips: 0}
+  - where: {labels: [yaw left, yaw right, yaw back], grasp: [contact]}
+    max: {in_hand_shift_max_mm: 5, in_hand_turn_max_deg: 2}
 plot: circle
