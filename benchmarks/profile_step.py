@@ -3,8 +3,9 @@
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/profile_step.py [PRESET] [FIDELITY] [STEPS]``
 (defaults ``paper-real gait 300``; prints a table, writes nothing). The env runs the bench
 workload (``coopmanip.bench``: the whole team moving with the object at half stick). Each
-piece (``mj_step``, the base drivers, the IK, the servo, the tracker, the estimate, the
-coupling, the grasp wrenches, the observation...) is wrapped with a ``perf_counter`` timer, so
+piece (``mj_step``, the base drivers, their gaits and trunk estimators, the IK, the servo, the
+tracker, the team's command / estimate / per-physics-step work, the coupling, the grasp
+wrenches, the observation...) is wrapped with a ``perf_counter`` timer, so
 the whole step is a little slower than in ``coopmanip bench``; the pieces' shares are what
 this is for. Nested pieces (``ArmIK.forward`` inside the estimate) are also counted in their
 caller.
@@ -59,7 +60,16 @@ def profile(preset: str = "paper-real", fidelity: str = "gait", steps: int = 300
         wrap(env.grasp, name)
     for drv in env.drivers:
         wrap(drv, "apply", f"{type(drv).__name__}.apply")
-    for name in ("_estimate", "_obs", "_view", "_check_action"):
+        ctrl = getattr(drv, "controller", None)
+        if ctrl is not None:
+            wrap(ctrl, "compute", f"{type(ctrl).__name__}.compute")
+        est = getattr(drv, "estimator", None)
+        if est is not None:
+            for name in ("sample", "update"):
+                wrap(est, name, f"{type(est).__name__}.{name}")
+    for name in ("command", "estimate", "status", "before_substep", "after_substep"):
+        wrap(env.team, name, f"team.{name}")
+    for name in ("_obs", "_view", "_check_action"):
         wrap(env, name)
     wrap(env, "step", "step")
     # the env module's own references to mujoco.mj_step and couple
@@ -72,7 +82,9 @@ def profile(preset: str = "paper-real", fidelity: str = "gait", steps: int = 300
             return getattr(real_mujoco, name)
 
     te.mujoco = _Mujoco()  # type: ignore[assignment]
-    te.couple = timed("couple", te.couple)
+    team_module = sys.modules[type(env.team).__module__]
+    real_couple = team_module.couple  # type: ignore[attr-defined]
+    team_module.couple = timed("couple", real_couple)  # type: ignore[attr-defined]
     try:
         def run(n: int) -> None:
             for k in range(n):
@@ -87,6 +99,7 @@ def profile(preset: str = "paper-real", fidelity: str = "gait", steps: int = 300
         run(steps)
     finally:
         te.mujoco = real_mujoco  # type: ignore[assignment]
+        team_module.couple = real_couple  # type: ignore[attr-defined]
         env.close()
     step = total.pop("step") / steps
     calls.pop("step")

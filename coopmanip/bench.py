@@ -263,7 +263,7 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "fidelity": fidelity, "robots": n, "legged_bases": n_legged,
             "mode": env.modes[mode].label,
             "localisation": env.localisation_kind, "estimator": env.estimator,
-            "terrain": env.cfg.terrain.kind,
+            "terrain": env.cfg.terrain.kind, "grasp": env.grasp_kind,
             "control_hz": 1.0 / env.control_dt,
             "physics_hz": 1.0 / env.model.opt.timestep, "steps": steps,
             "build_s": build_s,
@@ -304,11 +304,14 @@ def speed(quick: bool) -> list[dict[str, Any]]:
     steps, warmup, bare = (20, 4, 250) if quick else (400, 20, 2000)
     rows = []
     # each preset at its fidelities with the defaults; then what the options cost on
-    # paper-real's gait: the free joint instead of the trunk estimator, uneven ground
+    # paper-real's gait: the free joint instead of the trunk estimator, uneven ground, the
+    # contact grasp (and on paper-sim, the paper's replays' scene)
     for preset, fid, kw in [(p, f, {}) for p, f in _speed_configs()] + [
             ("paper-real", "gait", {"estimator": "ground-truth"}),
             ("paper-real", "gait", {"terrain": "rough"}),
-            ("paper-real", "gait", {"terrain": "slope"})]:
+            ("paper-real", "gait", {"terrain": "slope"}),
+            ("paper-real", "gait", {"grasp": "contact"}),
+            ("paper-sim", "gait", {"grasp": "contact"})]:
         row = speed_row(preset, fid, steps, warmup, bare, **kw)
         from coopmanip.models.config import scene_preset
 
@@ -327,9 +330,11 @@ def _est(r: dict[str, Any]) -> str:
 
 def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
     a = table(
-        ["scene", "fidelity", "estimator", "terrain", "robots", "env steps/s", "env RTF",
+        ["scene", "fidelity", "estimator", "terrain", "grasp", "robots", "env steps/s",
+         "env RTF",
          "step p50 / p99 [ms]", "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
-        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r["robots"],
+        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r.get("grasp", "weld"),
+          r["robots"],
           _fmt(r["env_steps_per_s"], ".1f"),
           _fmt(r["env_rtf"], ".2f"),
           f"{_fmt(r['env_step_ms_p50'], '.1f')} / {_fmt(r['env_step_ms_p99'], '.1f')}",
@@ -337,10 +342,10 @@ def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
           _fmt(r["bare_over_env"], ".1f"), _fmt(r["physics_share"], ".0%", 1.0)]
          for r in rows])
     b = table(
-        ["scene", "fidelity", "estimator", "terrain", "IK per step p50 / p99 [ms]",
+        ["scene", "fidelity", "estimator", "terrain", "grasp", "IK per step p50 / p99 [ms]",
          "gait per call p50 / p99 [us]", "estimator per call p50 / p99 [us]",
          "gait per step p50 / p99 [ms]", "tracker per step p50 / p99 [us]", "tracker share"],
-        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"),
+        [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r.get("grasp", "weld"),
           f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
           f"{_fmt(r['locomotion_us_per_call_p50'], '.0f')} / "
           f"{_fmt(r['locomotion_us_per_call_p99'], '.0f')}",
@@ -578,6 +583,40 @@ def terrain_table(res: dict[str, Any]) -> str:
                      f"{c['drops']} | {100 * c['formation_rms_m']:.1f} / "
                      f"{100 * c['formation_max_m']:.1f} | {100 * c['climb_m_max']:.0f} |")
     return "\n".join(lines)
+
+
+def grasp_tables(res: dict[str, Any]) -> str:
+    """The tables of ``benchmarks/grasp.py``'s results (``grasp.json``): the paper's replays,
+    the pull that slides the object out, and the carry episodes, weld beside contact."""
+    def mm_deg(a: float | None, b: float | None) -> str:
+        return "-" if a is None else f"{a:.1f} / {b:.2f}"
+
+    a = table(
+        ["replay (paper-sim)", "grasp", "checks", "in-hand slide / turn in the roll or yaw "
+         "[mm / deg]", "... over the run", "EE tracking RMS / max [mm]",
+         "internal force max [N]", "RTF"],
+        [[r["script"], r["grasp"], "pass" if r["passed"] else "FAIL: " + "; ".join(r["failed"]),
+          mm_deg(r["in_hand_shift_max_mm"], r["in_hand_turn_max_deg"]),
+          mm_deg(r["in_hand_shift_run_max_mm"], r["in_hand_turn_run_max_deg"]),
+          f"{_fmt(r['ee_tracking_rms_mm'])} / {_fmt(r['ee_tracking_max_mm'])}",
+          _fmt(r["internal_force_max_N"], ".1f"), _fmt(r["rtf"], ".1f")]
+         for r in res["replays"]])
+    b = table(
+        ["pull along the lifted bar", "grasp", "holds [N]", "slips at [N]",
+         "Coulomb bound of the pads [N]"],
+        [[r["scene"], r["grasp"], f"{r['held_N']:.0f}", f"{r['slipped_N']:.0f}",
+          (f"{r['coulomb_bound_N']:.0f} (mu {r['pad_mu']:g}, pad normal force "
+           f"{r['pad_normal_N']:.0f} N, weight {r['weight_N']:.1f} N)"
+           if "coulomb_bound_N" in r else "- (the weld's force limit)")]
+         for r in res["pulls"]])
+    c = table(
+        ["carry, random stick", "grasp", "episodes", "slips", "drops", "falls",
+         "in-hand slide / turn max [mm / deg]", "internal force max [N]", "RTF"],
+        [[r["scene"], r["grasp"], f"{r['episodes']} x {r['seconds']:.0f} s", r["slips"],
+          r["drops"], r["falls"], mm_deg(r["in_hand_shift_max_mm"], r["in_hand_turn_max_deg"]),
+          _fmt(r["internal_force_max_N"], ".1f"), _fmt(r["rtf"], ".1f")]
+         for r in res["carries"]])
+    return "\n\n".join([a, b, c])
 
 
 def soak_table(soak: dict[str, Any]) -> str:

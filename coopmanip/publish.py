@@ -104,7 +104,7 @@ def _speed(res: Results, scene: str, fidelity: str,
     """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator)."""
     return next(r for r in res("bench")["speed"]
                 if r["scene"] == scene and r["fidelity"] == fidelity
-                and r.get("terrain", "flat") == "flat"
+                and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == "weld"
                 and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
 
 
@@ -439,6 +439,35 @@ def _terrain(res: Results) -> str:
     target = 100 * d["target_formation_rms_m"]
     return "\n".join(lines) + (f"\n\nTargets: 0 falls, no drop, formation RMS <= {target:.0f} "
                                "cm. Climbed: the highest a trunk rose above its start.")
+
+
+@_block("grasp")
+def _grasp(res: Results) -> str:
+    from coopmanip.bench import grasp_tables
+
+    d = res("grasp")
+    return grasp_tables(d) + (
+        f"\n\nTargets (contact): at most {d['target_in_hand_shift_mm']:g} mm and "
+        f"{d['target_in_hand_turn_deg']:g} deg in the hands during the roll and the yaw, every "
+        "replay check passed; a pull past the pads' friction slides the object out (a slip).")
+
+
+@_block("grasp-cost")
+def _grasp_cost(res: Results) -> str:
+    rows = res("bench")["speed"]
+
+    def rtf(scene: str, grasp: str) -> float:
+        return next(r["env_rtf"] for r in rows if r["scene"] == scene and r["fidelity"] == "gait"
+                    and r.get("terrain", "flat") == "flat"
+                    and r.get("estimator", "kalman") in ("kalman", "-")
+                    and r.get("grasp", "weld") == grasp)
+
+    parts = []
+    for scene in ("paper-real", "paper-sim"):
+        w, c = rtf(scene, "weld"), rtf(scene, "contact")
+        parts.append(f"`{scene}` at `gait` runs at {c:.1f}x real time with the contact grasp "
+                     f"against {w:.1f}x with the weld ({100 * (1 - c / w):.0f}% slower)")
+    return "; ".join(parts) + " (`coopmanip bench`)"
 
 
 @_block("soak-force-limit")

@@ -35,11 +35,10 @@ import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError, UnknownNameError
-from coopmanip.geometry import mat_to_quat, rotation_angle
+from coopmanip.geometry import mat_to_quat, quat_rows, rotation_angle
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import GRASP_USERDATA, OBJECT_BODY, SceneLayout, scene_layout
 from coopmanip.validate import check_int, check_real
-
 
 #: the kinds of grasp (:attr:`GraspConfig.kind`)
 GRASPS = ("weld", "contact")
@@ -774,41 +773,62 @@ class GraspManager:
     # ------------------------------------------------------------------ in-hand motion
 
     def _reference(self, data: mujoco.MjData, i: int, r: str
-                   ) -> tuple[np.ndarray, np.ndarray] | None:
+                   ) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
         """The object's pose in robot ``i``'s hand when its grasp closed (position, rotation
-        matrix), or ``None`` (not holding, or a contact grasp whose fingers are closing)."""
+        matrix row-major, as floats), or ``None`` (not holding, or a contact grasp whose
+        fingers are closing)."""
         if self.contact:
             b = GRASP_USERDATA * i
-            ref = data.userdata[b + 1:b + 8]
-            if data.userdata[b] <= 0 or not np.any(ref[3:7]):
+            if data.userdata[b] <= 0:
                 return None
-            q = ref[3:7]
+            ref = data.userdata[b + 1:b + 8].tolist()
         else:
             k = self.held_site(data, r)
             if k is None:
                 return None
-            ref = self.model.eq_data[self._eq[r][k], 3:10]
-            q = ref[3:7]
-        mat = np.empty(9)
-        mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
-        return np.array(ref[0:3]), mat.reshape(3, 3)
+            ref = self.model.eq_data[self._eq[r][k], 3:10].tolist()
+        qw, qx, qy, qz = ref[3:7]
+        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if nq == 0.0:
+            return None
+        return tuple(ref[0:3]), quat_rows(qw / nq, qx / nq, qy / nq, qz / nq)
 
     def _motion(self, data: mujoco.MjData, i: int, r: str) -> tuple[float, float]:
         """How far the object has slid (at the EE) [m] and turned [rad] in robot ``i``'s hand
-        since its reference; (0, 0) without one."""
+        since its reference; (0, 0) without one. In plain floats: it runs every control step
+        for every holding hand."""
         ref = self._reference(data, i, r)
         if ref is None:
             return 0.0, 0.0
-        p_ref, r_ref = ref
+        (rx, ry, rz), f = ref
         hand = self._hand[r]
-        r_h = data.xmat[hand].reshape(3, 3)
-        p_h = data.xpos[hand]
-        p_rel = r_h.T @ (data.xpos[self._object] - p_h)
-        r_rel = r_h.T @ data.xmat[self._object].reshape(3, 3)
-        e = r_h.T @ (data.site_xpos[self._ee[r]] - p_h)  # the EE in the hand's frame
-        x = r_ref.T @ (e - p_ref)  # the object's point that was at the EE
-        shift = float(np.linalg.norm(r_rel @ x + p_rel - e))
-        return shift, float(rotation_angle(r_ref.T @ r_rel))
+        h = data.xmat[hand].tolist()
+        hx, hy, hz = data.xpos[hand].tolist()
+        o = data.xmat[self._object].tolist()
+        ox, oy, oz = data.xpos[self._object].tolist()
+        sx, sy, sz = data.site_xpos[self._ee[r]].tolist()
+
+        def in_hand(vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+            return (h[0] * vx + h[3] * vy + h[6] * vz, h[1] * vx + h[4] * vy + h[7] * vz,
+                    h[2] * vx + h[5] * vy + h[8] * vz)
+
+        px, py, pz = in_hand(ox - hx, oy - hy, oz - hz)  # the object in the hand now
+        ex, ey, ez = in_hand(sx - hx, sy - hy, sz - hz)  # the EE in the hand
+        # the object's rotation in the hand now, R_h^T R_o, row-major
+        g = [h[0 + a] * o[0 + b] + h[3 + a] * o[3 + b] + h[6 + a] * o[6 + b]
+             for a in range(3) for b in range(3)]
+        # the object's point that was at the EE (in the object's frame): R_ref^T (e - p_ref)
+        dx, dy, dz = ex - rx, ey - ry, ez - rz
+        x0 = f[0] * dx + f[3] * dy + f[6] * dz
+        x1 = f[1] * dx + f[4] * dy + f[7] * dz
+        x2 = f[2] * dx + f[5] * dy + f[8] * dz
+        vx = g[0] * x0 + g[1] * x1 + g[2] * x2 + px - ex
+        vy = g[3] * x0 + g[4] * x1 + g[5] * x2 + py - ey
+        vz = g[6] * x0 + g[7] * x1 + g[8] * x2 + pz - ez
+        # the angle of R_ref^T R_rel from its trace (the sum of the two matrices' products)
+        tr = sum(a * b for a, b in zip(f, g))
+        turn = math.acos(max(-1.0, min(1.0, (tr - 1.0) / 2.0)))
+        return math.sqrt(vx * vx + vy * vy + vz * vz), turn
 
     def in_hand_motion(self, data: mujoco.MjData) -> dict[str, tuple[float, float]]:
         """Per holding hand, how far the object has slid at the EE [m] and turned [deg] in the

@@ -37,8 +37,8 @@ from coopmanip.controllers.team import (
     UNREACHED_M,
     UNREACHED_RAD,
     ControlStep,
-    TeamStatus,
     TeamController,
+    TeamStatus,
 )
 from coopmanip.envs.tasks import Evaluation, Limits, StepView, Task, make_task
 from coopmanip.errors import (
