@@ -85,7 +85,8 @@ def _teleop(args: argparse.Namespace) -> int:
     from coopmanip.policies import devices
 
     session = Session(scene=args.scene, base_fidelity=args.fidelity,
-                      localisation=args.localisation, seed=args.seed, task=args.task)
+                      localisation=args.localisation, seed=args.seed, task=args.task,
+                      grasp=args.grasp)
     # check the scene and the mapping before any window opens
     from coopmanip.models.config import scene_preset
 
@@ -201,6 +202,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--localisation", default="optitrack", choices=("optitrack",
                                                                    "ground-truth"))
     p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    p.add_argument("--grasp", default=None, choices=("weld", "contact"),
+                   help="how the hands hold the object: weld (default) or contact (finger "
+                        "pad friction alone)")
     p.add_argument("--mapping", default=None, help="your gamepad/keyboard mapping YAML "
                                                    "(default: the shipped one)")
     p.add_argument("--record", default=None, metavar="FILE",

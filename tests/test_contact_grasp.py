@@ -283,3 +283,31 @@ def test_the_in_hand_turn_is_the_angle_between_the_poses():
     shift, deg = g.in_hand_motion(d)["r1"]
     assert deg == pytest.approx(3.0, abs=1e-6) and shift < 1e-9
     assert motion0["r1"][1] < 3.0
+
+
+def test_a_script_or_a_recorded_session_states_its_grasp_and_the_cli_chooses_one(tmp_path):
+    from cli_harness import run_cli
+
+    from coopmanip.envs.session import Session
+    from coopmanip.experiments.teleop import Recorder
+    from coopmanip.policies.script import dump_script
+
+    # a teleop session with the contact grasp writes it into its script ...
+    session = Session(scene="fixed-pair", base_fidelity="ideal", grasp="contact")
+    env = session.make_env()
+    rec = Recorder(session, env.modes, env._names)
+    for _ in range(4):
+        rec.add({"mode": 0, "axes": np.zeros(6), "grip": [1, 1]})
+    doc = rec.document("contact_session")
+    assert doc["grasp"] == "contact"
+    path = tmp_path / "contact_session.yaml"
+    path.write_text(dump_script(doc), encoding="utf-8")
+    # ... which the replay uses, unless it is told otherwise
+    assert replay(path, None, plots=False, progress=False).metrics["grasp"] == "contact"
+    assert replay(path, None, plots=False, progress=False,
+                  grasp="weld").metrics["grasp"] == "weld"
+    proc = run_cli("replay", "fig7_roll", "--grasp", "contact", "--quiet", "--no-plots")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "in_hand_shift_max_mm" in proc.stdout and "grasp contact" in proc.stdout
+    proc = run_cli("replay", "fig7_roll", "--grasp", "glue")
+    assert proc.returncode == 2 and "invalid choice: 'glue'" in proc.stderr

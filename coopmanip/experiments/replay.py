@@ -146,7 +146,8 @@ def session_of(script: Script, scene: str | None = None, base_fidelity: str | No
     return Session(scene=script.scene_config(scene, base_fidelity), task=script.task,
                    localisation=script.localisation, control_hz=script.control_hz,
                    rate_limits=dict(script.rate_limits), seed=script.seed,
-                   render_mode="rgb_array" if render else None, grasp=grasp)
+                   render_mode="rgb_array" if render else None,
+                   grasp=grasp if grasp is not None else script.grasp)
 
 
 def run_timeline(env: Any, timeline: Timeline, seed: int,
@@ -190,7 +191,8 @@ def replay(script: Script | str | Path, out: str | Path | None = None, *,
         out: the output folder (created); ``None`` writes nothing.
         scene / base_fidelity: override the script's.
         seed: override the script's seed.
-        grasp: ``'weld'`` (default), ``'contact'`` or a ``GraspConfig``.
+        grasp: ``'weld'``, ``'contact'`` or a ``GraspConfig`` instead of the script's
+            (``None``: the script's, by default the weld).
         video: also render an mp4 (needs EGL and the ``video`` extra).
         plots: draw the PNG plots.
         progress: show a progress bar on stderr (default: when stderr is a terminal).

@@ -82,6 +82,8 @@ class Recorder:
             doc["task"] = self.session.task
         if self.session.base_fidelity is not None:
             doc["base_fidelity"] = self.session.base_fidelity
+        if isinstance(self.session.grasp, str):
+            doc["grasp"] = self.session.grasp
         doc.update({"localisation": self.session.localisation, "seed": self.session.seed,
                     "control_hz": self.session.control_hz,
                     "initial_mode": self.modes[self.initial_mode].label, "steps": steps})

@@ -7,6 +7,7 @@ A script is a file like::
     scene: fixed-pair            # a preset (optional if the replay names one: --scene wins)
     base_fidelity: ideal         # optional: gait | ideal (default: the scene's)
     localisation: ground-truth   # optional: optitrack (default) | ground-truth
+    grasp: contact               # optional: weld (default) | contact (replay --grasp wins)
     seed: 0                      # optional (default 0)
     initial_mode: 4 bimanual r1+r2   # optional: the mode before the first step (default id 0)
     steps:
@@ -49,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from coopmanip.controllers.coupling import AXES
+from coopmanip.controllers.grasp import GRASPS
 from coopmanip.controllers.modes import Mode, enumerate_modes, mode_groups
 from coopmanip.errors import CoopManipError, ScriptError, choices
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
@@ -64,14 +66,13 @@ CHECK_METRICS = (
     "slips", "in_hand_shift_max_mm", "in_hand_turn_max_deg",
 )
 STEP_FIELDS = ("time", "duration", "mode", "axes", "grip", "label")
-TOP_FIELDS = ("name", "description", "scene", "task", "base_fidelity", "localisation", "start",
+TOP_FIELDS = ("name", "description", "scene", "task", "base_fidelity", "localisation", "grasp",
+              "start",
               "seed", "control_hz", "rate_limits", "initial_mode", "end", "steps", "checks",
               "plot")
 RATE_LIMIT_FIELDS = ("ee_linear", "object_linear", "object_angular", "base_vx", "base_vy",
                      "base_yaw_rate")
 WHERE_FIELDS = ("groups", "labels", "from", "until", "grasp")
-#: the grasp kinds a check's ``where: {grasp: [...]}`` may name
-CHECK_GRASPS = ("weld", "contact")
 _TIME_TOL = 1e-6  # [control periods]: how far a time may be from a multiple of the period
 
 
@@ -153,7 +154,8 @@ class Script:
             one: ``scene_config(scene)``, ``coopmanip replay --scene``).
         task: the task the session ran (a registered name; ``'teleop'`` by default): its
             scene options (Transport's free start and goal stand) and observation come with it.
-        base_fidelity / localisation / start: env options (``None``: the env's default).
+        base_fidelity / localisation / start / grasp: env options (``None``: the env's
+            default; ``grasp``: ``'weld'`` or ``'contact'``).
         seed: the reset seed.
         control_hz: the command rate [Hz].
         rate_limits: overrides of :class:`~coopmanip.controllers.coupling.RateLimits` fields.
@@ -172,6 +174,7 @@ class Script:
     base_fidelity: str | None = None
     localisation: str = "optitrack"
     start: str | None = None
+    grasp: str | None = None
     seed: int = 0
     control_hz: float = 20.0
     rate_limits: Mapping[str, float] = field(default_factory=dict)
@@ -336,9 +339,9 @@ def _parse_check(raw: object, index: int) -> Check:
                                       f"{v!r}")
                 kw["labels"] = tuple(v)
             elif k == "grasp":
-                if not (isinstance(v, list) and v and all(g in CHECK_GRASPS for g in v)):
+                if not (isinstance(v, list) and v and all(g in GRASPS for g in v)):
                     raise ScriptError(f"{where}: field 'grasp' must list grasp kinds "
-                                      f"({choices(CHECK_GRASPS)}), got {v!r}")
+                                      f"({choices(GRASPS)}), got {v!r}")
                 kw["grasps"] = tuple(v)
             elif k == "from":
                 kw["t_from"] = _number(v, f"{where}: field 'from'", lo=0.0)
@@ -396,7 +399,7 @@ def _parse_script(data: object, source: str, name: str | None) -> Script:
         raise ScriptError(f"field 'scene' must be a preset name, got {scene!r}")
     kw["scene"] = scene
     for fname, valid in (("base_fidelity", BASE_FIDELITIES), ("localisation", LOCALISATIONS),
-                         ("start", OBJECT_STARTS), ("plot", PLOTS)):
+                         ("start", OBJECT_STARTS), ("plot", PLOTS), ("grasp", GRASPS)):
         if fname in data:
             if data[fname] not in valid:
                 raise ScriptError(f"field {fname!r} = {data[fname]!r} is not allowed; valid "
