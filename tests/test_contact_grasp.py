@@ -126,7 +126,7 @@ def test_a_pull_beyond_the_friction_limit_slides_the_object_out_and_is_reported_
     """The squeeze and pad friction bound what a hand can hold: a pull along the bar well
     under it leaves the bar in the fingers; one over it slides it out, by physics."""
     outcomes = {}
-    for force in (20.0, 150.0):
+    for force in (20.0, 300.0):
         env, u = _lifted()
         obj = u.model.body(OBJECT_BODY).id
         before = {r: _snapshot(u, r) for r in ("r1", "r2")}
@@ -144,7 +144,7 @@ def test_a_pull_beyond_the_friction_limit_slides_the_object_out_and_is_reported_
     events, term, shift, held = outcomes[20.0]
     assert not events and not term and held.all()
     assert max(shift.values()) < 0.003, shift
-    events, term, shift, held = outcomes[150.0]
+    events, term, shift, held = outcomes[300.0]
     assert events and term.startswith("slip: the object slid"), term
     for ev in events:
         assert ev.site is not None and "in the fingers" in ev.reason

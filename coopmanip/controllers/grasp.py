@@ -248,6 +248,9 @@ class GraspManager:
                              for r in self.layout.robots}
         self._finger_dof = {r.name: [int(m.joint(j).dofadr[0]) for j in r.finger_joints]
                             for r in self.layout.robots}
+        if self.contact:
+            for r in self._names:
+                self._squeeze_at_force_limit(r)
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
         # wrenches() and grasped() run every few physics steps: per-robot lookups as plain
         # Python ints, and the pad-object geom pairs -> +(i + 1) when robot i's pad is geom1,
@@ -333,6 +336,26 @@ class GraspManager:
             self._holding.clear()
         out = self._holding[key] = (mask, tuple(held))
         return out
+
+    def _squeeze_at_force_limit(self, robot: str) -> None:
+        """A contact grasp's gripper squeezes the object with its actuator's force limit, as
+        a gripper under force (current) control does: its position gain is raised, where it
+        would fall short, so that the closed set-point (1) saturates the force once the fingers
+        are half-way from the object's faces to it. A weld's gripper keeps its own gains."""
+        m = self.model
+        act, hold = self._gripper[robot], self._hold_ctrl[robot]
+        if act is None or hold is None or not m.actuator_forcelimited[act]:
+            return
+        if m.actuator_biastype[act] != mujoco.mjtBias.mjBIAS_AFFINE \
+                or m.actuator_gainprm[act, 0] != -m.actuator_biasprm[act, 1]:
+            return  # not a position servo: leave it as it is
+        deficit = float(m.actuator_ctrlrange[act, 1]) - hold
+        if deficit <= 0.0:
+            return
+        f_max = float(np.max(np.abs(m.actuator_forcerange[act])))
+        kp = max(float(m.actuator_gainprm[act, 0]), f_max / (0.5 * deficit))
+        m.actuator_gainprm[act, 0] = kp
+        m.actuator_biasprm[act, 1] = -kp
 
     def _contact_holding(self, data: mujoco.MjData
                          ) -> tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]:
