@@ -182,6 +182,10 @@ def ring_scene(n: int, fidelity: str) -> Any:
                        base_fidelity=fidelity, name=f"a1-ring-{n}")
 
 
+#: the blocks a speed row's timed steps are measured in (each beside a block of bare physics)
+SPEED_BLOCKS = 5
+
+
 def _bare_mj_step(model: Any, data: Any, steps: int) -> float:
     """Mean wall time of ``mj_step`` [s] from a copy of ``data`` (controls as last written)."""
     import copy
@@ -203,6 +207,10 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
     """One speed row: the env on ``scene`` at ``fidelity`` under the team workload.
 
     An episode that ends (its reason is kept in ``terminations``) is reset and timing goes on.
+    The timed steps run in :data:`SPEED_BLOCKS` blocks, each followed by a block of bare
+    ``mj_step`` calls on a copy of the simulation; the env's and the bare physics' rates are
+    the medians over the blocks (the machine's speed drifts by 10% or more over seconds, and a
+    median of side-by-side blocks is robust to that), and every block's rate is kept.
     """
     import numpy as np
 
@@ -230,6 +238,9 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
         track_u.wrap(env.localiser, "update")
         track_e.wrap(env.localiser, "estimate")
         step_s, ik_step, loco_step, track_step = [], [], [], []
+        block_step: list[float] = []  # each block's mean env step [s]
+        block_mj: list[float] = []  # each block's mean bare mj_step [s]
+        per_block = max(1, steps // SPEED_BLOCKS)
         terminations: list[str] = []
         loco_first = 0  # the first timed call (the gait runs at a fraction of the physics rate)
         est_first = 0
@@ -250,10 +261,16 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             if terminated:
                 terminations.append(info["termination"])
                 env.reset(seed=k)
+            if k >= warmup and (len(step_s) % per_block == 0 or k == warmup + steps - 1):
+                block = step_s[len(block_step) * per_block:]
+                if block:
+                    block_step.append(sum(block) / len(block))
+                    block_mj.append(_bare_mj_step(env.model, env.data,
+                                                  max(1, bare_steps // SPEED_BLOCKS)))
         if k < warmup:  # pragma: no cover - steps >= 1
             raise AssertionError("no timed steps")
-        mean_step = _mean(step_s) or math.nan
-        mj = _bare_mj_step(env.model, env.data, bare_steps)
+        mean_step = float(np.median(block_step)) if block_step else math.nan
+        mj = float(np.median(block_mj)) if block_mj else math.nan
         rtf = env.control_dt / mean_step
         bare_rtf = env.model.opt.timestep / mj
         loco_calls = loco.calls[loco_first:]
@@ -268,6 +285,8 @@ def speed_row(scene: Any, fidelity: str, steps: int, warmup: int, bare_steps: in
             "physics_hz": 1.0 / env.model.opt.timestep, "steps": steps,
             "build_s": build_s,
             "env_steps_per_s": 1.0 / mean_step, "env_rtf": rtf,
+            "env_rtf_blocks": [env.control_dt / b for b in block_step],
+            "bare_rtf_blocks": [env.model.opt.timestep / b for b in block_mj],
             "env_step_ms_p50": 1e3 * (_pct(step_s, 50) or math.nan),
             "env_step_ms_p99": 1e3 * (_pct(step_s, 99) or math.nan),
             "mj_step_us": 1e6 * mj, "bare_rtf": bare_rtf, "bare_over_env": bare_rtf / rtf,
@@ -603,7 +622,7 @@ def grasp_tables(res: dict[str, Any]) -> str:
          for r in res["replays"]])
     b = table(
         ["pull along the lifted bar", "grasp", "holds [N]", "slips at [N]",
-         "Coulomb bound of the pads [N]"],
+         "Coulomb bound of both hands' pads [N]"],
         [[r["scene"], r["grasp"], f"{r['held_N']:.0f}", f"{r['slipped_N']:.0f}",
           (f"{r['coulomb_bound_N']:.0f} (mu {r['pad_mu']:g}, pad normal force "
            f"{r['pad_normal_N']:.0f} N, weight {r['weight_N']:.1f} N)"
