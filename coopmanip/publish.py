@@ -183,7 +183,11 @@ end{_reruns(d)}); the full tables, with what each column means, are in
 with the gait on its trunk estimator, IK, tracker and object runs at **{g['env_rtf']:.1f}x real
 time** on one core (target 8x{'' if gait_ok else ', not met'}), next to {g['bare_rtf']:.0f}x for
 bare `mj_step` on the same model{options}; at `ideal` fidelity at **{i['env_rtf']:.1f}x** (bare
-{i['bare_rtf']:.0f}x).
+{i['bare_rtf']:.0f}x). Each figure is the median of {len(g.get('env_rtf_blocks', [])) or 1}
+blocks timed beside bare physics; the gait row's blocks ranged over
+{min(g.get('env_rtf_blocks', [g['env_rtf']])):.1f}-{max(g.get('env_rtf_blocks',
+[g['env_rtf']])):.1f}x, and whole runs of the bench vary more than one run's blocks do, so
+rows a few per cent apart are not told apart.
 {target} per 50 ms control step ({step_ms:.1f} ms of wall time) the physics takes about
 {physics_ms:.2f} ms and the arm IK {i['ik_ms_p50']:.2f} ms (p50), and the rest (arm servo at
 every physics step, tracker, estimate, coupling, grasp wrenches, observation) about
@@ -457,7 +461,8 @@ def _grasp_cost(res: Results) -> str:
     rows = res("bench")["speed"]
 
     def rtf(scene: str, grasp: str) -> float:
-        return next(r["env_rtf"] for r in rows if r["scene"] == scene and r["fidelity"] == "gait"
+        return next(r["env_rtf"] for r in rows if r["scene"] == scene
+                    and r["fidelity"] in ("gait", "any")
                     and r.get("terrain", "flat") == "flat"
                     and r.get("estimator", "kalman") in ("kalman", "-")
                     and r.get("grasp", "weld") == grasp)
@@ -465,7 +470,7 @@ def _grasp_cost(res: Results) -> str:
     parts = []
     for scene in ("paper-real", "paper-sim"):
         w, c = rtf(scene, "weld"), rtf(scene, "contact")
-        parts.append(f"`{scene}` at `gait` runs at {c:.1f}x real time with the contact grasp "
+        parts.append(f"`{scene}` runs at {c:.1f}x real time with the contact grasp "
                      f"against {w:.1f}x with the weld ({100 * (1 - c / w):.0f}% slower)")
     return "; ".join(parts) + " (`coopmanip bench`)"
 

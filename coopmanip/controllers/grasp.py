@@ -12,8 +12,8 @@ Two kinds of grasp (:attr:`GraspConfig.kind`):
 ``'contact'``
     The fingers hold the object by contact friction alone: no weld ever activates. The finger
     pads get torsional friction (``condim`` 4), the pad friction and the stiffer contact of
-    :class:`GraspConfig`, and the scene's elliptic cones and high ``impratio`` keep static
-    friction from creeping; the gripper's force-limited position actuator squeezes. Slip,
+    :class:`GraspConfig`, and the scene's elliptic cones and high ``impratio`` reduce the
+    creep of MuJoCo's soft contacts; the gripper squeezes at its actuator's force limit. Slip,
     in-hand rotation and drops are the physics'. The grasp's bookkeeping (which site a hand
     holds, the object's pose in the hand once the fingers closed on it) lives in
     ``data.userdata``; the wrench a hand applies is the sum of its pads' contact forces; a
@@ -68,6 +68,9 @@ class GraspConfig:
         slip_angle_deg: ... or turned this far in the hand [deg].
         touch_force: the normal force at which a pad counts as pressing on the object [N].
         close_time_s: how long a contact grasp's fingers may take to close on the object [s].
+        noslip_iterations: MuJoCo's no-slip solver iterations for a contact grasp (0: off,
+            the default; the option is the whole model's, so it changes the feet's contacts
+            too).
 
     The weld is a rigid grasp: the torque limit (15 N m) sits above what the arms' wrist servos
     can exert (4-10 N m), so in practice a grasp slips on force, or when the arms are forced
@@ -249,8 +252,8 @@ class GraspManager:
         self._finger_dof = {r.name: [int(m.joint(j).dofadr[0]) for j in r.finger_joints]
                             for r in self.layout.robots}
         if self.contact:
-            for r in self._names:
-                self._squeeze_at_force_limit(r)
+            for name in self._names:
+                self._squeeze_at_force_limit(name)
         self._free_dof = int(m.jnt_dofadr[m.body_jntadr[self._object]])
         # wrenches() and grasped() run every few physics steps: per-robot lookups as plain
         # Python ints, and the pad-object geom pairs -> +(i + 1) when robot i's pad is geom1,
