@@ -61,8 +61,12 @@ def replays() -> list[dict]:
             ov = res.metrics["overall"]
             labels = MOTION_LABELS.get(name)
             segs = [s for s in res.metrics["segments"] if labels and s["label"] in labels]
-            shift = max((s["in_hand_shift_max_mm"] or 0.0 for s in segs), default=None)
-            turn = max((s["in_hand_turn_max_deg"] or 0.0 for s in segs), default=None)
+            shifts = [s["in_hand_shift_max_mm"] for s in segs
+                      if s["in_hand_shift_max_mm"] is not None]
+            turns = [s["in_hand_turn_max_deg"] for s in segs
+                     if s["in_hand_turn_max_deg"] is not None]
+            shift = max(shifts) if shifts else None
+            turn = max(turns) if turns else None
             rows.append({
                 "script": name, "grasp": g, "passed": res.passed,
                 "failed": [c.line() for c in res.checks if not c.passed],
@@ -138,14 +142,16 @@ def pulls(quick: bool) -> list[dict]:
             slipped0, first = _pull(scene, g, 0.0)
             assert not slipped0, (scene, g, first)
             slips_at_hi, reason = _pull(scene, g, hi)
-            while hi - lo > tol:
+            while slips_at_hi and hi - lo > tol:
                 mid = 0.5 * (lo + hi)
                 s, r = _pull(scene, g, mid)
                 if s:
                     hi, reason = mid, r
                 else:
                     lo = mid
-            row = {"scene": scene, "grasp": g, "held_N": lo, "slipped_N": hi,
+            # without a slip at 400 N there is no bound from above: held_N is then 400
+            row = {"scene": scene, "grasp": g, "held_N": lo if slips_at_hi else hi,
+                   "slipped_N": hi if slips_at_hi else None,
                    "slips_at_400N": slips_at_hi, "reason": reason.get("reason", "")}
             if g == "contact":
                 mu, n, w = first["pad_mu"], first["pad_normal_N"], first["weight_N"]

@@ -623,7 +623,8 @@ def grasp_tables(res: dict[str, Any]) -> str:
     b = table(
         ["pull along the lifted bar", "grasp", "holds [N]", "slips at [N]",
          "Coulomb bound of both hands' pads [N]"],
-        [[r["scene"], r["grasp"], f"{r['held_N']:.0f}", f"{r['slipped_N']:.0f}",
+        [[r["scene"], r["grasp"], f"{r['held_N']:.0f}",
+          "-" if r["slipped_N"] is None else f"{r['slipped_N']:.0f}",
           (f"{r['coulomb_bound_N']:.0f} (mu {r['pad_mu']:g}, pad normal force "
            f"{r['pad_normal_N']:.0f} N, weight {r['weight_N']:.1f} N)"
            if "coulomb_bound_N" in r else "- (the weld's force limit)")]

@@ -470,8 +470,10 @@ def _grasp_cost(res: Results) -> str:
     parts = []
     for scene in ("paper-real", "paper-sim"):
         w, c = rtf(scene, "weld"), rtf(scene, "contact")
+        how = (f"{100 * (1 - c / w):.0f}% slower" if c <= w
+               else f"{100 * (c / w - 1):.0f}% faster")
         parts.append(f"`{scene}` runs at {c:.1f}x real time with the contact grasp "
-                     f"against {w:.1f}x with the weld ({100 * (1 - c / w):.0f}% slower)")
+                     f"against {w:.1f}x with the weld ({how})")
     return "; ".join(parts) + " (`coopmanip bench`)"
 
 

@@ -10,6 +10,7 @@ most 5 mm and 2 deg during the roll and the yaw.
 from __future__ import annotations
 
 import math
+import re
 
 import gymnasium as gym
 import mujoco
@@ -107,7 +108,14 @@ def test_a_contact_grasp_holds_by_its_pads_alone_with_torsional_friction():
     obj = m.body(OBJECT_BODY).id
     assert d.xpos[obj][2] > 0.45 + 0.04  # off the stand
     pads = {int(g) for ids in u.grasp._pad_ids.values() for g in ids}
-    assert all(m.geom_condim[g] == 4 and m.geom_friction[g][1] > 0 for g in pads)
+    cfg = u.grasp.config
+    for g in pads:  # the contact grasp's pad settings, not the arm files' own
+        assert m.geom_condim[g] == 4 and m.geom_priority[g] >= 1
+        np.testing.assert_array_equal(m.geom_friction[g], cfg.pad_friction)
+        np.testing.assert_array_equal(m.geom_solref[g], cfg.pad_solref)
+        np.testing.assert_array_equal(m.geom_solimp[g][:3], cfg.pad_solimp)
+    weld = gym.make("coopmanip/Teleop-v0", scene="fixed-pair", disable_env_checker=True).unwrapped
+    assert all(weld.model.geom_condim[g] == 1 for g in pads)  # the weld's pads: frictionless
     # the bar touches nothing but the pads: they carry its weight
     for i in range(d.ncon):
         g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
@@ -118,6 +126,13 @@ def test_a_contact_grasp_holds_by_its_pads_alone_with_torsional_friction():
     lift = sum(x.force[2] for x in w.values())
     assert lift == pytest.approx(weight, rel=0.05)
     assert u.grasp.internal_force(w) < 10.0  # the weld, in the same place: 4.7 N
+    # each ViperX gripper squeezes at its force limit: 20 N per finger, on each of two pads
+    for i in range(2):
+        on = u.grasp._pressing[i]
+        assert len(on) == 2 and sum(on.values()) == pytest.approx(40.0, rel=0.05), on
+    for r in ("r1", "r2"):
+        act = m.actuator(u.layout.robot(r).gripper_actuator).id
+        assert d.ctrl[act] == 1.0 and abs(d.actuator_force[act]) == pytest.approx(1.0)
     for shift, turn in u.grasp.in_hand_motion(d).values():
         assert shift < 0.002 and turn < 1.0
 
@@ -145,7 +160,7 @@ def test_a_pull_beyond_the_friction_limit_slides_the_object_out_and_is_reported_
     assert not events and not term and held.all()
     assert max(shift.values()) < 0.003, shift
     events, term, shift, held = outcomes[300.0]
-    assert events and term.startswith("slip: the object slid"), term
+    assert events and re.match(r"slip: the object slid \d+\.\d cm", term), term
     for ev in events:
         assert ev.site is not None and "in the fingers" in ev.reason
         assert shift[ev.robot] > 0.02, shift  # ground truth: it did slide that far
@@ -311,3 +326,40 @@ def test_a_script_or_a_recorded_session_states_its_grasp_and_the_cli_chooses_one
     assert "in_hand_shift_max_mm" in proc.stdout and "grasp contact" in proc.stdout
     proc = run_cli("replay", "fig7_roll", "--grasp", "glue")
     assert proc.returncode == 2 and "invalid choice: 'glue'" in proc.stderr
+
+
+def test_a_team_that_cannot_hold_by_contact_is_refused():
+    import dataclasses
+
+    from coopmanip.controllers.grasp import GraspManager
+    from coopmanip.models.scene import compile_scene
+
+    scene = compile_scene("fixed-pair")
+    layout = scene.layout
+    bare = dataclasses.replace(layout, robots=(dataclasses.replace(layout.robots[0],
+                                                                   gripper_actuator=None),
+                                               *layout.robots[1:]))
+    with pytest.raises(ConfigError, match="'r1' has no gripper actuator; use grasp='weld'"):
+        GraspManager(scene.model, bare, GraspConfig(kind="contact"))
+    GraspManager(scene.model, bare, GraspConfig())  # the weld needs no fingers
+
+
+def test_a_contact_slip_opens_the_gripper_and_a_reset_starts_clean():
+    env, u = _lifted()
+    obj = u.model.body(OBJECT_BODY).id
+    along = u.data.xmat[obj].reshape(3, 3)[:, 0].copy()
+    for _ in range(10):
+        u.data.xfrc_applied[obj, :3] = 300.0 * along
+        _, _, done, _, info = env.step(_bimanual(u, [0] * 6))
+        if done:
+            break
+    assert info["termination"].startswith("slip: ")
+    slipped = [e.robot for e in info["grasp_events"] if e.kind == "slipped"]
+    for r in slipped:
+        assert u.data.ctrl[u.model.actuator(u.layout.robot(r).gripper_actuator).id] == 0.0
+    env.reset(seed=0)
+    u.data.xfrc_applied[:] = 0.0
+    welds = [u.model.equality(w).id for ws in u.layout.welds for w in ws]
+    assert u.grasp.grasped(u.data).all() and not u.data.eq_active[welds].any()
+    assert not u.model.eq_active0[welds].any()  # no reset of any kind turns a weld on
+    assert all(v == (0.0, 0.0) for v in u.grasp.in_hand_motion(u.data).values())

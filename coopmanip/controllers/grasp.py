@@ -14,12 +14,14 @@ Two kinds of grasp (:attr:`GraspConfig.kind`):
     pads get torsional friction (``condim`` 4), the pad friction and the stiffer contact of
     :class:`GraspConfig`, and the scene's elliptic cones and high ``impratio`` reduce the
     creep of MuJoCo's soft contacts; the gripper squeezes at its actuator's force limit. Slip,
-    in-hand rotation and drops are the physics'. The grasp's bookkeeping (which site a hand
-    holds, the object's pose in the hand once the fingers closed on it) lives in
-    ``data.userdata``; the wrench a hand applies is the sum of its pads' contact forces; a
+    in-hand rotation and drops are the physics'. Which site a hand holds and the object's pose
+    in the hand once the fingers closed on it live in ``data.userdata`` (so they reset and copy
+    with the simulation; the slip timers are the manager's, cleared by :meth:`reset`); the
+    wrench a hand applies is the sum of its pads' contact forces; a
     grasp is reported as slipped when the object has slid or turned in the hand beyond
     :attr:`GraspConfig.slip_distance` / :attr:`GraspConfig.slip_angle_deg`, or when fewer than
-    two pads press on it for :attr:`GraspConfig.slip_after_s`.
+    two pads press on it for :attr:`GraspConfig.slip_after_s`; the gripper then opens, as a
+    slipped weld lets go.
 
 Either way, :meth:`GraspManager.in_hand_motion` measures how far the object has moved in each
 hand since the grasp closed: for a weld that is the weld's give, for contact the slide.
@@ -101,7 +103,7 @@ class GraspConfig:
                            ("touch_force", "[N]"), ("close_time_s", "[s]")):
             check_real("GraspConfig", name, getattr(self, name), 0.0, lo_open=True, unit=unit)
         check_real("GraspConfig", "slip_after_s", self.slip_after_s, 0.0, unit="[s]")
-        _check_tuple("pad_friction", self.pad_friction, 3, (5.0, 0.1, 0.01))
+        _check_tuple("pad_friction", self.pad_friction, 3, (5.0, 0.1, 0.01), zero_from=1)
         _check_tuple("pad_solref", self.pad_solref, 2, (1.0, 10.0))
         check_int("GraspConfig", "noslip_iterations", self.noslip_iterations, 0, 100)
         _check_tuple("pad_solimp", self.pad_solimp, 3, (0.9999, 0.9999, 0.1))
@@ -110,11 +112,15 @@ class GraspConfig:
                               "d_width; allowed: 0 < d0 <= d_width < 1, 0 < width <= 0.1 [m]")
 
 
-def _check_tuple(name: str, value: object, n: int, his: tuple[float, ...]) -> None:
+def _check_tuple(name: str, value: object, n: int, his: tuple[float, ...],
+                 zero_from: int | None = None) -> None:
+    """``value`` is ``n`` real numbers, entry k in (0, his[k]] (in [0, his[k]] from entry
+    ``zero_from`` on)."""
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
         raise ConfigError(f"GraspConfig.{name} = {value!r} must be {n} numbers")
     for k, (v, hi) in enumerate(zip(value, his)):  # type: ignore[call-overload]
-        check_real("GraspConfig", f"{name}[{k}]", v, 0.0, hi, lo_open=True)
+        check_real("GraspConfig", f"{name}[{k}]", v, 0.0, hi,
+                   lo_open=zero_from is None or k < zero_from)
 
 
 def check_grasp(value: object) -> GraspConfig:
@@ -216,6 +222,16 @@ class GraspManager:
                 f"grasp='contact' keeps its state in data.userdata, and this model has "
                 f"nuserdata={m.nuserdata} (needs {GRASP_USERDATA * n} for {n} robots): build "
                 "the model with coopmanip.models.scene.build_scene")
+        if self.contact:
+            for r in self.layout.robots:
+                fingers = [int(m.joint(j).bodyid[0]) for j in r.finger_joints]
+                pads = int(np.isin(m.geom_bodyid, fingers).sum()) if fingers else 0
+                if not r.gripper_actuator or pads < 2:
+                    raise ConfigError(
+                        f"grasp='contact' needs a gripper actuator and two or more finger pad "
+                        f"geoms on every robot; {r.name!r} has "
+                        f"{'no gripper actuator' if not r.gripper_actuator else f'{pads} pad(s)'}"
+                        "; use grasp='weld' for this team")
         # The weld is the grasp. Pads that also grip by friction are a second grip that
         # disagrees with the weld by however far the object moved in the weld before they
         # touched, and the two fight for as long as the grasp lasts (fixed-pair held still
@@ -283,6 +299,15 @@ class GraspManager:
         self._c6 = np.zeros(6)
         # the build-time weld data, restored on reset (attach rewrites it)
         self._eq_data0 = m.eq_data.copy()
+        # a contact grasp: the grasp sites held at the start (the scene's start welds), and the
+        # welds themselves off in the model, so that no reset can switch one on
+        self._start_held: dict[str, int] = {}
+        if self.contact:
+            for r in self._names:
+                for k, eq in enumerate(self._eq[r]):
+                    if m.eq_active0[eq]:
+                        self._start_held.setdefault(r, k)
+                    m.eq_active0[eq] = 0
         self._over = dict.fromkeys(self._names, 0.0)
         # contact grasps: time since attach, time with fewer than two pads pressing [s], and
         # per robot index the normal force on each of its pad geoms at the last wrench reading
@@ -481,13 +506,12 @@ class GraspManager:
         ud = data.userdata
         ud[:GRASP_USERDATA * len(self._names)] = 0.0
         for i, r in enumerate(self._names):
-            eqs = self._eq[r]
-            held = [k for k, eq in enumerate(eqs) if data.eq_active[eq]]
-            for eq in eqs:
+            for eq in self._eq[r]:
                 data.eq_active[eq] = 0
-            if not held:
+            k = self._start_held.get(r)
+            if k is None:
                 continue
-            ud[GRASP_USERDATA * i] = held[0] + 1
+            ud[GRASP_USERDATA * i] = k + 1
             q = self._hold_q[r]
             if q is not None:
                 data.qpos[self._finger_qadr[r]] = q
@@ -552,7 +576,8 @@ class GraspManager:
         if held is None:
             return None
         if self.contact:
-            data.userdata[GRASP_USERDATA * self._names.index(robot)] = 0.0
+            b = GRASP_USERDATA * self._names.index(robot)
+            data.userdata[b:b + GRASP_USERDATA] = 0.0
         else:
             data.eq_active[self._eq[robot][held]] = 0
         return GraspEvent(robot, "released", self.layout.grasp_sites[held], "gripper opened")
@@ -793,6 +818,10 @@ class GraspManager:
                 k = int(ud[b]) - 1
                 ud[b:b + GRASP_USERDATA] = 0.0
                 self._lost[r] = 0.0
+                # the hand lets go, as a slipped weld does: a grasp held on to while it slides
+                # would keep pulling the object around with no one planning for it
+                if self._gripper[r] is not None:
+                    data.ctrl[self._gripper[r]] = 0.0
                 events.append(GraspEvent(r, "slipped", self.layout.grasp_sites[k], reason))
         return events
 

@@ -82,8 +82,11 @@ class Recorder:
             doc["task"] = self.session.task
         if self.session.base_fidelity is not None:
             doc["base_fidelity"] = self.session.base_fidelity
-        if isinstance(self.session.grasp, str):
-            doc["grasp"] = self.session.grasp
+        if self.session.grasp is not None:
+            from coopmanip.controllers.grasp import check_grasp
+
+            # the kind; a GraspConfig's other settings are not part of a script
+            doc["grasp"] = check_grasp(self.session.grasp).kind
         doc.update({"localisation": self.session.localisation, "seed": self.session.seed,
                     "control_hz": self.session.control_hz,
                     "initial_mode": self.modes[self.initial_mode].label, "steps": steps})

@@ -293,8 +293,13 @@ def max_difference(a: Trajectory, b: Trajectory) -> float:
             and np.array_equal(a.grasped, b.grasped)):
         return math.inf
     worst = 0.0
-    for name in ("t", "axes", "base", "base_est", "ee", "ee_target", "object_pos",
-                 "object_quat", "internal_force", "formation_pos", "formation_yaw"):
+    names = ["t", "axes", "base", "base_est", "ee", "ee_target", "object_pos", "object_quat",
+             "internal_force", "formation_pos", "formation_yaw"]
+    if (a.in_hand is None) != (b.in_hand is None):
+        return math.inf
+    if a.in_hand is not None:
+        names.append("in_hand")
+    for name in names:
         x, y = getattr(a, name), getattr(b, name)
         nx, ny = np.isnan(x), np.isnan(y)
         if not np.array_equal(nx, ny):
