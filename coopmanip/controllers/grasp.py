@@ -303,10 +303,10 @@ class GraspManager:
         # welds themselves off in the model, so that no reset can switch one on
         self._start_held: dict[str, int] = {}
         if self.contact:
-            for r in self._names:
-                for k, eq in enumerate(self._eq[r]):
+            for name in self._names:
+                for k, eq in enumerate(self._eq[name]):
                     if m.eq_active0[eq]:
-                        self._start_held.setdefault(r, k)
+                        self._start_held.setdefault(name, k)
                     m.eq_active0[eq] = 0
         self._over = dict.fromkeys(self._names, 0.0)
         # contact grasps: time since attach, time with fewer than two pads pressing [s], and
