@@ -48,7 +48,8 @@ SECTIONS = ("speed", "scaling", "quality", "peer")
 #: the presets the speed section times: those with a legged base at both fidelities (``gait``
 #: and ``ideal`` differ only there), the others once
 _PRESETS = ("fixed-pair", "fixed-mobile", "paper-real", "paper-sim", "trio")
-_FULL_SCRIPTS = ("fig7_roll", "fig8_yaw", "fig13_following", "fig9_sequence")
+_FULL_SCRIPTS = ("fig7_roll", "fig8_yaw", "fig13_following", "fig9_sequence",
+                 "fig14_level_rotations", "fig15_rotated_rotations")
 _QUICK_SCRIPTS = ("fig7_roll", "fig13_following")
 ROBOSUITE_ENV_VAR = "COOPMANIP_ROBOSUITE_PYTHON"
 
@@ -477,6 +478,10 @@ def quality(quick: bool) -> list[dict[str, Any]]:
             "termination": m["termination"], "passed": m["passed"], "overall": m["overall"],
             "by_group": m["by_group"], "checks": m["checks"],
         })
+        if res.script.plot == "ee_axes":  # Figures 14-15: the axes each reference moved
+            from coopmanip.experiments.metrics import moved_axes
+
+            rows[-1]["moved"] = moved_axes(res.trajectory, res.timeline)
         _progress(f"quality {name}: {'pass' if m['passed'] else 'FAIL'} "
                   f"({m['simulated_s']:.0f} s in {m['wall_s']:.0f} s)")
     return rows

@@ -30,6 +30,24 @@ def _render_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render_modes(args: argparse.Namespace) -> int:
+    from coopmanip._gl import set_default_gl
+
+    set_default_gl()
+    from coopmanip.render import render_modes
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise CoopManipError(f"OUT must be a .png file, got {str(out)!r}")
+    for p in render_modes(args.scene, out, width=args.width, height=args.height,
+                          seconds=args.seconds, camera=args.camera):
+        moved = max(p["ee_moved_m"] + p["base_moved_m"])
+        print(f"group {p['group']} ({p['mode']}): moved up to {100 * moved:.1f} cm"
+              + (f"; ended: {p['termination']}" if p["termination"] else ""))
+    print(f"wrote {out}")
+    return 0
+
+
 def modes_table(scene: str) -> str:
     """The mode table of a scene (the paper's Table 1 for ``paper-real``), as Markdown."""
     from coopmanip.controllers.modes import GROUP_NAMES, enumerate_modes, mode_groups
@@ -170,6 +188,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=float, default=0.0,
                    help="simulate this long [s] under a joint hold before rendering")
     p.set_defaults(func=_render_scene)
+
+    p = sub.add_parser("render-modes", help="draw one panel per mode group (the paper's "
+                                            "Figure 3): the start translucent, the pose after "
+                                            "a short command solid")
+    p.add_argument("out", help="output .png file")
+    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.add_argument("--width", type=int, default=480, help="panel width [px] (default 480)")
+    p.add_argument("--height", type=int, default=360, help="panel height [px] (default 360)")
+    p.add_argument("--seconds", type=float, default=1.5,
+                   help="how long each panel's command is held [s] (default 1.5)")
+    p.add_argument("--camera", default="team", help="camera name (default: team)")
+    p.set_defaults(func=_render_modes)
 
     p = sub.add_parser("modes", help="print the mode table (the paper's Table 1) of a scene")
     p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")

@@ -238,13 +238,34 @@ _WHAT = {
     "fig13_following": ("`paper-real`, gait, OptiTrack",
                         "group 5: the leader walks 0.75 m forward, 0.3 m left and back; the "
                         "follower follows"),
+    "fig14_level_rotations": ("`paper-real`, gait, OptiTrack",
+                              "bimanual roll, pitch and yaw references one at a time from the "
+                              "level bar, each undone"),
+    "fig15_rotated_rotations": ("`paper-real`, gait, OptiTrack",
+                                "the same references from a bar yawed first"),
 }
-_ORDER = ("fig7_roll", "fig8_yaw", "fig9_sequence", "fig13_following")
+_ORDER = ("fig7_roll", "fig8_yaw", "fig9_sequence", "fig13_following", "fig14_level_rotations",
+          "fig15_rotated_rotations")
+#: what the paper says its Figures 14 and 15 show (its words, not a measurement)
+_PAPER_14_15 = {
+    "fig14_level_rotations": "each command affects the movement of the end-effector on two axes "
+                             "due to the spherical trajectory",
+    "fig15_rotated_rotations": "some rotation references cause a change in position in several "
+                               "Cartesian axes; the displacements on each axis are larger, the "
+                               "end-effectors not being level",
+}
 
 
 def _figures(res: Results, script: str, long: bool) -> str:
     """The "our figures" cell of one shipped experiment."""
     q = _quality(res, script)
+    if script in ("fig14_level_rotations", "fig15_rotated_rotations"):
+        c = _check(q, "ee_tracking_rms_mm")
+        moved = "; ".join(f"{m['label']}: {', '.join(m['moved_axes']) or 'none'}"
+                          for m in q["moved"])
+        return (f"tracking RMS {c['ee_tracking_rms_mm']:.2f} mm, max "
+                f"{c['ee_tracking_max_mm']:.2f} mm; internal force max "
+                f"{c['internal_force_max_N']:.1f} N; axes the EE moved along: {moved}")
     if script in ("fig7_roll", "fig8_yaw"):
         c = _check(q, "ee_tracking_rms_mm")
         circle = _check(q, "circle_error_max_mm")["circle_error_max_mm"]
@@ -274,8 +295,8 @@ def _figures(res: Results, script: str, long: bool) -> str:
 
 _EXPERIMENTS_NOTE = ("Figures from the quality section of `coopmanip bench` "
                      "(`benchmarks/results/bench.json`), over each check's window: group 4 for "
-                     "`fig7` and `fig8`, group 5 for `fig13` (both after the 3 s settle), per "
-                     "mode group over the whole run for `fig9`. The internal force is "
+                     "`fig7`, `fig8`, `fig14` and `fig15`, group 5 for `fig13` (all after the 3 s "
+                     "settle), per mode group over the whole run for `fig9`. The internal force is "
                      + FORCE_SAMPLING + ".")
 
 
@@ -293,6 +314,28 @@ def _experiments_operators(res: Results) -> str:
             for s in _ORDER]
     return "\n".join(["| script | scene | what | our figures |", "|---|---|---|---|", *rows, "",
                       _wrap_prose(_EXPERIMENTS_NOTE)])
+
+
+@_block("fig14-15")
+def _fig14_15(res: Results) -> str:
+    from coopmanip.experiments.metrics import MOVED_M
+
+    rows = []
+    for script in ("fig14_level_rotations", "fig15_rotated_rotations"):
+        q = _quality(res, script)
+        for k, m in enumerate(q["moved"]):
+            x, y, z = (1e3 * v for v in m["moved_m"])
+            rows.append(f"| {f'`{script}`' if k == 0 else ''} | "
+                        f"{_PAPER_14_15[script] if k == 0 else ''} | {m['label']} "
+                        f"({', '.join(m['axes'])}) | {x:.0f} / {y:.0f} / {z:.0f} | "
+                        f"{', '.join(m['moved_axes']) or 'none'} |")
+    return "\n".join([
+        "| script | the paper's figure shows | reference | ours: EE r1 moved x / y / z [mm] "
+        "| ours: axes moved |", "|---|---|---|---|---|", *rows, "",
+        _wrap_prose(f"An axis counts as moved when the EE went further than "
+                    f"{1e3 * MOVED_M:.0f} mm along it during the reference (the largest change "
+                    "from where it was when the reference began; ground truth, `coopmanip "
+                    "bench`'s quality section).")])
 
 
 @_block("experiments-wall")

@@ -178,3 +178,55 @@ def test_teleop_session_written_as_a_dataset_replays_bit_for_bit(tmp_path):
     bad = _run("teleop", "--device", "virtual", "--input", str(events), "--task", "transport",
                "--dataset", str(tmp_path / "ds2"), "--format", "rlds")
     assert bad.returncode == 2 and "rlds" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_render_modes_draws_one_panel_per_mode_group_with_the_start_translucent(tmp_path):
+    """The paper's Figure 3: the CLI writes the grid; each panel's command moved the team; the
+    translucent start is drawn over the pose after the command."""
+    out = tmp_path / "modes.png"
+    proc = _run("render-modes", str(out), "--scene", "paper-sim", "--width", "200",
+                "--height", "150")
+    if proc.returncode != 0 and "EGL" in proc.stderr:
+        pytest.skip(f"no EGL on this machine: {proc.stderr[-200:]}")
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("group ")]
+    assert [ln.split()[1] for ln in lines] == ["1", "2", "3", "4", "5", "6"], proc.stdout
+    for ln in lines:  # every panel moved the team by 2 cm or more, and no episode ended
+        cm = float(ln.split("moved up to ")[1].split(" cm")[0])
+        assert cm >= 2.0 and "ended" not in ln, ln
+    from PIL import Image
+
+    img = np.asarray(Image.open(out))
+    assert img.shape[0] > 2 * 150 and img.shape[1] > 3 * 200  # two rows of three panels
+    # the overlay: the start pose drawn translucent changes the picture of the moved team
+    import mujoco
+
+    from coopmanip.envs.teleop_env import CoopManipEnv
+    from coopmanip.render import offscreen_renderer, render_over
+
+    env = CoopManipEnv(scene="fixed-pair", base_fidelity="ideal", localisation="ground-truth",
+                       start="free")
+    env.reset(seed=0)
+    before = mujoco.MjData(env.model)
+    before.qpos[:] = env.data.qpos
+    mujoco.mj_forward(env.model, before)
+    arm = [m.id for m in env.modes if m.group == 1 and m.arms][0]
+    ee = env.model.site(env.layout.robots[0].ee_site).id
+    for _ in range(60):
+        env.step({"mode": arm, "axes": np.array([0, 0, 1, 0, 0, 0], np.float32),
+                  "grip": np.zeros(2, np.int8)})
+    assert np.linalg.norm(env.data.site_xpos[ee] - before.site_xpos[ee]) > 0.05
+    with offscreen_renderer(env.model, 240, 320) as r:
+        plain = render_over(r, env.model, env.data, before, "team", 0.0)
+        over = render_over(r, env.model, env.data, before, "team", 0.3)
+        same = render_over(r, env.model, before, before, "team", 0.3)
+        start = render_over(r, env.model, before, before, "team", 0.0)
+    changed = np.abs(over.astype(int) - plain.astype(int)).max(axis=2) > 8
+    assert changed.sum() > 200, changed.sum()  # the start's arm shows through
+    # drawn over itself the start changes little: the overlay is where the poses differ
+    assert (np.abs(same.astype(int) - start.astype(int)).max(axis=2) > 8).sum() \
+        < changed.sum() / 2
+    with pytest.raises(Exception, match="width"):
+        from coopmanip.render import render_modes
+
+        render_modes("paper-sim", tmp_path / "x.png", width=2)

@@ -222,7 +222,8 @@ def test_circle_metric_is_zero_on_the_circle_and_counts_mm_off_it():
 
 def test_shipped_scripts_are_the_papers_experiments():
     names = sorted(shipped_scripts())
-    assert names == ["fig13_following", "fig7_roll", "fig8_yaw", "fig9_sequence"]
+    assert names == ["fig13_following", "fig14_level_rotations", "fig15_rotated_rotations",
+                     "fig7_roll", "fig8_yaw", "fig9_sequence"]
     for n in names:
         s = load_script(n)
         tl = compile_timeline(s)  # valid for its scene
@@ -236,7 +237,7 @@ def test_shipped_scripts_are_the_papers_experiments():
 
 
 # What the shipped scripts measure over their checks' windows, and the bounds the tests hold
-# them to: the scripts' own checks are the issues' targets (EE tracking RMS <= 3 mm, max <= 8
+# them to: the scripts' own checks are the targets (EE tracking RMS <= 3 mm, max <= 8
 # mm, circle <= 3 mm, internal force < 20 N, formation RMS <= 3 cm / 2 deg); these bounds sit
 # about 1.5-2.5x over what the replay measures (never above the target), so a regression that
 # stays inside the targets still shows. Measured: fig7 EE RMS 1.92 mm, max 3.11 mm, force
@@ -320,11 +321,40 @@ def test_fig13_following_on_the_real_team_with_optitrack(tmp_path):
     assert np.ptp(tr.base[:, 0, 1]) > 0.2 and np.ptp(tr.base[:, 1, 1]) > 0.2
     # within the capture volume all the way
     assert np.all(np.abs(tr.base[:, :, 0]) < 2.25) and np.all(np.abs(tr.base[:, :, 1]) < 1.5)
-    # the formation on the ground truth over the whole run: issue 5's targets (RMS <= 3 cm and
-    # <= 2 deg) and a max with a margin over the measured 2.2 cm / 0.63 deg (the paper's open
+    # the formation on the ground truth over the whole run: the formation targets (RMS <= 3 cm
+    # and <= 2 deg) and a max with a margin over the measured 2.2 cm / 0.63 deg (the paper's open
     # loop drifted 30-50 cm)
     overall = res.metrics["overall"]
     assert overall["formation_pos_rms_cm"] <= 3.0 and overall["formation_yaw_rms_deg"] <= 2.0
     assert overall["formation_pos_max_cm"] <= 4.0, overall["formation_pos_max_cm"]
     assert overall["formation_yaw_max_deg"] <= 1.5, overall["formation_yaw_max_deg"]
     assert (tmp_path / "fig13_following.png").stat().st_size > 50_000
+
+
+@pytest.mark.slow
+def test_fig14_fig15_rotation_references_move_the_ee_on_the_grasp_sphere(tmp_path):
+    """Figures 14-15 on the real team: every check passes; from level arms a roll moves the EE
+    down and along the bar, a yaw sideways and along the bar, a pitch not at all; from a yawed
+    bar the roll's along-bar part is split between x and y. Ground truth from the
+    trajectory."""
+    from coopmanip.experiments.metrics import moved_axes
+
+    moved = {}
+    for name in ("fig14_level_rotations", "fig15_rotated_rotations"):
+        res = replay(name, tmp_path / name, progress=False)
+        failed = [r.line() for r in res.checks if not r.passed]
+        assert res.passed and not failed, failed
+        assert res.metrics["overall"]["slips"] == 0
+        moved[name] = {m["label"]: m for m in moved_axes(res.trajectory, res.timeline)}
+        assert (tmp_path / name / f"{name}.png").stat().st_size > 50_000
+    level = moved["fig14_level_rotations"]
+    assert level["roll down"]["moved_axes"] == ["x", "z"]
+    assert level["yaw left"]["moved_axes"] == ["x", "y"]
+    assert level["pitch up"]["moved_axes"] == []
+    for m in level.values():  # the references were undone: each moved the EE by centimetres
+        assert max(m["moved_m"]) > 0.05 or "pitch" in m["axes"]
+    turned = moved["fig15_rotated_rotations"]
+    # from the yawed bar the roll's along-bar part has a y component it has not when level
+    assert turned["roll down"]["moved_axes"] == ["x", "y", "z"]
+    assert turned["roll down"]["moved_m"][1] > 2.0 * level["roll down"]["moved_m"][1]
+    assert turned["pitch up"]["moved_axes"] == []

@@ -255,6 +255,29 @@ def metrics_of(traj: Trajectory, s: Samples, rows: np.ndarray) -> dict[str, Any]
     return out
 
 
+#: an EE that moved further than this along an axis during a commanded step moved along it [m]
+MOVED_M = 0.003
+
+
+def moved_axes(traj: Trajectory, timeline: Timeline, robot: int = 0) -> list[dict[str, Any]]:
+    """Per commanded step of the timeline: its label, the stick axes commanded, how far robot
+    ``robot``'s EE moved along world x, y, z during it (the largest change from where it was
+    when the step began) [m], and the axes it moved along (further than :data:`MOVED_M`)."""
+    out = []
+    for i, seg in enumerate(timeline.segments):
+        rows = np.flatnonzero(traj.segment == i)
+        if not rows.size or not any(v != 0 for v in seg.axes):
+            continue
+        start = traj.ee[rows[0] - 1, robot]
+        d = np.abs(traj.ee[rows, robot] - start).max(axis=0)
+        out.append({"label": seg.label,
+                    "axes": [a for a, v in zip(("x", "y", "z", "roll", "pitch", "yaw"),
+                                               seg.axes) if v != 0],
+                    "moved_m": [float(v) for v in d],
+                    "moved_axes": [c for c, v in zip("xyz", d) if v > MOVED_M]})
+    return out
+
+
 def segment_rows(traj: Trajectory, timeline: Timeline, i: int) -> np.ndarray:
     """The bool row mask (N+1,) of timeline segment ``i``."""
     return traj.segment == i

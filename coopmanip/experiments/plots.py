@@ -6,6 +6,9 @@
   shaded and labelled.
 - :func:`plot_following`: Figure 13, both bases' positions and their difference against time,
   with our relative-pose error stated next to the paper's 0.3-0.5 m.
+- :func:`plot_ee_axes`: Figures 14 and 15, one EE's Cartesian position against time under the
+  bimanual mode's rotation references, above the references themselves, each commanded step
+  labelled with the axes it moved the EE along.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coopmanip.experiments.metrics import mode_runs, samples
+from coopmanip.experiments.metrics import MOVED_M, mode_runs, moved_axes, samples
 
 if TYPE_CHECKING:  # pragma: no cover
     from coopmanip.experiments.replay import ReplayResult
@@ -255,9 +258,49 @@ def plot_following(res: ReplayResult, path: str | Path, title: str | None = None
     return _save(fig, path)
 
 
+def plot_ee_axes(res: ReplayResult, path: str | Path, title: str | None = None,
+                 robot: int = 0) -> Path:
+    """Figures 14-15: robot ``robot``'s EE x, y, z [cm] from where it started against time,
+    and the rotation references (the roll, pitch, yaw sticks) below; each commanded step is
+    shaded and labelled with the axes it moved the EE along (over :data:`MOVED_M`)."""
+    traj, tl = res.trajectory, res.timeline
+    fig = _figure(11, 7)
+    ax, ax_in = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1.2))
+    t = traj.t
+    moving = [sg.start for sg in tl.segments if any(v != 0 for v in sg.axes)]
+    k0 = max(moving[0] - 1, 0) if moving else 0
+    for c, colour in enumerate(("#d62728", "#2ca02c", "#1f77b4")):
+        ax.plot(t, 100 * (traj.ee[:, robot, c] - traj.ee[k0 + 1, robot, c]), color=colour,
+                lw=1.5, label=f"EE {'xyz'[c]} (world)")
+    ax.set_ylabel(f"EE {traj.robots[robot]} position,\nfrom where it started [cm]")
+    ax.legend(fontsize=8, loc="lower left", ncol=3)
+    for step, entry in zip([sg for sg in tl.segments if any(v != 0 for v in sg.axes)],
+                           moved_axes(traj, tl, robot)):
+        t0, t1 = step.start * tl.control_dt, step.stop * tl.control_dt
+        ax.axvspan(t0, t1, color="0.5", alpha=0.12, lw=0)
+        ax.text((t0 + t1) / 2, 0.98, f"{step.label}\nmoves {', '.join(entry['moved_axes']) or '-'}",
+                transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=7)
+    for a, name, colour in ((3, "roll", "#8172b3"), (4, "pitch", "#937860"),
+                            (5, "yaw", "#dd8452")):
+        ax_in.step(t, traj.axes[:, a], where="pre", color=colour, lw=1.3, label=name)
+    ax_in.set_ylabel("reference\n(stick)")
+    ax_in.set_ylim(-1.05, 1.05)
+    ax_in.legend(fontsize=8, loc="lower left", ncol=3)
+    ax_in.set_xlabel("time [s]")
+    for a in (ax, ax_in):
+        a.grid(alpha=0.3)
+    ax_in.set_xlim(t[0], t[-1])
+    fig.suptitle(title or f"{res.script.name}: EE {traj.robots[robot]}'s Cartesian position "
+                          f"under rotation references, bimanual mode ({_fidelity_note(res)})",
+                 fontsize=10)
+    return _save(fig, path)
+
+
 def plot_experiment(res: ReplayResult, path: str | Path) -> Path:
     """The script's own plot (its ``plot`` field)."""
     kind = res.script.plot
+    if kind == "ee_axes":
+        return plot_ee_axes(res, path)
     if kind == "circle":
         return plot_circle(res, path)
     if kind == "following":
@@ -270,5 +313,5 @@ def plot_timeline(res: ReplayResult, path: str | Path) -> Path:
     return plot_sequence(res, path)
 
 
-__all__ = ["plot_circle", "plot_experiment", "plot_following", "plot_sequence",
-           "plot_timeline"]
+__all__ = ["MOVED_M", "plot_circle", "plot_ee_axes", "plot_experiment",
+           "plot_following", "plot_sequence", "plot_timeline"]

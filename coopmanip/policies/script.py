@@ -18,7 +18,7 @@ A script is a file like::
     checks:                      # what the replay must meet (CI checks them)
       - where: {groups: [4], labels: [roll up]}
         max: {ee_tracking_rms_mm: 3, internal_force_max_N: 20}
-    plot: circle                 # circle | sequence | following (default sequence)
+    plot: circle                 # circle | sequence | following | ee_axes (default sequence)
 
 Timeline rules. Every step is processed at the env's control rate (20 Hz by default). A step
 with ``time`` starts at that absolute time [s]; without it, it starts where the previous step
@@ -57,7 +57,7 @@ from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig,
 from coopmanip.policies.operator import Command
 
 LOCALISATIONS = ("optitrack", "ground-truth")
-PLOTS = ("sequence", "circle", "following")
+PLOTS = ("sequence", "circle", "following", "ee_axes")
 #: metrics a check may bound (see :mod:`coopmanip.experiments.metrics`)
 CHECK_METRICS = (
     "ee_tracking_rms_mm", "ee_tracking_max_mm", "circle_error_max_mm", "radial_error_max_mm",
