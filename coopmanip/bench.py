@@ -325,13 +325,15 @@ def speed(quick: bool) -> list[dict[str, Any]]:
     rows = []
     # each preset at its fidelities with the defaults; then what the options cost on
     # paper-real's gait: the free joint instead of the trunk estimator, uneven ground, the
-    # contact grasp (and on paper-sim, the paper's replays' scene)
+    # contact grasp (and on paper-sim, the paper's replays' scene), the tracker of cameras and
+    # markers
     for preset, fid, kw in [(p, f, {}) for p, f in _speed_configs()] + [
             ("paper-real", "gait", {"estimator": "ground-truth"}),
             ("paper-real", "gait", {"terrain": "rough"}),
             ("paper-real", "gait", {"terrain": "slope"}),
             ("paper-real", "gait", {"grasp": "contact"}),
-            ("paper-sim", "gait", {"grasp": "contact"})]:
+            ("paper-sim", "gait", {"grasp": "contact"}),
+            ("paper-real", "gait", {"localisation": "optitrack-markers"})]:
         row = speed_row(preset, fid, steps, warmup, bare, **kw)
         from coopmanip.models.config import scene_preset
 
@@ -342,6 +344,12 @@ def speed(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+def _tracker(r: dict[str, Any]) -> str:
+    """A row's localisation, as the tables name it (``box``: the capture-volume tracker)."""
+    kind = r.get("localisation", "optitrack")
+    return {"optitrack": "box", "optitrack-markers": "markers"}.get(kind, kind)
+
+
 def _est(r: dict[str, Any]) -> str:
     """A row's trunk estimator, as the tables name it (``-`` without a legged gait)."""
     return str(r.get("estimator", "-")) if r.get("legged_bases") and r["fidelity"] == "gait" \
@@ -350,11 +358,11 @@ def _est(r: dict[str, Any]) -> str:
 
 def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
     a = table(
-        ["scene", "fidelity", "estimator", "terrain", "grasp", "robots", "env steps/s",
-         "env RTF",
+        ["scene", "fidelity", "estimator", "terrain", "grasp", "tracker", "robots",
+         "env steps/s", "env RTF",
          "step p50 / p99 [ms]", "bare mj_step [us]", "bare RTF", "bare / env", "physics share"],
         [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r.get("grasp", "weld"),
-          r["robots"],
+          _tracker(r), r["robots"],
           _fmt(r["env_steps_per_s"], ".1f"),
           _fmt(r["env_rtf"], ".2f"),
           f"{_fmt(r['env_step_ms_p50'], '.1f')} / {_fmt(r['env_step_ms_p99'], '.1f')}",
@@ -362,11 +370,12 @@ def speed_tables(rows: Sequence[dict[str, Any]]) -> str:
           _fmt(r["bare_over_env"], ".1f"), _fmt(r["physics_share"], ".0%", 1.0)]
          for r in rows])
     b = table(
-        ["scene", "fidelity", "estimator", "terrain", "grasp", "IK per step p50 / p99 [ms]",
-         "gait per call p50 / p99 [us]", "estimator per call p50 / p99 [us]",
-         "gait per step p50 / p99 [ms]", "tracker per step p50 / p99 [us]", "tracker share"],
+        ["scene", "fidelity", "estimator", "terrain", "grasp", "tracker",
+         "IK per step p50 / p99 [ms]", "gait per call p50 / p99 [us]",
+         "estimator per call p50 / p99 [us]", "gait per step p50 / p99 [ms]",
+         "tracker per step p50 / p99 [us]", "tracker share"],
         [[r["scene"], r["fidelity"], _est(r), r.get("terrain", "flat"), r.get("grasp", "weld"),
-          f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
+          _tracker(r), f"{_fmt(r['ik_ms_p50'])} / {_fmt(r['ik_ms_p99'])}",
           f"{_fmt(r['locomotion_us_per_call_p50'], '.0f')} / "
           f"{_fmt(r['locomotion_us_per_call_p99'], '.0f')}",
           f"{_fmt(r.get('estimator_us_per_call_p50'), '.0f')} / "
@@ -642,6 +651,23 @@ def grasp_tables(res: dict[str, Any]) -> str:
           _fmt(r["internal_force_max_N"], ".1f"), _fmt(r["rtf"], ".1f")]
          for r in res["carries"]])
     return "\n\n".join([a, b, c])
+
+
+def markers_table(res: dict[str, Any]) -> str:
+    """The table of ``benchmarks/markers.py``'s results (``markers.json``): per case and
+    tracked body, the fraction of frames it was fitted in and its pose error."""
+    rows = []
+    for c in res["cases"]:
+        for k, (b, r) in enumerate(c["bodies"].items()):
+            rows.append([
+                f"{c['case']} ({c['scene']}, {c['fidelity']})" if k == 0 else "",
+                f"{c['simulated_s']:.0f} s" + (f", ended: {c['termination'].split(':')[0]}"
+                                               if c["termination"] else "") if k == 0 else "",
+                b, f"{100 * r['seen_fraction']:.1f}%",
+                f"{_fmt(r['pos_err_rms_mm'])} / {_fmt(r['pos_err_max_mm'])}",
+                _fmt(r["rot_err_rms_deg"], ".3f")])
+    return table(["run", "simulated", "body", "frames with a pose",
+                  "position error RMS / max [mm]", "rotation error RMS [deg]"], rows)
 
 
 def soak_table(soak: dict[str, Any]) -> str:

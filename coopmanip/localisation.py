@@ -52,7 +52,7 @@ from coopmanip.geometry import (
 )
 from coopmanip.validate import check_int, check_real
 
-KINDS = ("ground-truth", "optitrack")
+KINDS = ("ground-truth", "optitrack", "optitrack-markers")
 STATUSES = ("tracked", "bridged", "lost")
 
 # tolerance on time comparisons: data.time accumulates float steps [s]
@@ -576,6 +576,8 @@ class OptiTrack:
         # body name -> (self._now, estimate); emptied whenever anything but the time changes
         self._cache: dict[str, tuple[float, PoseEstimate]] = {}
         self._ready = False
+        #: why a body the volume (or, for a subclass, the cameras) left out is unseen
+        self._unseen_reason = "outside capture volume"
         self._now = -math.inf
         self._next_sample = math.inf
         self._next_event = -math.inf
@@ -695,7 +697,7 @@ class OptiTrack:
         reason = ""
         if latest is not None and not latest.vis[i]:
             reason = ("frame lost" if latest.dropped[i] == 2 else "scripted dropout"
-                      if latest.dropped[i] else "outside capture volume")
+                      if latest.dropped[i] else self._unseen_reason)
         if last is None:
             return _make_estimate(np.full(3, math.nan), np.full(4, math.nan), math.nan, math.nan,
                                   "lost", f"never measured ({reason})" if reason else
@@ -775,7 +777,23 @@ class OptiTrack:
         seen = []
         for k in starts:
             seen.append(xl <= p[k] <= xh and yl <= p[k + 1] <= yh and zl <= p[k + 2] <= zh)
-        vis = self._all if all(seen) else tuple(seen)
+        vis, dropped = self._hidden(self._all if all(seen) else tuple(seen), t, lose)
+        noise = None
+        if self._noisy:
+            if self._noise_k >= _NOISE_BATCH:
+                self._draw_noise()
+            # drawn for every body every frame, so that the stream does not depend on which
+            # bodies are visible or which frames are read
+            noise = (self._npos, self._nrot, self._noise_k)
+            self._noise_k += 1
+        self._queue.append(_Sample(t + self._latency, t, vis, dropped, qpos, kin, pos, quat,
+                                   noise))
+
+    def _hidden(self, vis: tuple[bool, ...], t: float, lose: bool
+                ) -> tuple[tuple[bool, ...], tuple[int, ...]]:
+        """``vis`` (per body, seen by the tracker's sensors at ``t``) less the bodies a
+        scripted dropout hides and, with ``lose``, those lost at random in this frame; and per
+        body why it is hidden (1 / True: a dropout, 2: lost at random, False: not hidden)."""
         dropped: tuple[int, ...] = self._none
         if self._dropouts:
             drop = [False] * self._n
@@ -792,16 +810,7 @@ class OptiTrack:
                 dropped = tuple([a or (2 if b else False)
                                  for a, b in zip(dropped, lost, strict=True)])
                 vis = tuple([a and not b for a, b in zip(vis, lost, strict=True)])
-        noise = None
-        if self._noisy:
-            if self._noise_k >= _NOISE_BATCH:
-                self._draw_noise()
-            # drawn for every body every frame, so that the stream does not depend on which
-            # bodies are visible or which frames are read
-            noise = (self._npos, self._nrot, self._noise_k)
-            self._noise_k += 1
-        self._queue.append(_Sample(t + self._latency, t, vis, dropped, qpos, kin, pos, quat,
-                                   noise))
+        return vis, dropped
 
     def _deliver(self, item: _Sample) -> None:
         vis = item.vis
@@ -869,20 +878,30 @@ class OptiTrack:
         return br
 
 
-def make_localiser(kind_or_config: str | TrackerConfig, model: mujoco.MjModel,
-                   bodies: tuple[str, ...] | list[str], seed: int | None = None
-                   ) -> GroundTruth | OptiTrack:
+def make_localiser(kind_or_config: object, model: mujoco.MjModel,
+                   bodies: tuple[str, ...] | list[str], seed: int | None = None,
+                   hands: tuple[str, ...] | list[str] = ()) -> GroundTruth | OptiTrack:
     """Build a localiser.
 
     Args:
-        kind_or_config: ``'ground-truth'``, ``'optitrack'`` (default :class:`TrackerConfig`) or
-            a :class:`TrackerConfig`.
+        kind_or_config: ``'ground-truth'``, ``'optitrack'`` (default :class:`TrackerConfig`),
+            a :class:`TrackerConfig`, ``'optitrack-markers'`` (the cameras and markers of
+            :mod:`coopmanip.markers`, default :class:`~coopmanip.markers.MarkerConfig`) or a
+            ``MarkerConfig``.
         model: the scene's model.
         bodies: body names to localise.
         seed: noise seed (optitrack only); ``None`` uses the config's.
+        hands: the robots' hand bodies, which the marker tracker also measures (by their EE
+            marker plates) for the record; the other localisers leave them out.
     """
     if isinstance(kind_or_config, TrackerConfig):
         return OptiTrack(model, bodies, kind_or_config, seed)
+    from coopmanip.markers import MarkerConfig, MarkerTracker
+
+    if isinstance(kind_or_config, MarkerConfig):
+        return MarkerTracker(model, bodies, kind_or_config, seed, hands)
+    if kind_or_config == "optitrack-markers":
+        return MarkerTracker(model, bodies, MarkerConfig(), seed, hands)
     if kind_or_config == "ground-truth":
         return GroundTruth(model, bodies)
     if kind_or_config == "optitrack":

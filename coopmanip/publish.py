@@ -105,6 +105,7 @@ def _speed(res: Results, scene: str, fidelity: str,
     return next(r for r in res("bench")["speed"]
                 if r["scene"] == scene and r["fidelity"] == fidelity
                 and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == "weld"
+                and r.get("localisation", "optitrack") == "optitrack"
                 and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
 
 
@@ -238,10 +239,10 @@ _WHAT = {
     "fig13_following": ("`paper-real`, gait, OptiTrack",
                         "group 5: the leader walks 0.75 m forward, 0.3 m left and back; the "
                         "follower follows"),
-    "fig14_level_rotations": ("`paper-real`, gait, OptiTrack",
+    "fig14_level_rotations": ("`paper-real`, gait, OptiTrack markers",
                               "bimanual roll, pitch and yaw references one at a time from the "
                               "level bar, each undone"),
-    "fig15_rotated_rotations": ("`paper-real`, gait, OptiTrack",
+    "fig15_rotated_rotations": ("`paper-real`, gait, OptiTrack markers",
                                 "the same references from a bar yawed first"),
 }
 _ORDER = ("fig7_roll", "fig8_yaw", "fig9_sequence", "fig13_following", "fig14_level_rotations",
@@ -508,6 +509,7 @@ def _grasp_cost(res: Results) -> str:
                     and r["fidelity"] in ("gait", "any")
                     and r.get("terrain", "flat") == "flat"
                     and r.get("estimator", "kalman") in ("kalman", "-")
+                    and r.get("localisation", "optitrack") == "optitrack"
                     and r.get("grasp", "weld") == grasp)
 
     parts = []
@@ -518,6 +520,28 @@ def _grasp_cost(res: Results) -> str:
         parts.append(f"`{scene}` runs at {c:.1f}x real time with the contact grasp "
                      f"against {w:.1f}x with the weld ({how})")
     return "; ".join(parts) + " (`coopmanip bench`)"
+
+
+@_block("markers")
+def _markers(res: Results) -> str:
+    from coopmanip.bench import markers_table
+
+    return markers_table(res("markers")) + (
+        "\n\nFrames with a pose: three or more of the body's markers triangulated. The errors "
+        "are the fitted pose against the simulator's at the frame's time.")
+
+
+@_block("markers-cost")
+def _markers_cost(res: Results) -> str:
+    c = res("markers")["cost"]
+    box, mk = c["rtf"]["optitrack"], c["rtf"]["optitrack-markers"]
+    ms = c["tracker_ms_per_step"]
+    return (f"on `{c['scene']}` at `{c['fidelity']}` it runs at {mk:.1f}x real time against "
+            f"{box:.1f}x with the box tracker, stepped in alternating blocks in one run "
+            f"({100 * c['markers_over_box']:.0f}% of the box tracker's rate; the tracker takes "
+            f"{ms['optitrack-markers']:.1f} ms of each 50 ms control step against "
+            f"{ms['optitrack']:.2f} ms): " + ("under" if mk < 8.0 else "within")
+            + " the 8x target (`benchmarks/markers.py`)")
 
 
 @_block("soak-force-limit")

@@ -347,6 +347,13 @@ def test_fig14_fig15_rotation_references_move_the_ee_on_the_grasp_sphere(tmp_pat
         assert res.metrics["overall"]["slips"] == 0
         moved[name] = {m["label"]: m for m in moved_axes(res.trajectory, res.timeline)}
         assert (tmp_path / name / f"{name}.png").stat().st_size > 50_000
+        # the EEs as the tracker's EE marker plates measured them, as the paper recorded them
+        tr = res.trajectory
+        assert res.metrics["localisation"] == "optitrack-markers" and tr.ee_meas is not None
+        err = np.linalg.norm(tr.ee_meas - tr.ee, axis=2)
+        assert np.isfinite(err).mean() > 0.95 and np.nanmax(err) < 0.003, np.nanmax(err)
+        back = read_csv(tmp_path / name / f"{name}_trajectory.csv")
+        np.testing.assert_array_equal(back.ee_meas, tr.ee_meas)
     level = moved["fig14_level_rotations"]
     assert level["roll down"]["moved_axes"] == ["x", "z"]
     assert level["yaw left"]["moved_axes"] == ["x", "y"]

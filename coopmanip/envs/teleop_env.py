@@ -63,7 +63,7 @@ from coopmanip.models.scene import compile_scene, reset_to_start
 __all__ = ["CoopManipEnv", "INFO_KEYS", "Limits", "LOCALISATIONS", "UNREACHED_M",
            "UNREACHED_RAD"]
 
-LOCALISATIONS = ("optitrack", "ground-truth")
+LOCALISATIONS = ("optitrack", "ground-truth", "optitrack-markers")
 #: half-size of the world the observation spaces cover [m]; positions are clipped to it
 WORLD = 50.0
 #: the largest rate a RateLimits field may ask for [m/s or rad/s]
@@ -171,10 +171,15 @@ class CoopManipEnv(gym.Env):
         self.max_episode_seconds = max_episode_seconds
         self._names = tuple(r.name for r in self.layout.robots)
         n = len(self._names)
-        self.localisation_kind = ("optitrack" if isinstance(localisation, TrackerConfig)
+        from coopmanip.markers import MarkerConfig
+
+        self.localisation_kind = ("optitrack-markers" if isinstance(localisation, MarkerConfig)
+                                  else "optitrack" if isinstance(localisation, TrackerConfig)
                                   else localisation)
         self._tracked = [rl.base_body for rl in self.layout.robots] + [self.layout.object_body]
-        localiser = make_localiser(localisation, self.model, self._tracked, 0)
+        hands = [self.model.body(int(self.model.site_bodyid[self.model.site(r.ee_site).id])
+                                 ).name for r in self.layout.robots]
+        localiser = make_localiser(localisation, self.model, self._tracked, 0, hands=hands)
         self.team = TeamController(self.scene, localiser, self.modes, self.control_dt,
                                    rate_limits=rate_limits, ik=ik, servo=servo, grasp=grasp,
                                    formation=formation,
@@ -271,7 +276,10 @@ class CoopManipEnv(gym.Env):
             except TypeError as exc:
                 raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
                                   ) from None
-        if not isinstance(localisation, TrackerConfig) and localisation not in LOCALISATIONS:
+        from coopmanip.markers import MarkerConfig
+
+        if not isinstance(localisation, (TrackerConfig, MarkerConfig)) \
+                and localisation not in LOCALISATIONS:
             raise UnknownNameError("localisation", localisation, LOCALISATIONS)
         if localisation == "optitrack" and volume is not None:
             localisation = TrackerConfig(volume=volume)

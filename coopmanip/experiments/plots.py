@@ -272,6 +272,10 @@ def plot_ee_axes(res: ReplayResult, path: str | Path, title: str | None = None,
     for c, colour in enumerate(("#d62728", "#2ca02c", "#1f77b4")):
         ax.plot(t, 100 * (traj.ee[:, robot, c] - traj.ee[k0 + 1, robot, c]), color=colour,
                 lw=1.5, label=f"EE {'xyz'[c]} (world)")
+        if traj.ee_meas is not None:  # as the tracker's EE markers measured it
+            ax.plot(t, 100 * (traj.ee_meas[:, robot, c] - traj.ee[k0 + 1, robot, c]),
+                    color=colour, lw=0.8, ls=":",
+                    label=f"EE {'xyz'[c]}, measured by the EE markers")
     ax.set_ylabel(f"EE {traj.robots[robot]} position,\nfrom where it started [cm]")
     ax.legend(fontsize=8, loc="lower left", ncol=3)
     for step, entry in zip([sg for sg in tl.segments if any(v != 0 for v in sg.axes)],

@@ -80,6 +80,9 @@ class Trajectory:
         in_hand: how far the object has slid [mm] and turned [deg] in each hand since its
             grasp closed, (N+1, n, 2); NaN where the hand does not hold it (``None``: not
             recorded, as in files written before it was).
+        ee_meas: each EE's position as the tracker of cameras and markers measured it (its
+            hand's EE marker plate) [m], (N+1, n, 3); NaN where the hand was unseen (``None``:
+            another localiser, which does not measure the hands).
     """
 
     robots: tuple[str, ...]
@@ -103,6 +106,7 @@ class Trajectory:
     slips: np.ndarray
     termination: str = ""
     in_hand: np.ndarray | None = None
+    ee_meas: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -123,6 +127,9 @@ class Trajectory:
         if self.in_hand is not None:
             for r in self.robots:
                 cols += [f"{r}_in_hand_mm", f"{r}_in_hand_deg"]
+        if self.ee_meas is not None:
+            for r in self.robots:
+                cols += [f"{r}_ee_meas_{c}" for c in "xyz"]
         return cols
 
     def write_csv(self, path: str | Path) -> Path:
@@ -149,6 +156,8 @@ class Trajectory:
                         int(self.slips[k])]
                 if self.in_hand is not None:
                     row += [repr(float(v)) for v in self.in_hand[k].ravel()]
+                if self.ee_meas is not None:
+                    row += [repr(float(v)) for v in self.ee_meas[k].ravel()]
                 w.writerow(row)
         return path
 
@@ -188,6 +197,8 @@ def read_csv(path: str | Path) -> Trajectory:
         slips=num("slips").astype(int),
         in_hand=(per_robot("{r}_in_hand_{c}", ("mm", "deg"))
                  if robots and f"{robots[0]}_in_hand_mm" in col else None),
+        ee_meas=(per_robot("{r}_ee_meas_{c}", "xyz")
+                 if robots and f"{robots[0]}_ee_meas_x" in col else None),
     )
 
 
@@ -211,6 +222,10 @@ class TrajectoryLogger:
         self._obj = m.body(env.layout.object_body).id
         self.probe = TargetProbe(env)
         self.termination = ""
+        # the tracker of cameras and markers measures the hands: their EE sites, in the hands
+        hands = getattr(env.localiser, "hands", ())
+        self._hands = tuple(hands) if len(hands) == len(self.robots) else ()
+        self._ee_in_hand = [m.site_pos[s].copy() for s in self._ee_ids]
 
     def _sample(self, mode: int, label: str, segment: int, axes: np.ndarray, grip: np.ndarray,
                 internal: float, form: dict, refused: bool, slips: int,
@@ -243,6 +258,13 @@ class TrajectoryLogger:
                                  for v in ((in_hand or {}).get(r) for r in self.robots)],
                                 dtype=float).reshape(n, 2),
         }
+        if self._hands:
+            meas = np.full((n, 3), np.nan)
+            for i, hand in enumerate(self._hands):
+                e = self.env.localiser.estimate(hand)
+                if e.status == "tracked":
+                    meas[i] = e.pos + quat_to_mat(e.quat) @ self._ee_in_hand[i]
+            row["ee_meas"] = meas
         for k, v in row.items():
             self._rows.setdefault(k, []).append(v)
 
@@ -281,6 +303,7 @@ class TrajectoryLogger:
             formation_yaw=np.array(r["formation_yaw"]), refused=np.array(r["refused"]),
             slips=np.array(r["slips"], dtype=int), termination=self.termination,
             in_hand=np.array(r["in_hand"]),
+            ee_meas=np.array(r["ee_meas"]) if "ee_meas" in r else None,
         )
 
 
@@ -299,6 +322,10 @@ def max_difference(a: Trajectory, b: Trajectory) -> float:
         return math.inf
     if a.in_hand is not None:
         names.append("in_hand")
+    if (a.ee_meas is None) != (b.ee_meas is None):
+        return math.inf
+    if a.ee_meas is not None:
+        names.append("ee_meas")
     for name in names:
         x, y = getattr(a, name), getattr(b, name)
         nx, ny = np.isnan(x), np.isnan(y)

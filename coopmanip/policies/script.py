@@ -6,7 +6,7 @@ A script is a file like::
     description: Figure 7, bimanual roll of the held bar and back.
     scene: fixed-pair            # a preset (optional if the replay names one: --scene wins)
     base_fidelity: ideal         # optional: gait | ideal (default: the scene's)
-    localisation: ground-truth   # optional: optitrack (default) | ground-truth
+    localisation: ground-truth   # optional: optitrack (default) | ground-truth | optitrack-markers
     grasp: contact               # optional: weld (default) | contact (replay --grasp wins)
     seed: 0                      # optional (default 0)
     initial_mode: 4 bimanual r1+r2   # optional: the mode before the first step (default id 0)
@@ -56,7 +56,7 @@ from coopmanip.errors import CoopManipError, ScriptError, choices
 from coopmanip.models.config import BASE_FIDELITIES, OBJECT_STARTS, SceneConfig, scene_preset
 from coopmanip.policies.operator import Command
 
-LOCALISATIONS = ("optitrack", "ground-truth")
+LOCALISATIONS = ("optitrack", "ground-truth", "optitrack-markers")
 PLOTS = ("sequence", "circle", "following", "ee_axes")
 #: metrics a check may bound (see :mod:`coopmanip.experiments.metrics`)
 CHECK_METRICS = (

@@ -2,7 +2,8 @@ name: fig14_level_rotations
 description: >
   Figure 14 of the paper: the real team (A1-class + coop6 arm as r1, Aliengo-class + ViperX
   300 s as r2) holds the bar in the bimanual mode (group 4) with the model-based gait standing
-  and the simulated OptiTrack; roll, pitch and yaw references are sent one at a time while the
+  and the simulated OptiTrack of cameras and markers (its EE marker plates record the EE
+  paths, as the paper's did); roll, pitch and yaw references are sent one at a time while the
   arms are level, each followed by the opposite reference that brings the EEs back to where
   they started. The paper plots one EE's Cartesian position against the controller input: a
   roll or a yaw moves the EE on the sphere of the grasp, so on two axes (the roll: down and
@@ -10,7 +11,7 @@ description: >
   diameter and leaves the EEs where they are. The first 3 s let the grasps settle after reset.
 scene: paper-real
 base_fidelity: gait
-localisation: optitrack
+localisation: optitrack-markers
 seed: 0
 initial_mode: 4 bimanual r1+r2
 steps:

@@ -1,7 +1,7 @@
 name: fig15_rotated_rotations
 description: >
   Figure 15 of the paper: as Figure 14 (the real team in the bimanual mode, gait standing,
-  simulated OptiTrack), but the bar is first yawed and left there, so that the references that
+  the simulated OptiTrack of cameras and markers), but the bar is first yawed and left there, so that the references that
   follow turn it from a pose that is no longer the level start: the roll, which on the level
   bar moves the EE down and along the bar (two axes), now moves it on all three, the along-bar
   part now split between x and y. The pitch turns the bar about its own diameter, through
@@ -9,7 +9,7 @@ description: >
   yawed back at the end. The first 3 s let the grasps settle after reset.
 scene: paper-real
 base_fidelity: gait
-localisation: optitrack
+localisation: optitrack-markers
 seed: 0
 initial_mode: 4 bimanual r1+r2
 steps:
