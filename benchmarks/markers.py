@@ -28,7 +28,9 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads OpenBLAS
+
+import numpy as np  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "markers.json"
 
@@ -105,9 +107,10 @@ def carry_case(cap: float | None) -> dict:
 def cost(blocks: int, steps: int) -> dict:
     """The marker tracker's cost beside the box tracker's: ``paper-real`` at ``gait`` under the
     bench's workload, the two envs stepped in alternating blocks of ``steps`` control steps in
-    this one process (so that a drift of the machine's speed affects both alike); the medians
-    of the blocks' real-time factors, their ratio, and each tracker's own time per step."""
-    from coopmanip.bench import _load, _machine, _workload
+    this one process (so that a drift of the machine's speed affects both alike), a block of
+    bare ``mj_step`` on the same model after each pair; the medians of the blocks' real-time
+    factors, their ratio, and each tracker's own time per step."""
+    from coopmanip.bench import _bare_mj_step, _load, _machine, _workload
     from coopmanip.envs.teleop_env import CoopManipEnv
 
     kinds = ("optitrack", "optitrack-markers")
@@ -135,6 +138,7 @@ def cost(blocks: int, steps: int) -> dict:
     load = _load()
     rtf: dict[str, list[float]] = {k: [] for k in kinds}
     tracker: dict[str, list[float]] = {k: [] for k in kinds}
+    bare: list[float] = []  # bare mj_step on the same model, a block after each pair
     for b in range(blocks):
         for kind in (kinds if b % 2 == 0 else kinds[::-1]):
             env = envs[kind]
@@ -147,12 +151,15 @@ def cost(blocks: int, steps: int) -> dict:
             wall = time.perf_counter() - t0
             rtf[kind].append(steps * env.control_dt / wall)
             tracker[kind].append(spent[kind][0] / steps)
+        m = envs[kinds[0]].model
+        bare.append(m.opt.timestep / _bare_mj_step(m, envs[kinds[0]].data, 400))
     for env in envs.values():
         env.close()
     med = {k: float(np.median(v)) for k, v in rtf.items()}
     return {"scene": "paper-real", "fidelity": "gait", "blocks": blocks, "steps": steps,
             "machine": _machine(), "load_before": load,
-            "rtf": med, "rtf_blocks": rtf,
+            "rtf": med, "rtf_blocks": rtf, "bare_rtf": float(np.median(bare)),
+            "bare_rtf_blocks": bare,
             "tracker_ms_per_step": {k: 1e3 * float(np.median(v)) for k, v in tracker.items()},
             "markers_over_box": med["optitrack-markers"] / med["optitrack"]}
 

@@ -229,8 +229,10 @@ def _build_parser() -> argparse.ArgumentParser:
                         "virtual (a scripted gamepad: --input FILE, headless)")
     p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
     p.add_argument("--fidelity", default=None, choices=("gait", "ideal"))
-    p.add_argument("--localisation", default="optitrack", choices=("optitrack",
-                                                                   "ground-truth"))
+    p.add_argument("--localisation", default="optitrack",
+                   choices=("optitrack", "ground-truth", "optitrack-markers"),
+                   help="optitrack (default: the box tracker), ground-truth, or "
+                        "optitrack-markers (cameras and markers)")
     p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     p.add_argument("--grasp", default=None, choices=("weld", "contact"),
                    help="how the hands hold the object: weld (default) or contact (finger "

@@ -6,7 +6,10 @@ pose noise replaced by a model of the cameras and the marker sets:
 
 - Cameras (:class:`Camera`): a pose (position and the point it aims at), a field of view (a
   cone) and a range. The default (:func:`paper_cameras`) is the paper's set-up: 11 cameras
-  evenly spaced on the perimeter of its 3 m x 4.5 m area at 2.5 m height, aimed inwards.
+  evenly spaced on the perimeter of its 4.5 m x 3 m area at 2.5 m height, aimed inwards.
+  The rays are cast against the scene as the last physics step left it (MuJoCo's geometry
+  poses, one 5 ms step behind the markers' own poses: under 1 mm at walking speed, inside the
+  markers' 5 mm clearance).
 - Markers: each tracked base and the object carry a set of four markers 1.5 cm above their
   top, on the corners of a quadrilateral spanning 60 to 80% of their footprint
   (:func:`marker_set`); each hand carries a plate of four markers the size of the paper's EE
@@ -85,7 +88,11 @@ def paper_cameras(n: int = 11, size_m: tuple[float, float] = (4.5, 3.0), height_
     4.5 m x 3 m area at 2.5 m by default (the long side along x, as the preset scenes place their
     robots)."""
     check_int("paper_cameras", "n", n, 1, 64)
-    a, b = (float(v) / 2.0 for v in size_m)
+    if isinstance(size_m, (str, bytes)) or not hasattr(size_m, "__len__") or len(size_m) != 2:
+        raise ConfigError(f"paper_cameras: size_m = {size_m!r} must be (x, y) [m]")
+    a, b = (check_real("paper_cameras", f"size_m[{k}]", v, 0.0, 1e3, lo_open=True,
+                       unit="[m]") / 2.0 for k, v in enumerate(size_m))
+    check_real("paper_cameras", "height_m", height_m, 0.0, 1e3, lo_open=True, unit="[m]")
     perimeter = 4.0 * (a + b)
     out = []
     for k in range(n):
@@ -139,6 +146,11 @@ class MarkerConfig:
             raise ConfigError(f"MarkerConfig.tracker must be a TrackerConfig, got "
                               f"{self.tracker!r}")
         check_int("MarkerConfig", "min_cameras", self.min_cameras, 2, len(self.cameras))
+        spots = [tuple(round(v, 6) for v in c.pos) for c in self.cameras]
+        if len(set(spots)) < len(spots):
+            raise ConfigError("MarkerConfig.cameras: two cameras stand at the same position, "
+                              "from which they cannot triangulate; allowed: cameras at "
+                              "distinct positions")
         check_int("MarkerConfig", "min_markers", self.min_markers, 3, 4)
         check_real("MarkerConfig", "clearance_m", self.clearance_m, 0.0, 0.05, unit="[m]")
         check_real("MarkerConfig", "marker_height_m", self.marker_height_m, 0.0, 0.2,
@@ -185,7 +197,7 @@ def marker_set(model: mujoco.MjModel, body: int, height_m: float = 0.015) -> np.
 def plate_set(size: tuple[float, float], height_m: float = 0.04) -> np.ndarray:
     """Four markers on a plate of ``size`` (width along y, length along x) [m] centred
     ``height_m`` above the origin of the body that carries it, (4, 3): three corners and a
-    point a fifth of the way in from the fourth (a marker set with no symmetry)."""
+    point two fifths of the way in from the fourth (a marker set with no symmetry)."""
     w, ln = (float(v) / 2.0 for v in size)
     return np.array([(ln, w, height_m), (-ln, w, height_m), (-ln, -w, height_m),
                      (0.6 * ln, -0.6 * w, height_m)])
@@ -207,6 +219,8 @@ class MarkerTracker(OptiTrack):
     fitted in, and :meth:`pose_errors` gives each body's fitted pose against the simulator's at
     the frames' own times (since the last :meth:`reset`).
     """
+
+    kind = "optitrack-markers"
 
     def __init__(self, model: mujoco.MjModel, bodies: tuple[str, ...] | list[str],
                  config: MarkerConfig | None = None, seed: int | None = None,
@@ -339,7 +353,12 @@ class MarkerTracker(OptiTrack):
             proj *= seen_by[:, ok].astype(float)[..., None, None]
             a = proj.sum(axis=0)
             b = np.einsum("cmij,cj->mi", proj, cam)
-            tri[ok] = np.linalg.solve(a, b[..., None])[..., 0]
+            # rays too close to parallel (their normal matrix near singular: a marker nearly in
+            # line with the cameras that see it) fix no point: the marker is not triangulated
+            good = np.linalg.eigvalsh(a)[:, 0] > 1e-4
+            idx = np.flatnonzero(ok)[good]
+            if idx.size:
+                tri[idx] = np.linalg.solve(a[good], b[good][..., None])[..., 0]
         # a rigid-body fit (Kabsch) of every body with enough triangulated markers, batched
         k = self._nm[0]
         tri3 = tri.reshape(n, k, 3)

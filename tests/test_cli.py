@@ -226,7 +226,8 @@ def test_render_modes_draws_one_panel_per_mode_group_with_the_start_translucent(
     # drawn over itself the start changes little: the overlay is where the poses differ
     assert (np.abs(same.astype(int) - start.astype(int)).max(axis=2) > 8).sum() \
         < changed.sum() / 2
-    with pytest.raises(Exception, match="width"):
-        from coopmanip.render import render_modes
+    from coopmanip.errors import ConfigError
+    from coopmanip.render import render_modes
 
+    with pytest.raises(ConfigError, match="render_modes.width"):
         render_modes("paper-sim", tmp_path / "x.png", width=2)

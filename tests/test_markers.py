@@ -113,3 +113,61 @@ def test_bad_marker_configs_name_the_field():
                    disable_env_checker=True)
     assert env.unwrapped.localisation_kind == "optitrack-markers"
     assert env.unwrapped.localiser.markers is cfg
+
+
+def test_cameras_that_cannot_triangulate_are_refused_and_the_tracker_is_repeatable():
+    from coopmanip.models.scene import build_scene
+
+    with pytest.raises(ConfigError, match="same position"):
+        MarkerConfig(cameras=(Camera((1, 1, 2.5)), Camera((1, 1, 2.5)), Camera((-1, 1, 2.5))))
+    for bad in ((-4.5, 3.0), ("a", 3.0), (4.5,)):
+        with pytest.raises(ConfigError, match="size_m"):
+            paper_cameras(size_m=bad)
+    model = build_scene("paper-sim")
+    bodies = [r.base_body for r in scene_layout("paper-sim").robots] + [OBJECT_BODY]
+
+    def run(seed):
+        data = mujoco.MjData(model)
+        reset_to_start(model, data)
+        tr = MarkerTracker(model, bodies)
+        tr.reset(data, seed=seed)
+        for _ in range(40):
+            mujoco.mj_step(model, data)
+            tr.update(data)
+        return tr, [tr.estimate(b).pos.copy() for b in bodies]
+
+    a, pa = run(3)
+    b, pb = run(3)
+    _, pc = run(4)
+    assert all(np.array_equal(x, y) for x, y in zip(pa, pb))  # the same seed, the same poses
+    assert not all(np.array_equal(x, y) for x, y in zip(pa, pc))  # the noise is drawn
+    assert a.frames == b.frames > 20 and a.frames_seen == [a.frames] * 3
+    data = mujoco.MjData(model)
+    reset_to_start(model, data)
+    a.reset(data, seed=0)
+    assert a.frames == 1 and a.frames_seen == [1, 1, 1]  # the reset frame only
+    assert all(e["pos_err_max_mm"] < 1.0 for e in a.pose_errors().values())
+
+
+def test_a_hand_no_camera_sees_has_no_measured_ee():
+    """A trajectory's ee_meas is NaN where the hand was unseen, and the hand's estimate is
+    bridged; the other hand is still measured."""
+    from coopmanip.experiments.trajectory import TrajectoryLogger
+
+    env = gym.make("coopmanip/Teleop-v0", scene="paper-sim", localisation="optitrack-markers",
+                   disable_env_checker=True)
+    u = env.unwrapped
+    _, info = env.reset(seed=0)
+    log = TrajectoryLogger(u)
+    log.reset(info)
+    # r1's EE plate moved 20 m below the hand: out of every camera's range
+    loc = u.localiser
+    loc._local = loc._local.copy()
+    loc._local[-2, :, 2] = -20.0
+    for _ in range(10):
+        _, _, _, _, step_info = env.step({"mode": 0, "axes": np.zeros(6, np.float32),
+                                          "grip": np.ones(2, np.int8)})
+        log.step({"mode": 0, "axes": np.zeros(6), "grip": np.ones(2, np.int8)}, step_info)
+    tr = log.trajectory()
+    assert np.isnan(tr.ee_meas[-1, 0]).all() and np.isfinite(tr.ee_meas[-1, 1]).all()
+    assert u.localiser.estimate(loc.hands[0]).status == "bridged"

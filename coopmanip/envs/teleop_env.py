@@ -452,11 +452,17 @@ class CoopManipEnv(gym.Env):
         for body in self._tracked:
             est = self.localiser.estimate(body)
             if est.status == "lost":  # never measured: there is no pose to start from
-                vol = getattr(getattr(self.localiser, "config", None), "volume", None)
+                markers = getattr(self.localiser, "markers", None)
+                if markers is not None:
+                    where = (f"start it where {markers.min_markers} or more of its markers are "
+                             f"seen by {markers.min_cameras} or more cameras "
+                             "(MarkerConfig.cameras)")
+                else:
+                    vol = getattr(getattr(self.localiser, "config", None), "volume", None)
+                    where = f"start it inside the capture volume {vol} (TrackerConfig.volume)"
                 raise TrackingLost(
                     f"{body!r} is not seen by the tracker at reset ({est.reason or 'unseen'}); "
-                    f"start it inside the capture volume {vol} (TrackerConfig.volume) and "
-                    "outside any dropout at t = 0")
+                    f"{where} and outside any dropout at t = 0")
         mode = options.get("mode", 0)
         if not (isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(self.modes)):
             raise ConfigError(f"options['mode'] must be a mode id in 0..{len(self.modes) - 1}")

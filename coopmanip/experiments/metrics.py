@@ -270,7 +270,7 @@ def moved_axes(traj: Trajectory, timeline: Timeline, robot: int = 0) -> list[dic
             continue
         start = traj.ee[rows[0] - 1, robot]
         d = np.abs(traj.ee[rows, robot] - start).max(axis=0)
-        out.append({"label": seg.label,
+        out.append({"segment": i, "label": seg.label,
                     "axes": [a for a, v in zip(("x", "y", "z", "roll", "pitch", "yaw"),
                                                seg.axes) if v != 0],
                     "moved_m": [float(v) for v in d],

@@ -268,18 +268,18 @@ def plot_ee_axes(res: ReplayResult, path: str | Path, title: str | None = None,
     ax, ax_in = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1.2))
     t = traj.t
     moving = [sg.start for sg in tl.segments if any(v != 0 for v in sg.axes)]
-    k0 = max(moving[0] - 1, 0) if moving else 0
+    k0 = moving[0] if moving else 0  # the row of the state before the first command
     for c, colour in enumerate(("#d62728", "#2ca02c", "#1f77b4")):
-        ax.plot(t, 100 * (traj.ee[:, robot, c] - traj.ee[k0 + 1, robot, c]), color=colour,
+        ax.plot(t, 100 * (traj.ee[:, robot, c] - traj.ee[k0, robot, c]), color=colour,
                 lw=1.5, label=f"EE {'xyz'[c]} (world)")
         if traj.ee_meas is not None:  # as the tracker's EE markers measured it
-            ax.plot(t, 100 * (traj.ee_meas[:, robot, c] - traj.ee[k0 + 1, robot, c]),
+            ax.plot(t, 100 * (traj.ee_meas[:, robot, c] - traj.ee[k0, robot, c]),
                     color=colour, lw=0.8, ls=":",
                     label=f"EE {'xyz'[c]}, measured by the EE markers")
     ax.set_ylabel(f"EE {traj.robots[robot]} position,\nfrom where it started [cm]")
     ax.legend(fontsize=8, loc="lower left", ncol=3)
-    for step, entry in zip([sg for sg in tl.segments if any(v != 0 for v in sg.axes)],
-                           moved_axes(traj, tl, robot)):
+    for entry in moved_axes(traj, tl, robot):
+        step = tl.segments[entry["segment"]]
         t0, t1 = step.start * tl.control_dt, step.stop * tl.control_dt
         ax.axvspan(t0, t1, color="0.5", alpha=0.12, lw=0)
         ax.text((t0 + t1) / 2, 0.98, f"{step.label}\nmoves {', '.join(entry['moved_axes']) or '-'}",
