@@ -28,7 +28,7 @@ def test_group5_formation_holds_on_the_tracker(fidelity, max_m):
     assert not infos[-1]["termination"], infos[-1]["termination"]
     assert obs["grasped"].all()
     assert len(truth.err) == len(infos) == 160
-    # issue 5's targets, on the ground truth: RMS <= 3 cm and <= 2 deg
+    # the formation targets, on the ground truth: RMS <= 3 cm and <= 2 deg
     rms = np.sqrt((truth.err ** 2).mean(axis=0))
     assert rms[0] <= 0.03 and math.degrees(rms[1]) <= 2.0, rms
     assert truth.err[:, 0].max() <= max_m, truth.err[:, 0].max()
