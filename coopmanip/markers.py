@@ -41,7 +41,7 @@ import numpy as np
 
 from coopmanip.errors import ConfigError
 from coopmanip.localisation import OptiTrack, TrackerConfig, _Sample
-from coopmanip.validate import check_int, check_real
+from coopmanip.validate import check_int, check_real, is_sequence
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ class Camera:
     def __post_init__(self) -> None:
         for name in ("pos", "look_at"):
             v = getattr(self, name)
-            if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 3:
+            if not is_sequence(v, 3):
                 raise ConfigError(f"Camera.{name} = {v!r} must be (x, y, z) [m]")
             for k, x in enumerate(v):
                 check_real("Camera", f"{name}[{k}]", x, -1e3, 1e3, unit="[m]")
@@ -88,7 +88,7 @@ def paper_cameras(n: int = 11, size_m: tuple[float, float] = (4.5, 3.0), height_
     4.5 m x 3 m area at 2.5 m by default (the long side along x, as the preset scenes place their
     robots)."""
     check_int("paper_cameras", "n", n, 1, 64)
-    if isinstance(size_m, (str, bytes)) or not hasattr(size_m, "__len__") or len(size_m) != 2:
+    if not is_sequence(size_m, 2):
         raise ConfigError(f"paper_cameras: size_m = {size_m!r} must be (x, y) [m]")
     a, b = (check_real("paper_cameras", f"size_m[{k}]", v, 0.0, 1e3, lo_open=True,
                        unit="[m]") / 2.0 for k, v in enumerate(size_m))
@@ -161,8 +161,7 @@ class MarkerConfig:
             raise ConfigError(f"MarkerConfig.ee_plates must be a non-empty tuple of (width, "
                               f"length) [m], got {self.ee_plates!r}")
         for k, plate in enumerate(self.ee_plates):
-            if isinstance(plate, (str, bytes)) or not hasattr(plate, "__len__") \
-                    or len(plate) != 2:
+            if not is_sequence(plate, 2):
                 raise ConfigError(f"MarkerConfig.ee_plates[{k}] = {plate!r} must be (width, "
                                   "length) [m]")
             for j, v in enumerate(plate):

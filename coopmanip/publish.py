@@ -100,11 +100,12 @@ def _wrap_prose(text: str, width: int = 96) -> str:
 
 
 def _speed(res: Results, scene: str, fidelity: str,
-           estimator: str = "kalman") -> dict[str, Any]:
-    """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator)."""
+           estimator: str = "kalman", grasp: str = "weld") -> dict[str, Any]:
+    """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator) on
+    flat ground with the box tracker and ``grasp``."""
     return next(r for r in res("bench")["speed"]
                 if r["scene"] == scene and r["fidelity"] == fidelity
-                and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == "weld"
+                and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == grasp
                 and r.get("localisation", "optitrack") == "optitrack"
                 and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
 
@@ -502,19 +503,11 @@ def _grasp(res: Results) -> str:
 
 @_block("grasp-cost")
 def _grasp_cost(res: Results) -> str:
-    rows = res("bench")["speed"]
-
-    def rtf(scene: str, grasp: str) -> float:
-        return next(r["env_rtf"] for r in rows if r["scene"] == scene
-                    and r["fidelity"] in ("gait", "any")
-                    and r.get("terrain", "flat") == "flat"
-                    and r.get("estimator", "kalman") in ("kalman", "-")
-                    and r.get("localisation", "optitrack") == "optitrack"
-                    and r.get("grasp", "weld") == grasp)
-
     parts = []
-    for scene in ("paper-real", "paper-sim"):
-        w, c = rtf(scene, "weld"), rtf(scene, "contact")
+    # paper-sim has no legged base: its rows are at fidelity 'any'
+    for scene, fidelity in (("paper-real", "gait"), ("paper-sim", "any")):
+        w = _speed(res, scene, fidelity)["env_rtf"]
+        c = _speed(res, scene, fidelity, grasp="contact")["env_rtf"]
         how = (f"{100 * (1 - c / w):.0f}% slower" if c <= w
                else f"{100 * (c / w - 1):.0f}% faster")
         parts.append(f"`{scene}` runs at {c:.1f}x real time with the contact grasp "

@@ -99,6 +99,13 @@ def check_bool(owner: str, name: str, value: object) -> bool:
     return value
 
 
+def is_sequence(value: object, n: int) -> bool:
+    """Whether ``value`` is a sized, indexable sequence of ``n`` entries (a tuple, a list, a
+    numpy array) and not a string."""
+    return (not isinstance(value, (str, bytes)) and hasattr(value, "__len__")
+            and hasattr(value, "__getitem__") and len(value) == n)  # type: ignore[arg-type]
+
+
 def check_interval(owner: str, name: str, value: object, lo: float = -math.inf,
                    hi: float = math.inf, *, unit: str = "") -> tuple[float, float]:
     """``value`` as a ``(min, max)`` pair of finite floats with ``lo <= min <= max <= hi``.
@@ -114,9 +121,7 @@ def check_interval(owner: str, name: str, value: object, lo: float = -math.inf,
         bounds = f"{bounds} <= {hi:g}"
     rng = f"(min, max) with {bounds} {unit}".rstrip()
     # any sized, indexable pair (a tuple, a list, a numpy array), not a string
-    if isinstance(value, (str, bytes)) or not (hasattr(value, "__len__")
-                                               and hasattr(value, "__getitem__")) \
-            or len(value) != 2:  # type: ignore[arg-type]
+    if not is_sequence(value, 2):
         raise ConfigError(f"{owner}.{name} = {value!r} is not a pair; allowed: {rng}")
     pair = cast(Sequence[object], value)
     a = check_real(owner, f"{name}[0]", pair[0], lo, hi, unit=unit)
@@ -126,7 +131,8 @@ def check_interval(owner: str, name: str, value: object, lo: float = -math.inf,
     return a, b
 
 
-__all__ = ["allowed", "check_bool", "check_int", "check_interval", "check_real", "positive_int"]
+__all__ = ["allowed", "check_bool", "check_int", "check_interval", "check_real", "is_sequence",
+           "positive_int"]
 
 
 def positive_int(text: str) -> int:

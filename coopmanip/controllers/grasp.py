@@ -40,7 +40,7 @@ from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import mat_to_quat, quat_rows, rotation_angle
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import GRASP_USERDATA, OBJECT_BODY, SceneLayout, scene_layout
-from coopmanip.validate import check_int, check_real
+from coopmanip.validate import check_int, check_real, is_sequence
 
 #: the kinds of grasp (:attr:`GraspConfig.kind`)
 GRASPS = ("weld", "contact")
@@ -116,7 +116,7 @@ def _check_tuple(name: str, value: object, n: int, his: tuple[float, ...],
                  zero_from: int | None = None) -> None:
     """``value`` is ``n`` real numbers, entry k in (0, his[k]] (in [0, his[k]] from entry
     ``zero_from`` on)."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
+    if not is_sequence(value, n):
         raise ConfigError(f"GraspConfig.{name} = {value!r} must be {n} numbers")
     for k, (v, hi) in enumerate(zip(value, his)):  # type: ignore[call-overload]
         check_real("GraspConfig", f"{name}[{k}]", v, 0.0, hi,
@@ -337,14 +337,7 @@ class GraspManager:
 
     def grasped(self, data: mujoco.MjData) -> np.ndarray:
         """Per robot, whether its hand holds the object, (n,) bool."""
-        if self.contact:
-            return self._contact_holding(data)[0].copy()
-        active = data.eq_active
-        key = active.tobytes()
-        hit = self._holding.get(key)
-        if hit is None:
-            hit = self._holding_of(active, key)
-        return hit[0].copy()
+        return self._holding_now(data)[0].copy()
 
     def _holding_of(self, eq_active: np.ndarray, key: bytes
                     ) -> tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]:
@@ -396,14 +389,20 @@ class GraspManager:
         mask = np.array([f > 0 for f in flags], bool)
         return mask, held
 
+    def _holding_now(self, data: mujoco.MjData, eq_active: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, tuple[tuple[int, str, int, int], ...]]:
+        """Who holds now, as :meth:`_holding_of` gives it: from ``data.userdata`` for a contact
+        grasp, else memoised on ``data.eq_active`` (``eq_active``: a view of it already at
+        hand)."""
+        if self.contact:
+            return self._contact_holding(data)
+        active = data.eq_active if eq_active is None else eq_active
+        key = active.tobytes()
+        return self._holding.get(key) or self._holding_of(active, key)
+
     def _held(self, data: mujoco.MjData) -> tuple[tuple[int, str, int, int], ...]:
         """(robot index, name, EE site, weld) of each robot that holds now."""
-        if self.contact:
-            return self._contact_holding(data)[1]
-        active = data.eq_active
-        key = active.tobytes()
-        hit = self._holding.get(key)
-        return (hit or self._holding_of(active, key))[1]
+        return self._holding_now(data)[1]
 
     def _hold_setpoint(self, r) -> tuple[float, float] | None:
         """The gripper set-point at which the pads rest on the object's faces (the object's
@@ -610,13 +609,9 @@ class GraspManager:
             self._views_of = weakref.ref(data)
             self._views = (data.eq_active, data.xpos, data.xmat, data.site_xpos)
         eq_active, xpos, xmat, site_xpos = self._views
+        held = self._holding_now(data, eq_active)[1]
         if self.contact:
-            held = self._contact_holding(data)[1]
             self._pressing = {h[0]: {} for h in held}
-        else:
-            key = eq_active.tobytes()
-            hit = self._holding.get(key)
-            held = (hit or self._holding_of(eq_active, key))[1]
         if not held:
             return out
         m = self.model

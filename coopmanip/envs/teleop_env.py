@@ -50,6 +50,7 @@ from coopmanip.errors import (
 )
 from coopmanip.geometry import yaw_of_mat
 from coopmanip.localisation import TrackerConfig, make_localiser
+from coopmanip.markers import MarkerConfig
 from coopmanip.models.config import (
     BASE_FIDELITIES,
     OBJECT_STARTS,
@@ -171,8 +172,6 @@ class CoopManipEnv(gym.Env):
         self.max_episode_seconds = max_episode_seconds
         self._names = tuple(r.name for r in self.layout.robots)
         n = len(self._names)
-        from coopmanip.markers import MarkerConfig
-
         self.localisation_kind = ("optitrack-markers" if isinstance(localisation, MarkerConfig)
                                   else "optitrack" if isinstance(localisation, TrackerConfig)
                                   else localisation)
@@ -276,8 +275,6 @@ class CoopManipEnv(gym.Env):
             except TypeError as exc:
                 raise ConfigError(f"localisation dict must hold TrackerConfig fields: {exc}"
                                   ) from None
-        from coopmanip.markers import MarkerConfig
-
         if not isinstance(localisation, (TrackerConfig, MarkerConfig)) \
                 and localisation not in LOCALISATIONS:
             raise UnknownNameError("localisation", localisation, LOCALISATIONS)

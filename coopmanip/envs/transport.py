@@ -33,7 +33,7 @@ from coopmanip.envs.tasks import (
 from coopmanip.errors import ConfigError
 from coopmanip.geometry import quat_to_mat, wrap_angle
 from coopmanip.models.config import SceneConfig
-from coopmanip.validate import check_real
+from coopmanip.validate import check_real, is_sequence
 
 if TYPE_CHECKING:
     from coopmanip.models.scene import CompiledScene
@@ -87,11 +87,11 @@ class TransportParams:
     def __post_init__(self) -> None:
         check_real("TransportParams", "mass", self.mass, 1e-3, 20.0, unit="[kg]")
         g = self.goal
-        if isinstance(g, (str, bytes)) or not hasattr(g, "__len__") or len(g) != 3:
+        if not is_sequence(g, 3):
             raise ConfigError(f"TransportParams.goal = {g!r} must be (dx [m], dy [m], dyaw "
                               "[rad])")
         j = self.base_jitter
-        if isinstance(j, (str, bytes)) or not hasattr(j, "__len__") or len(j) != 2:
+        if not is_sequence(j, 2):
             raise ConfigError(f"TransportParams.base_jitter = {j!r} must be (dxy [m], dyaw "
                               "[rad])")
         check_real("TransportParams", "base_jitter[0]", j[0], 0.0, 0.5, unit="[m]")

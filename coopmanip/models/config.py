@@ -14,7 +14,7 @@ from pathlib import Path
 from coopmanip.errors import ConfigError, UnknownNameError, choices
 from coopmanip.geometry import wrap_angle
 from coopmanip.models.robots import ARMS, BASES, base_spec
-from coopmanip.validate import check_int, check_real
+from coopmanip.validate import check_int, check_real, is_sequence
 
 BASE_FIDELITIES = ("gait", "ideal")
 
@@ -111,8 +111,7 @@ class RobotConfig:
                 raise UnknownNameError("base", self.base, BASES)
             if not isinstance(self.arm, str) or self.arm not in ARMS:
                 raise UnknownNameError("arm", self.arm, ARMS)
-        if isinstance(self.pos, (str, bytes)) or not hasattr(self.pos, "__len__") \
-                or len(self.pos) != 2:
+        if not is_sequence(self.pos, 2):
             raise ConfigError(f"RobotConfig.pos {self.pos!r} must be two finite numbers [m]")
         pos = tuple(check_real("RobotConfig", f"pos[{i}]", v, -100.0, 100.0, unit="[m]")
                     for i, v in enumerate(self.pos))
@@ -175,7 +174,7 @@ class ObjectConfig:
                    hi_open=True, unit="[m] (below length / 2)")
         if self.goal_stand is not None:
             g = self.goal_stand
-            if isinstance(g, (str, bytes)) or not hasattr(g, "__len__") or len(g) != 3:
+            if not is_sequence(g, 3):
                 raise ConfigError(f"ObjectConfig.goal_stand = {g!r} must be None or (dx [m], "
                                   "dy [m], dyaw [rad])")
             goal = (check_real("ObjectConfig", "goal_stand[0]", g[0], -10.0, 10.0, unit="[m]"),
