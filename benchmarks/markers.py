@@ -39,6 +39,7 @@ def _track(env, seconds_cap: float | None, step_fn) -> dict:
     """Run ``step_fn(k) -> (terminated, info)`` and return the tracker's figures."""
     u = env.unwrapped if hasattr(env, "unwrapped") else env
     loc = u.localiser
+    loc.fit_all()  # the pose errors over every frame, not only those read
     k, end = 0, ""
     t0 = time.perf_counter()
     while True:
@@ -104,6 +105,22 @@ def carry_case(cap: float | None) -> dict:
     return out
 
 
+def _timed(f, spent: list[float], depth: list[int]):  # noqa: ANN001, ANN202
+    """``f`` adding its time to ``spent[0]``, unless it is called inside another such."""
+    def timed(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        if depth[0]:
+            return f(*args, **kw)
+        depth[0] += 1
+        t = time.perf_counter()
+        try:
+            return f(*args, **kw)
+        finally:
+            spent[0] += time.perf_counter() - t
+            depth[0] -= 1
+
+    return timed
+
+
 def cost(blocks: int, steps: int) -> dict:
     """The marker tracker's cost beside the box tracker's: ``paper-real`` at ``gait`` under the
     bench's workload, the two envs stepped in alternating blocks of ``steps`` control steps in
@@ -125,14 +142,12 @@ def cost(blocks: int, steps: int) -> dict:
                       {"mode": m, "axes": a(e.data.time), "grip": g})
         loc = env.localiser
         spent[kind] = [0.0]
-        update = loc.update
-
-        def timed(data, _u=update, _s=spent[kind]):  # noqa: ANN001, ANN202
-            t = time.perf_counter()
-            _u(data)
-            _s[0] += time.perf_counter() - t
-
-        loc.update = timed
+        # the tracker's own work: its updates, and the marker tracker's visibility and fits,
+        # which wait for the frames to be delivered and read (each timed once where they nest)
+        names = ["update"] + (["_visibility", "_fit"] if kind == "optitrack-markers" else [])
+        depth = [0]
+        for name in names:
+            setattr(loc, name, _timed(getattr(loc, name), spent[kind], depth))
         for _ in range(20):  # warm up
             env.step(acts[kind]())
     load = _load()

@@ -85,7 +85,7 @@ def test_the_fitted_pose_is_the_simulators_to_a_fraction_of_a_millimetre():
             assert e.status == "tracked"
     loc = u.localiser
     kin_pos, kin_quat = loc._kin.poses(u.data)
-    meas_pos, meas_quat, fitted, _ = loc._measure(u.data, kin_pos, kin_quat)
+    meas_pos, meas_quat, fitted = loc.measure(u.data)
     assert all(fitted)
     for i in range(len(fitted)):
         errs.append(np.linalg.norm(meas_pos[i] - kin_pos[i]))
@@ -146,7 +146,11 @@ def test_cameras_that_cannot_triangulate_are_refused_and_the_tracker_is_repeatab
     reset_to_start(model, data)
     a.reset(data, seed=0)
     assert a.frames == 1 and a.frames_seen == [1, 1, 1]  # the reset frame only
-    assert all(e["pos_err_max_mm"] < 1.0 for e in a.pose_errors().values())
+    assert all(e["frames_measured"] == 0 for e in a.pose_errors().values())  # not read yet
+    for body in bodies:
+        a.estimate(body)  # reads the reset frame: it is fitted now
+    errs = a.pose_errors().values()
+    assert all(e["frames_measured"] == 1 and e["pos_err_max_mm"] < 1.0 for e in errs)
 
 
 def test_a_hand_no_camera_sees_has_no_measured_ee():
