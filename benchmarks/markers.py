@@ -142,9 +142,12 @@ def cost(blocks: int, steps: int) -> dict:
                       {"mode": m, "axes": a(e.data.time), "grip": g})
         loc = env.localiser
         spent[kind] = [0.0]
-        # the tracker's own work: its updates, and the marker tracker's visibility and fits,
-        # which wait for the frames to be delivered and read (each timed once where they nest)
-        names = ["update"] + (["_visibility", "_fit"] if kind == "optitrack-markers" else [])
+        # the tracker's own work: its updates and deliveries, and the marker tracker's ray casts
+        # and fits, which wait for the frames to be delivered and read (each timed once where
+        # they nest)
+        names = ["update", "_deliver_due"]
+        if kind == "optitrack-markers":
+            names += ["_evaluate", "_fit"]
         depth = [0]
         for name in names:
             setattr(loc, name, _timed(getattr(loc, name), spent[kind], depth))

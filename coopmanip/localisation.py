@@ -794,6 +794,20 @@ class OptiTrack:
         """``vis`` (per body, seen by the tracker's sensors at ``t``) less the bodies a
         scripted dropout hides and, with ``lose``, those lost at random in this frame; and per
         body why it is hidden (1 / True: a dropout, 2: lost at random, False: not hidden)."""
+        return self._apply_hidden(vis, t, self._draw_loss(lose))
+
+    def _draw_loss(self, lose: bool) -> list[bool] | None:
+        """A frame's random losses, per body (drawn, in frame order, if ``lose`` and the
+        tracker loses frames; ``None``: none lost)."""
+        if lose and self._loss > 0.0:
+            lost = (self._loss_rng.random(self._n) < self._loss).tolist()
+            if any(lost):
+                return lost
+        return None
+
+    def _apply_hidden(self, vis: tuple[bool, ...], t: float, lost: list[bool] | None
+                      ) -> tuple[tuple[bool, ...], tuple[int, ...]]:
+        """:meth:`_hidden` with the frame's random losses ``lost`` already drawn."""
         dropped: tuple[int, ...] = self._none
         if self._dropouts:
             drop = [False] * self._n
@@ -803,13 +817,10 @@ class OptiTrack:
             if any(drop):
                 dropped = tuple(drop)
                 vis = tuple([a and not b for a, b in zip(vis, dropped, strict=True)])
-        if lose and self._loss > 0.0:
-            lost = (self._loss_rng.random(self._n) < self._loss).tolist()
-            if any(lost):
-                # 2: lost at random (1, True: a scripted dropout)
-                dropped = tuple([a or (2 if b else False)
-                                 for a, b in zip(dropped, lost, strict=True)])
-                vis = tuple([a and not b for a, b in zip(vis, lost, strict=True)])
+        if lost is not None:
+            # 2: lost at random (1, True: a scripted dropout)
+            dropped = tuple([a or (2 if b else False) for a, b in zip(dropped, lost, strict=True)])
+            vis = tuple([a and not b for a, b in zip(vis, lost, strict=True)])
         return vis, dropped
 
     def _deliver(self, item: _Sample) -> None:
@@ -840,7 +851,7 @@ class OptiTrack:
         q_last = q_meas[i].copy()
         br = _Bridge(p_meas[i].copy(), q_last, t_last)
         lo = t_last - self.config.velocity_window_s - _EPS_T
-        rows = [s for s in self._hist if s.vis[i] and s.t >= lo]
+        rows = [s for s in self._hist if s.t >= lo and s.vis[i]]
         if len(rows) >= 2:
             ts = np.array([s.t for s in rows]) - t_last
             meas = [s.measured() for s in rows]

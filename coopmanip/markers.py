@@ -36,13 +36,14 @@ batch for every frame still waiting. It is an option:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from coopmanip.errors import ConfigError
-from coopmanip.localisation import OptiTrack, TrackerConfig, _Sample
+from coopmanip.localisation import _EPS_T, OptiTrack, TrackerConfig, _Sample
 from coopmanip.validate import check_int, check_real, is_sequence
 
 
@@ -204,7 +205,7 @@ def plate_set(size: tuple[float, float], height_m: float = 0.04) -> np.ndarray:
                      (0.6 * ln, -0.6 * w, height_m)])
 
 
-#: frames of ray noise drawn at a time, and the most frames that wait to be worked out
+#: frames of ray noise drawn at a time
 _FRAME_BATCH = 32
 _R1 = np.array([1, 2, 0])  # (i + 1) mod 3
 _R2 = np.array([2, 0, 1])  # (i + 2) mod 3
@@ -216,6 +217,39 @@ def _cofactors(a: np.ndarray) -> np.ndarray:
     r1, r2 = _R1[:, None], _R2[:, None]
     c1, c2 = _R1[None, :], _R2[None, :]
     return a[..., r1, c1] * a[..., r2, c2] - a[..., r1, c2] * a[..., r2, c1]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (..., 3) arrays (numpy's cross costs more for small ones)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _best_rotations(h: np.ndarray) -> np.ndarray:
+    """The rotations R (k, 3, 3) that maximise trace(R h) for a stack of correlation matrices
+    h = sum_m w_m l_m t_m' (k, 3, 3) (Kabsch: R maps the centred marker set l onto the
+    centred measured points t best in least squares). With h = U S V', R = V U' made proper
+    from the two largest singular pairs alone: R maps u1 to v1, u2 to v2 and u1 x u2 to
+    v1 x v2. That is the optimum whatever the sign of det h, and it holds for planar marker
+    sets too (h of rank 2). The u's are the eigenvectors of h h' (MuJoCo's symmetric 3 x 3
+    eigensolver), v_k = h' u_k normalised."""
+    hh = h @ h.transpose(0, 2, 1)
+    flat = np.empty((len(h), 9))
+    ev, quat = np.empty(3), np.empty(4)
+    for j, m in enumerate(hh.reshape(-1, 9)):
+        mujoco.mju_eig3(ev, flat[j], quat, m)  # eigenvalues in decreasing order
+    u = flat.reshape(-1, 3, 3)
+    u1, u2 = u[..., 0], u[..., 1]  # the eigenvectors are the columns
+    ht = h.transpose(0, 2, 1)
+    v1 = (ht @ u1[..., None])[..., 0]
+    v1 /= np.sqrt((v1 * v1).sum(axis=-1, keepdims=True))
+    v2 = (ht @ u2[..., None])[..., 0]
+    v2 -= (v2 * v1).sum(axis=-1, keepdims=True) * v1
+    v2 /= np.sqrt((v2 * v2).sum(axis=-1, keepdims=True))
+    vm = np.stack([v1, v2, _cross(v1, v2)], axis=-1)
+    um = np.stack([u1, u2, _cross(u1, u2)], axis=-1)
+    return vm @ um.transpose(0, 2, 1)
 
 
 def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -232,31 +266,43 @@ def _solve3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _PARALLEL = 1e-4
 
 
+class _Snapshot:
+    """The state a frame's true poses are computed from, kept when the frame is taken."""
+
+    __slots__ = ("qpos", "mocap_pos", "mocap_quat")
+
+    def __init__(self, data: mujoco.MjData, mocap: bool) -> None:
+        self.qpos = data.qpos.copy()
+        self.mocap_pos = data.mocap_pos.copy() if mocap else None
+        self.mocap_quat = data.mocap_quat.copy() if mocap else None
+
+
 class _MarkerFrame(_Sample):
-    """One frame of the marker tracker. The rays are cast when the frame is taken, against
-    the scene as it then was, and what they found is stored (each camera's direction and
-    distance to each marker, and where its ray hit something). Which camera saw which marker,
-    and so which bodies the frame sees, waits until the tracker next delivers a frame, and is
-    then worked out for every waiting frame in one batch, in the order they were taken
-    (:meth:`MarkerTracker._visibility`). The triangulation and the fits wait until the frame
-    is read (:meth:`measured`; most frames never are). Neither depends on when it is done: the
-    frame's noise was fixed when it was taken."""
+    """One frame of the marker tracker. When it is taken, it keeps the scene as it then was
+    (every geom's pose, the joint positions) and its random draws (its frame loss, its ray
+    noise); nothing else. Its rays are cast against that scene, and it is decided which bodies
+    it sees, only when the tracker needs to know (:meth:`MarkerTracker._evaluate`): for the
+    newest frame due at a delivery, and for older ones only where the newest does not see a
+    body (the last frame that did, the frames a bridge is fitted to). Its triangulation and
+    fits wait until it is read (:meth:`measured`). Results do not depend on when (or whether)
+    that happens."""
 
-    __slots__ = ("_owner", "lose", "rays", "worked", "true_pos", "true_quat", "noise")
+    __slots__ = ("_owner", "lost", "scene", "geoms", "rays", "counts", "true_pos",
+                 "true_quat", "noise")
 
-    def __init__(self, owner: MarkerTracker, due: float, t: float, lose: bool,
-                 rays: tuple[np.ndarray, np.ndarray, np.ndarray],
-                 true_pos: np.ndarray, true_quat: np.ndarray,
+    def __init__(self, owner: MarkerTracker, due: float, t: float, lost: list[bool] | None,
+                 scene: _Snapshot | list[float], geoms: tuple[np.ndarray, np.ndarray],
                  noise: tuple[np.ndarray, int] | None) -> None:
-        super().__init__(due, t, owner._all, owner._none, None, owner._kin, None, None, None)
+        super().__init__(due, t, None, owner._none, None, owner._kin, None, None, None)  # type: ignore[arg-type]
         self._owner = owner
-        self.lose = lose  # the frame's random loss applies
-        # directions (C, m, 3), distances (C, m) and hits (C, m); once its visibility is worked
-        # out, directions, seen (C, m) and can be triangulated (m,)
-        self.rays = rays
-        self.worked = False
-        self.true_pos = true_pos  # (bodies, 3), the simulator's poses at t
-        self.true_quat = true_quat  # (bodies, 4)
+        self.lost = lost  # its random frame loss, drawn when it was taken
+        self.scene = scene  # what its true poses are computed from
+        self.geoms: tuple[np.ndarray, np.ndarray] | None = geoms  # geom_xpos, geom_xmat
+        # once evaluated: directions (C, m, 3), seen (C, m) and can be triangulated (m,)
+        self.rays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.counts: np.ndarray | None = None  # once evaluated: the cameras seeing each marker
+        self.true_pos: np.ndarray | None = None  # once evaluated: the simulator's poses at t
+        self.true_quat: np.ndarray | None = None
         self.noise = noise  # (ray-noise batch, index) or None
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
@@ -277,14 +323,15 @@ class MarkerTracker(OptiTrack):
         hands: hand bodies (one per robot, in robot order) to track too, each with an EE
             :func:`plate_set` (:attr:`MarkerConfig.ee_plates`); :attr:`hands` names them.
 
-    Each frame casts its rays when it is taken; which bodies it sees is worked out when frames
-    are next delivered, and its poses are fitted when it is first read (see
-    :class:`_MarkerFrame`). :attr:`last_frame` holds, for the newest frame, per body the
-    cameras that saw each marker and the markers that can be triangulated; :attr:`frames_seen`
-    and :attr:`frames` count the frames each body got a pose in, and :meth:`pose_errors` gives
-    each body's fitted pose against the simulator's at the frames' own times, over the frames
-    that were read (those the controllers and the record used; since the last
-    :meth:`reset`). :meth:`fit_all` makes every frame read, for statistics over all of them.
+    A frame keeps the scene it was taken in; its rays are cast and its poses fitted only when
+    the tracker needs them (see :class:`_MarkerFrame`): what it delivers is what evaluating
+    every frame would deliver. :attr:`last_frame` holds, for the newest frame, per body the
+    cameras that saw each marker and the markers that can be triangulated. :attr:`frames`
+    counts the frames taken, :attr:`frames_evaluated` those evaluated and :attr:`frames_seen`
+    per body those of them that saw it; :meth:`pose_errors` gives each body's fitted pose
+    against the simulator's at the frames' own times, over the frames read (since the last
+    :meth:`reset`). :meth:`fit_all` evaluates and fits every frame, for statistics over all
+    of them.
     """
 
     kind = "optitrack-markers"
@@ -301,12 +348,17 @@ class MarkerTracker(OptiTrack):
         self.hands = tuple(hands)
         # the cameras decide visibility and the triangulation adds the noise
         inner = dataclasses.replace(cfg.tracker, pos_noise_m=0.0, rot_noise_deg=0.0)
-        self._pending: list[_MarkerFrame] = []
+        self._fit_all = False
         super().__init__(model, [*bodies, *self.hands], inner, seed)
         self.markers = cfg
         self._unseen_reason = (f"fewer than {cfg.min_markers} of its markers seen by "
                                f"{cfg.min_cameras} or more cameras")
         self._model = model
+        # the rays are cast against a frame's own scene: its geoms' poses put into this
+        self._scene = mujoco.MjData(model)
+        self._scene_xpos = self._scene.geom_xpos
+        self._scene_xmat = self._scene.geom_xmat
+        self._mocap = model.nmocap > 0
         n_main = len(self.bodies) - len(self.hands)
         ids = [model.body(b).id for b in self.bodies]
         sets = [marker_set(model, b, cfg.marker_height_m) for b in ids[:n_main]]
@@ -327,61 +379,61 @@ class MarkerTracker(OptiTrack):
         self._ray_rng = np.random.default_rng([self._seed, 2])
         self._ray_k = _FRAME_BATCH
         self._ray_batch = np.zeros((0,))
+        self._newest_frame: _MarkerFrame | None = None
         self.frames = 0
+        self.frames_evaluated = 0
         self._frames_seen = [0] * self._n
-        self._newest: tuple[np.ndarray, np.ndarray] | None = None  # counts, triangulated
         # per body: sum of squared position errors [m^2], the largest [m], sum of squared
         # rotation errors [rad^2], and the number of frames they are over (frames read that
         # saw the body)
         self._err = np.zeros((self._n, 4))
-        self._fit_all = False
 
     def reset(self, data: mujoco.MjData, seed: int | None = None) -> None:
         if seed is not None:
             self._ray_rng = np.random.default_rng([int(seed), 2])
             self._ray_k = _FRAME_BATCH  # drop ray noise drawn from the old stream
-        self._pending = []
         self.frames = 0
+        self.frames_evaluated = 0
         self._frames_seen = [0] * self._n
         self._err = np.zeros((self._n, 4))
-        self._newest = None
         super().reset(data, seed)
 
     def fit_all(self, on: bool = True) -> None:
-        """Fit every frame as it is worked out, read or not, so that :meth:`pose_errors` is over
-        every frame (it costs a fit per frame; the poses delivered do not change)."""
+        """Evaluate and fit every frame as it is delivered, read or not, so that
+        :attr:`frames_seen` and :meth:`pose_errors` are over every frame (it costs a ray cast
+        and a fit per frame; the poses delivered do not change)."""
         self._fit_all = bool(on)
 
     @property
     def frames_seen(self) -> list[int]:
-        """Per body, the frames it got a pose in (since the last :meth:`reset`)."""
-        self._work_out()
+        """Per body, the frames evaluated that saw it (since the last :meth:`reset`)."""
         return list(self._frames_seen)
 
     @property
     def last_frame(self) -> list[dict]:
         """Per body, in the newest frame: the number of cameras that saw each of its markers
-        (``cameras_per_marker``) and how many of its markers were triangulated."""
-        self._work_out()
-        if self._newest is None:
+        (``cameras_per_marker``) and how many of its markers can be triangulated."""
+        f = self._newest_frame
+        if f is None:
             return []
-        counts, good = self._newest
+        self._evaluate(f)
+        assert f.counts is not None and f.rays is not None
+        counts, good = f.counts, f.rays[2]
         k = self._per_body
         return [{"body": b, "cameras_per_marker": counts[i * k:(i + 1) * k].tolist(),
                  "triangulated": int(good[i * k:(i + 1) * k].sum())}
                 for i, b in enumerate(self.bodies)]
 
     def pose_errors(self) -> dict[str, dict[str, float | None]]:
-        """Per body: the fraction of frames it got a pose in (``seen_fraction``), and over the
-        frames read that saw it (``frames_measured``; every such frame after :meth:`fit_all`)
-        that pose's position error RMS and max [mm] and rotation error RMS [deg] against the
-        simulator's pose at the frame's time."""
-        self._work_out()
+        """Per body: the fraction of the frames evaluated in which it got a pose
+        (``seen_fraction``; of every frame after :meth:`fit_all`), and over the frames read
+        that saw it (``frames_measured``) that pose's position error RMS and max [mm] and
+        rotation error RMS [deg] against the simulator's pose at the frame's time."""
         out: dict[str, dict[str, float | None]] = {}
         for i, b in enumerate(self.bodies):
             e = self._err[i]
             k = int(e[3])
-            out[b] = {"seen_fraction": self._frames_seen[i] / max(self.frames, 1),
+            out[b] = {"seen_fraction": self._frames_seen[i] / max(self.frames_evaluated, 1),
                       "frames_measured": k,
                       "pos_err_rms_mm": 1e3 * math.sqrt(e[0] / k) if k else None,
                       "pos_err_max_mm": 1e3 * e[1] if k else None,
@@ -394,27 +446,32 @@ class MarkerTracker(OptiTrack):
         comes from a generator of its own): the bodies' fitted positions (n, 3) [m] and
         orientations (n, 4), the simulator's where a body is not fitted, and whether each
         was."""
-        kin = self._kin
-        pos, quat = kin.free_poses(kin.snapshot(data)) if self._free else kin.poses(data)
-        rays = self._cast(data, pos, quat)
         noise = None
         if self._ray_noisy:
-            noise = (np.random.default_rng().normal(size=(1, *rays[1].shape, 3)), 0)
-        frame = _MarkerFrame(self, 0.0, float(data.time), False, rays, pos, quat, noise)
-        fitted = self._visibility([frame], stream=False)
+            shape = (1, len(self._cam_pos), self._local[..., 0].size, 3)
+            noise = (np.random.default_rng().normal(size=shape), 0)
+        frame = self._take(data, float(data.time), None, noise)
+        self._evaluate(frame, stats=False)
+        assert frame.rays is not None
+        good = frame.rays[2].reshape(self._n, -1)
+        fitted = (good.sum(axis=1) >= self.markers.min_markers).tolist()
         self._fit(frame, stats=False)
         assert frame._pos is not None and frame._quat is not None
-        return frame._pos, frame._quat, fitted[0].tolist()
+        return frame._pos, frame._quat, fitted
 
     # -- internals ---------------------------------------------------------------------------
 
+    def _take(self, data: mujoco.MjData, t: float, lost: list[bool] | None,
+              noise: tuple[np.ndarray, int] | None) -> _MarkerFrame:
+        scene = self._kin.snapshot(data) if self._free else _Snapshot(data, self._mocap)
+        return _MarkerFrame(self, t + self._latency, t, lost, scene,
+                            (data.geom_xpos.copy(), data.geom_xmat.copy()), noise)
+
     def _sample(self, data: mujoco.MjData, t: float, lose: bool = True) -> None:
-        kin = self._kin
-        pos, quat = kin.free_poses(kin.snapshot(data)) if self._free else kin.poses(data)
         noise = None
         if self._ray_noisy:
             # drawn for every camera and marker in every frame, so that the stream does not
-            # depend on what is seen or which frames are read
+            # depend on what is seen or which frames are evaluated
             if self._ray_k >= _FRAME_BATCH:
                 self._ray_batch = self._ray_rng.normal(
                     size=(_FRAME_BATCH, len(self._cam_pos), self._local[..., 0].size, 3))
@@ -422,33 +479,97 @@ class MarkerTracker(OptiTrack):
             noise = (self._ray_batch, self._ray_k)
             self._ray_k += 1
         self.frames += 1
-        pending = self._pending
-        pending.append(_MarkerFrame(self, t + self._latency, t, lose,
-                                    self._cast(data, pos, quat), pos, quat, noise))
-        self._queue.append(pending[-1])
-        if len(pending) >= _FRAME_BATCH:
-            self._work_out()  # nobody reads: keep the waiting frames few
-
-    def _deliver_due(self) -> None:
-        self._work_out()
-        super()._deliver_due()
+        frame = self._take(data, t, self._draw_loss(lose), noise)
+        self._newest_frame = frame
+        self._queue.append(frame)
 
     def _deliver(self, item: _Sample) -> None:
-        self._work_out()
+        self._evaluate(item)  # type: ignore[arg-type]
         super()._deliver(item)
 
-    def _cast(self, data: mujoco.MjData, pos: np.ndarray, quat: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The rays of one frame to the markers where they are: each camera's unit direction
-        (C, m, 3) and distance (C, m) to each marker, and how far along each ray it hit
-        other geometry (C, m; -1: nothing within the camera's range). One batched ray cast per
-        camera, against the scene as ``data`` holds it."""
-        n = self._n
+    def _deliver_due(self) -> None:
+        """Deliver the frames whose delivery time has passed, as the box tracker does, but
+        evaluating only the frames that decide the result: the newest, and where it does not
+        see a body, the frames before it back to the last that did (each body's estimate
+        depends on its newest frame that saw it, and on whether the newest frame did)."""
+        q = self._queue
+        lim = self._now + _EPS_T
+        if not q or q[0].due > lim:
+            return
+        due: list[_MarkerFrame] = []
+        while q and q[0].due <= lim:
+            due.append(q.popleft())  # type: ignore[arg-type]
+        if self._fit_all:
+            for f in due:
+                self._evaluate(f)
+                self._fit(f, stats=True)
+        newest = due[-1]
+        self._evaluate(newest)
+        vis = newest.vis
+        hist = self._hist
+        if not (vis is self._all and self._seen is self._all):
+            before = list(hist)  # the history as the first due frame found it
+            for i in range(self._n):
+                if vis[i]:
+                    self._bridge[i] = None
+                    self._last[i] = newest
+                    continue
+                j = next((k for k in range(len(due) - 2, -1, -1)
+                          if self._evaluate(due[k]).vis[i]), None)
+                if j is not None:
+                    # seen last in due frame j: the bridge starts from it, fitted to the
+                    # history as frame j + 1 found it
+                    self._last[i] = due[j]
+                    self._bridge_from(i, before + due[:j + 1])
+                elif self._seen[i]:
+                    self._bridge_from(i, before)  # lost at the first due frame
+                # else: unseen before and in every due frame: its bridge goes on
+            self._seen = vis
+        else:
+            self._last = [newest] * self._n
+        self._latest = newest
+        hist.extend(due)
+        self._cache.clear()
+
+    def _bridge_from(self, i: int, rows: list[_Sample]) -> None:
+        """Start body i's bridge as the box tracker would with ``rows`` as its history."""
+        hist = self._hist
+        self._hist = deque(rows, maxlen=hist.maxlen)
+        try:
+            self._start_bridge(i)
+        finally:
+            self._hist = hist
+
+    def _start_bridge(self, i: int) -> None:
+        last = self._last[i]
+        assert last is not None
+        lo = last.t - self.config.velocity_window_s - _EPS_T
+        for s in self._hist:
+            if s.t >= lo:
+                self._evaluate(s)  # type: ignore[arg-type]
+        super()._start_bridge(i)
+
+    def _evaluate(self, frame: _MarkerFrame, stats: bool = True) -> _MarkerFrame:
+        """Cast ``frame``'s rays against its scene and decide which camera saw which marker
+        (inside its cone and range, its ray not hit nearer than the marker less its clearance),
+        which markers can be triangulated (seen by enough cameras, from rays not too close to
+        parallel) and which bodies the frame sees (enough such markers, less the tracker's
+        dropouts and the frame's random loss; with ``stats``, counted). Does nothing if it was
+        evaluated before. Returns the frame."""
+        if frame.geoms is None:
+            return frame
+        cfg, n = self.markers, self._n
+        kin = self._kin
+        if self._free:
+            pos, quat = kin.free_poses(frame.scene)  # type: ignore[arg-type]
+        else:
+            pos, quat = kin.poses(frame.scene)  # type: ignore[arg-type]
+        frame.true_pos, frame.true_quat = pos, quat
         flat = np.empty((n, 9))
         for i in range(n):
             mujoco.mju_quat2Mat(flat[i], quat[i])
         world = (pos[:, :, None] + np.matmul(flat.reshape(n, 3, 3),
-                                                    self._local.transpose(0, 2, 1))
+                                             self._local.transpose(0, 2, 1))
                  ).transpose(0, 2, 1).reshape(-1, 3)
         v = world[None, :, :] - self._cam_pos[:, None, :]  # (cameras, markers, 3)
         dist = np.sqrt(np.einsum("cmi,cmi->cm", v, v))
@@ -456,37 +577,17 @@ class MarkerTracker(OptiTrack):
         nm = len(world)
         hit = np.empty(dist.shape)
         gid = np.empty(dist.shape, np.int32)
-        model = self._model
+        xpos, xmat = frame.geoms
+        frame.geoms = None
+        self._scene_xpos[:] = xpos
+        self._scene_xmat[:] = xmat
+        model, scene = self._model, self._scene
         for c, (p, reach) in enumerate(self._cam_list):
-            mujoco.mj_multiRay(model, data, p, dirs[c].ravel(), None, 1, -1, gid[c], hit[c],
+            mujoco.mj_multiRay(model, scene, p, dirs[c].ravel(), None, 1, -1, gid[c], hit[c],
                                None, nm, reach)
-        return dirs, dist, hit
-
-    def _work_out(self) -> None:
-        """Work out which bodies every waiting frame sees (see :class:`_MarkerFrame`)."""
-        frames = self._pending
-        if frames:
-            self._pending = []
-            self._visibility(frames, stream=True)
-            if self._fit_all:
-                for f in frames:
-                    self._fit(f, stats=True)
-
-    def _visibility(self, frames: list[_MarkerFrame], stream: bool) -> np.ndarray:
-        """For ``frames`` at once: which camera saw which marker (inside its cone and range,
-        its ray not hit nearer than the marker less its clearance), the markers that can be
-        triangulated (seen by enough cameras, from rays not too close to parallel) and the
-        bodies that can be fitted (with enough such markers; returned, (frames, bodies)). Each
-        frame keeps what its fit needs; with ``stream``, each frame's visibility is set (less
-        the tracker's dropouts and, in frame order, its random frame losses) and counted."""
-        cfg, n, k = self.markers, self._n, self._per_body
-        rays = [f.rays for f in frames]
-        dirs = np.array([r[0] for r in rays])  # (F, C, m, 3)
-        dist = np.array([r[1] for r in rays])  # (F, C, m)
-        hit = np.array([r[2] for r in rays])
         seen = ((dirs @ self._cam_axis[:, :, None])[..., 0] >= self._cam_cos) \
             & (dist <= self._cam_range) & ((hit < 0) | (hit >= dist - cfg.clearance_m))
-        counts = seen.sum(axis=1)  # (F, m)
+        counts = seen.sum(axis=0)  # (m,)
         good = counts >= cfg.min_cameras
         if good.any():
             # rays too close to parallel (the normal matrix of the triangulation near singular:
@@ -503,24 +604,23 @@ class MarkerTracker(OptiTrack):
             doubt = good & (4.0 * det <= _PARALLEL * tr * tr)
             if doubt.any():
                 good[doubt] = np.linalg.eigvalsh(a[doubt])[:, 0] > _PARALLEL
-        fitted = good.reshape(len(frames), n, k).sum(axis=2) >= cfg.min_markers  # (F, n)
-        for f, d, s, g in zip(frames, dirs, seen, good):
-            f.rays = (d, s, g)
-            f.worked = True
-        if stream:
-            fs, all_seen = self._frames_seen, self._all
-            for f, fit in zip(frames, fitted.tolist()):
-                vis, f.dropped = self._hidden(all_seen if all(fit) else tuple(fit), f.t, f.lose)
-                f.vis = all_seen if all(vis) else vis
-                for i, v in enumerate(vis):
-                    if v:
-                        fs[i] += 1
-            self._newest = (counts[-1], good[-1])
-        return fitted
+        frame.rays = (dirs, seen, good)
+        frame.counts = counts
+        fitted = (good.reshape(n, -1).sum(axis=1) >= cfg.min_markers).tolist()
+        vis, frame.dropped = self._apply_hidden(self._all if all(fitted) else tuple(fitted),
+                                                frame.t, frame.lost)
+        frame.vis = self._all if all(vis) else vis
+        if stats:
+            self.frames_evaluated += 1
+            fs = self._frames_seen
+            for i, seen_i in enumerate(vis):
+                if seen_i:
+                    fs[i] += 1
+        return frame
 
     def _normal_matrix(self, dirs: np.ndarray, seen: np.ndarray, counts: np.ndarray
                        ) -> np.ndarray:
-        """Per marker, sum_c (I - d d') over the cameras c that see it, (..., m, 3, 3)."""
+        """Per marker, sum_c (I - d d') over the cameras c that see it, (m, 3, 3)."""
         sd = dirs * seen[..., None]
         return counts[..., None, None] * self._eye - np.swapaxes(sd, -3, -2).swapaxes(
             -2, -1) @ np.swapaxes(dirs, -3, -2)
@@ -533,11 +633,12 @@ class MarkerTracker(OptiTrack):
         the errors of the bodies the frame sees are counted."""
         if frame._pos is not None:
             return
-        if not frame.worked:
-            self._work_out()
+        self._evaluate(frame)
+        assert frame.rays is not None and frame.true_pos is not None
         d, seen, good = frame.rays
         cfg, n, k = self.markers, self._n, self._per_body
         true_pos, true_quat = frame.true_pos, frame.true_quat
+        assert true_quat is not None
         out_pos, out_quat = true_pos.copy(), true_quat.copy()
         if good.any():
             if frame.noise is not None:
@@ -562,11 +663,7 @@ class MarkerTracker(OptiTrack):
                 cw = (tz * wf[..., None]).sum(axis=1) / cnt
                 h = ((local - cl[:, None]) * wf[..., None]).transpose(0, 2, 1) \
                     @ (tz - cw[:, None])
-                u, _, vt = np.linalg.svd(h)
-                vtt, ut = vt.transpose(0, 2, 1), u.transpose(0, 2, 1)
-                fix = np.ones((len(h), 3))
-                fix[:, 2] = np.where(np.linalg.det(np.matmul(vtt, ut)) >= 0.0, 1.0, -1.0)
-                r = np.matmul(vtt * fix[:, None, :], ut)
+                r = _best_rotations(h)
                 out_pos[fit] = cw - (r @ cl[..., None])[..., 0]
                 q = np.empty(4)
                 for i, rot in zip(fit.tolist(), r.reshape(-1, 9)):

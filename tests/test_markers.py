@@ -14,7 +14,7 @@ import pytest
 
 import coopmanip  # noqa: F401 - registers the envs
 from coopmanip.errors import ConfigError, UnknownNameError
-from coopmanip.localisation import TrackerConfig
+from coopmanip.localisation import OptiTrack, TrackerConfig
 from coopmanip.markers import Camera, MarkerConfig, MarkerTracker, marker_set, paper_cameras
 from coopmanip.models.scene import OBJECT_BODY, build_spec, reset_to_start, scene_layout
 
@@ -92,7 +92,7 @@ def test_the_fitted_pose_is_the_simulators_to_a_fraction_of_a_millimetre():
         angs.append(2 * np.degrees(np.arccos(min(1.0, abs(meas_quat[i] @ kin_quat[i])))))
     assert max(errs) < 0.002 and max(angs) < 0.5, (errs, angs)
     assert len(loc.hands) == 2 and loc.bodies[-2:] == loc.hands  # the EE plates too
-    assert loc.frames_seen == [loc.frames] * 5
+    assert loc.frames_seen == [loc.frames_evaluated] * 5 and loc.frames_evaluated > 0
 
 
 def test_bad_marker_configs_name_the_field():
@@ -141,11 +141,11 @@ def test_cameras_that_cannot_triangulate_are_refused_and_the_tracker_is_repeatab
     _, pc = run(4)
     assert all(np.array_equal(x, y) for x, y in zip(pa, pb))  # the same seed, the same poses
     assert not all(np.array_equal(x, y) for x, y in zip(pa, pc))  # the noise is drawn
-    assert a.frames == b.frames > 20 and a.frames_seen == [a.frames] * 3
+    assert a.frames == b.frames > 20 and a.frames_seen == [a.frames_evaluated] * 3
     data = mujoco.MjData(model)
     reset_to_start(model, data)
     a.reset(data, seed=0)
-    assert a.frames == 1 and a.frames_seen == [1, 1, 1]  # the reset frame only
+    assert a.frames == a.frames_evaluated == 1 and a.frames_seen == [1, 1, 1]  # the reset frame
     assert all(e["frames_measured"] == 0 for e in a.pose_errors().values())  # not read yet
     for body in bodies:
         a.estimate(body)  # reads the reset frame: it is fitted now
@@ -175,3 +175,53 @@ def test_a_hand_no_camera_sees_has_no_measured_ee():
     tr = log.trajectory()
     assert np.isnan(tr.ee_meas[-1, 0]).all() and np.isfinite(tr.ee_meas[-1, 1]).all()
     assert u.localiser.estimate(loc.hands[0]).status == "bridged"
+
+
+class _EagerMarkerTracker(MarkerTracker):
+    """The marker tracker evaluating every frame and delivering each in turn, as the box
+    tracker does: what the lazy tracker must deliver too."""
+
+    def _deliver_due(self):
+        for f in self._queue:
+            if f.due <= self._now + 1e-9:
+                self._evaluate(f)
+        OptiTrack._deliver_due(self)
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+def test_evaluating_only_the_frames_that_decide_delivers_what_evaluating_all_would(loss):
+    """A plate passing over a base and off again, frames lost at random or not, a latency of
+    several frames and reads at the control rate (and at odd times): the lazy tracker's
+    estimates are the eager one's, bit for bit (poses, status, age); with no random loss it
+    casts the rays of a fraction of the frames."""
+    model, layout = _with_plate()
+    data = mujoco.MjData(model)
+    reset_to_start(model, data)
+    bodies = [r.base_body for r in layout.robots] + [OBJECT_BODY]
+    cfg = MarkerConfig(tracker=TrackerConfig(frame_loss=loss, latency_s=0.03))
+    lazy, eager = MarkerTracker(model, bodies, cfg), _EagerMarkerTracker(model, bodies, cfg)
+    lazy.reset(data, seed=5)
+    eager.reset(data, seed=5)
+    top = model.body(layout.robots[0].base_body).id
+    height = marker_set(model, top)[0, 2] + 0.12
+    rng = np.random.default_rng(0)
+    statuses = set()
+    for k in range(600):  # 3 s
+        # over the base from 0.5 to 1.2 s and from 2.0 to 2.1 s, a short pass at 1.6 s
+        t = data.time
+        over = 0.5 <= t < 1.2 or 2.0 <= t < 2.1 or abs(t - 1.6) < 0.012
+        data.mocap_pos[0] = data.xpos[top] + [0, 0, height] if over else [0.0, 0.0, 10.0]
+        mujoco.mj_step(model, data)
+        lazy.update(data)
+        eager.update(data)
+        if k % 10 == 9 or rng.random() < 0.05:
+            for b in bodies:
+                a, e = lazy.estimate(b), eager.estimate(b)
+                statuses.add(a.status)
+                assert (a.status, a.reason) == (e.status, e.reason), (k, b)
+                assert np.array_equal(a.pos, e.pos) and np.array_equal(a.quat, e.quat), (k, b)
+                assert a.time_s == e.time_s and a.age_s == e.age_s
+    assert {"tracked", "bridged"} <= statuses
+    assert lazy.frames == eager.frames
+    if not loss:
+        assert lazy.frames_evaluated < eager.frames_evaluated / 2
