@@ -529,13 +529,14 @@ def _markers_cost(res: Results) -> str:
     c = res("markers")["cost"]
     box, mk = c["rtf"]["optitrack"], c["rtf"]["optitrack-markers"]
     ms = c["tracker_ms_per_step"]
-    return (f"on `{c['scene']}` at `{c['fidelity']}` it runs at {mk:.1f}x real time against "
-            f"{box:.1f}x with the box tracker, stepped in alternating blocks in one run beside "
-            f"bare `mj_step` at {c['bare_rtf']:.0f}x "
+    return (f"on `{c['scene']}` at `{c['fidelity']}` the marker tracker runs at {mk:.1f}x "
+            f"real time against {box:.1f}x with the box tracker, stepped in alternating blocks "
+            f"in one run beside bare `mj_step` at {c['bare_rtf']:.0f}x "
             f"({100 * c['markers_over_box']:.0f}% of the box tracker's rate; the tracker takes "
-            f"{ms['optitrack-markers']:.1f} ms of each 50 ms control step against "
+            f"{ms['optitrack-markers']:.2f} ms of each 50 ms control step against "
             f"{ms['optitrack']:.2f} ms): " + ("under" if mk < 8.0 else "within")
-            + " the 8x target (`benchmarks/markers.py`)")
+            + " the 8x target (`benchmarks/markers.py`). The machine's speed drifts between "
+            "runs, the ratio less")
 
 
 @_block("soak-force-limit")

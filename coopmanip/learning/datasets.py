@@ -99,6 +99,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip.distributed import add_ray_options, ray_option
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.validate import positive_int
 
@@ -650,11 +651,14 @@ def _run_episodes(env: Any, op: Any, episodes: int, seed: int,
     """Run ``op`` on ``env`` for up to ``episodes`` episodes (reset seeds ``seed + i``); stops
     early when the operator quits (a person's ``quit`` event); an episode quit mid-way is kept,
     truncated, one quit before its first step is not."""
+    from coopmanip.distributed import reseed
+
     out: list[_Episode] = []
     rec = EpisodeRecorder(env)
     for i in range(episodes):
         s = int(seed) + i
         obs, info = env.reset(seed=s)
+        reseed(op, s)
         op.reset(obs, info)
         rec.start(obs, info, s)
         quit_ = False
@@ -714,7 +718,8 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
            base_fidelity: str = "ideal", fmt: str = "minari", scene: str | None = None, *,
            dataset_id: str | None = None, max_episode_steps: int | None = None,
            deterministic: bool = True, author: str | None = None,
-           progress: Callable[[int, int, bool, str], None] | None = None) -> RecordResult:
+           progress: Callable[[int, int, bool, str], None] | None = None,
+           ray: bool | str = False, workers: int | None = None) -> RecordResult:
     """Run an operator on a task and write its episodes as a dataset.
 
     Args:
@@ -727,7 +732,8 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
         episodes: how many episodes (reset seeds ``seed .. seed + episodes - 1``).
         out_dir: the datasets folder (created): Minari's local folder, or the folder the
             LeRobot dataset's folder ``out_dir / dataset_id`` is made in.
-        seed: the first reset seed (also the random operator's).
+        seed: the first reset seed (the random operator draws each episode's actions from
+            that episode's seed).
         base_fidelity: ``'ideal'`` (default) or ``'gait'``.
         fmt: ``'minari'`` (default; HDF5) or ``'lerobot'`` (LeRobot's v3.0 layout: Parquet
             files and JSON; needs pyarrow).
@@ -741,6 +747,11 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
         deterministic: a model's mean action (default) or samples.
         author: stored in the dataset's metadata (Minari).
         progress: called after each episode with (index, steps, success, termination).
+        ray: run the episodes on Ray workers (:mod:`coopmanip.distributed`; an operator given
+            by name or model path only): ``True`` (the cluster ``RAY_ADDRESS`` names, else a
+            local instance) or a cluster address; the dataset is the one a run without Ray
+            writes. The dataset is written here.
+        workers: Ray workers (default: the cluster's CPUs).
 
     Raises:
         ConfigError: a bad value (the message names it and what is allowed), the ``datasets``
@@ -766,6 +777,9 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
                           "SceneConfig; register it as a preset or use one by name")
     if scene is not None and not isinstance(scene, str):
         raise ConfigError(f"scene must be a preset name, got {scene!r}")
+    if ray is not False and not isinstance(operator, (str, Path)):
+        raise ConfigError("with ray, the operator must be 'scripted', 'random' or a model path "
+                          "(the workers build it), not an object")
     if isinstance(operator, (str, Path)):
         name = str(operator)
         if name in DEVICES:
@@ -793,7 +807,24 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
             op = make_operator(operator, env, seed=int(seed), deterministic=deterministic)
         else:
             op = operator
-        eps = _run_episodes(env, op, episodes, int(seed), progress)
+        if ray is not False:
+            from coopmanip.distributed import pack_operator, run_episodes_on_ray
+
+            job = {"kind": "record", "task": task, "scene": scene or "paper-real",
+                   "base_fidelity": base_fidelity, "max_episode_steps": max_episode_steps,
+                   "operator": pack_operator(operator), "seed": int(seed),
+                   "deterministic": bool(deterministic)}
+
+            def shown(k: int, ep: _Episode) -> None:
+                if progress is not None:
+                    progress(k, len(ep.actions), bool(ep.rows[-1]["is_success"]),
+                             ep.rows[-1]["termination"])
+
+            eps = run_episodes_on_ray(job, [int(seed) + i for i in range(episodes)],
+                                      workers, address=None if ray is True else str(ray),
+                                      progress=shown)
+        else:
+            eps = _run_episodes(env, op, episodes, int(seed), progress)
         if not eps:
             raise ConfigError("the operator quit before the first step: nothing to record")
         desc = (f"{len(eps)} episode(s) from reset seed {seed}")
@@ -903,7 +934,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
     res = record(args.operator, args.task, args.episodes, args.out, seed=args.seed,
                  base_fidelity=args.base_fidelity, fmt=args.format, scene=args.scene,
                  dataset_id=args.dataset_id, max_episode_steps=args.episode_steps,
-                 progress=show)
+                 progress=show, ray=ray_option(args.ray), workers=args.workers)
     if args.format == "lerobot":
         how = f"LeRobotDataset('{res.dataset_id}', root='{res.path}')"
     else:
@@ -944,6 +975,7 @@ def add_cli(subparsers: Any) -> None:
                         "then ..._vK, the first free K)")
     p.add_argument("--episode-steps", type=positive_int, default=None,
                    help="time limit [control steps] (default: the task id's)")
+    add_ray_options(p)
     p.set_defaults(func=_cmd_record)
 
 

@@ -42,6 +42,7 @@ import gymnasium as gym
 import numpy as np
 
 from coopmanip import ENV_IDS as _PACKAGE_ENV_IDS
+from coopmanip.distributed import add_ray_options, ray_option
 from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.models.config import BASE_FIDELITIES
@@ -272,8 +273,11 @@ def run_episodes(env: gym.Env, operator: Operator, episodes: int, seed: int = 0,
     dt = float(base.control_dt)
     records = []
     frames: list[np.ndarray] = []
+    from coopmanip.distributed import reseed
+
     for i in range(episodes):
         obs, info = env.reset(seed=int(seed) + i)
+        reseed(operator, int(seed) + i)
         operator.reset(obs, info)
         record_video = video is not None and i == 0
         if record_video:
@@ -328,7 +332,8 @@ def make_operator(which: str | Path, env: gym.Env, seed: int = 0,
 def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
              base_fidelity: str | None = None, seed: int = 0, video: str | Path | None = None,
              max_episode_steps: int | None = None, deterministic: bool = True,
-             progress: bool = False) -> EvalResult:
+             progress: bool = False, ray: bool | str = False,
+             workers: int | None = None) -> EvalResult:
     """Evaluate a model zip, or a baseline by name, on its task.
 
     Args:
@@ -342,6 +347,10 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         max_episode_steps: truncation (default: the task id's, 1200 for carry, 400 reorient).
         deterministic: the policy's mean action (default) or samples.
         progress: print one line per episode.
+        ray: spread the episodes over Ray workers (:mod:`coopmanip.distributed`): ``True``
+            (the cluster ``RAY_ADDRESS`` names, else a local instance) or a cluster address;
+            the results are those of a run without Ray.
+        workers: Ray workers (default: the cluster's CPUs).
 
     Raises:
         ConfigError: not a model zip (see
@@ -370,16 +379,31 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         fid = base_fidelity or spec.base_fidelity
     if task not in EVAL_TASKS:
         raise UnknownNameError("task", task, EVAL_TASKS)
+
+    def show(rec: EpisodeRecord) -> None:
+        print(f"  episode seed {rec.seed}: {'success' if rec.success else 'fail'} in "
+              f"{rec.time_s:.1f} s, peak force {rec.peak_force:.0f} N"
+              f"{', ' + rec.termination if rec.termination else ''}", flush=True)
+
+    if ray is not False:
+        from coopmanip.distributed import pack_operator, run_episodes_on_ray
+
+        if video is not None:
+            raise ConfigError("video renders the first episode in this process: evaluate "
+                              "without ray to record it")
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+        job = {"kind": "eval", "task": task, "base_fidelity": fid,
+               "max_episode_steps": max_episode_steps, "operator": pack_operator(model),
+               "seed": int(seed), "deterministic": bool(deterministic)}
+        recs = run_episodes_on_ray(job, [int(seed) + i for i in range(episodes)], workers,
+                                   address=None if ray is True else str(ray),
+                                   progress=(lambda _k, r: show(r)) if progress else None)
+        return EvalResult(name, task, fid, tuple(recs))
     env = make_env(task, fid, max_episode_steps,
                    render_mode="rgb_array" if video is not None else None)
     try:
         op = make_operator(model, env, seed=seed, deterministic=deterministic)
-
-        def show(rec: EpisodeRecord) -> None:
-            print(f"  episode seed {rec.seed}: {'success' if rec.success else 'fail'} in "
-                  f"{rec.time_s:.1f} s, peak force {rec.peak_force:.0f} N"
-                  f"{', ' + rec.termination if rec.termination else ''}", flush=True)
-
         return run_episodes(env, op, episodes, seed=seed, name=name, video=video,
                             progress=show if progress else None)
     finally:
@@ -679,7 +703,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     res = evaluate(args.model, task=args.task, episodes=args.episodes,
                    base_fidelity=args.base_fidelity, seed=args.seed, video=args.video,
                    max_episode_steps=args.episode_steps, deterministic=not args.stochastic,
-                   progress=args.verbose)
+                   progress=args.verbose, ray=ray_option(args.ray), workers=args.workers)
     print(format_table([res]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -750,6 +774,7 @@ def add_cli(subparsers: Any) -> None:
                    help="time limit [control steps] (default: the env id's)")
     e.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
     e.add_argument("--verbose", action="store_true", help="one line per episode")
+    add_ray_options(e)
     e.set_defaults(func=_cmd_eval)
 
 

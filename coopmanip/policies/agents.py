@@ -594,6 +594,14 @@ class AgentOperator(PolicyOperator):
         self.deterministic = bool(deterministic)
         self._mode = check_env(env, spec)
 
+    def reseed(self, seed: int) -> None:
+        """Seed the sampling of a stochastic policy from an episode's reset seed (torch's
+        generator, which SB3 samples from); a deterministic one draws nothing."""
+        if not self.deterministic:
+            import torch
+
+            torch.manual_seed(int(np.random.SeedSequence([int(seed), 3]).generate_state(1)[0]))
+
     def action(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The action dict for ``obs`` (the policies are feed-forward: nothing to reset)."""
         x = encode_observation(self.spec, obs)

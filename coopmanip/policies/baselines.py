@@ -199,14 +199,22 @@ class RandomOperator(PolicyOperator):
         env: the env it drives.
         spec: the policy spec whose action space it samples (default: the task's default,
             :func:`~coopmanip.policies.agents.make_spec`).
-        seed: the sampler's seed.
+        seed: the sampler's seed until :meth:`reseed` (each episode's reset seed) replaces
+            it.
     """
 
     def __init__(self, env: gym.Env, spec: PolicySpec | None = None, seed: int = 0) -> None:
         self.spec = spec or make_spec(env, coop_env(env).task.name)
         self._mode = check_env(env, self.spec)
         self.space = self.spec.action_space()
-        self.space.seed(int(seed))
+        self._seed = int(seed)
+        self.space.seed(self._seed)
+
+    def reseed(self, seed: int) -> None:
+        """Draw an episode's actions from its reset seed alone (``run_episodes`` and ``record``
+        call this at every reset): an episode is the same whatever ran before it, in this
+        process or another."""
+        self.space.seed(int(np.random.SeedSequence([int(seed), 1]).generate_state(1)[0]))
 
     def action(self, obs: dict[str, Any]) -> dict[str, Any]:
         return decode_action(self.spec, self.space.sample(), self._mode, obs)
