@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 
 import gymnasium as gym
 import pytest
@@ -52,3 +53,28 @@ def test_train_action_help_names_the_default_each_task_really_uses():
     assert used == DEFAULT_ACTION["carry"]
     for task, action in DEFAULT_ACTION.items():
         assert f"{action} for {task}" in text, text
+
+
+def test_periodic_evaluation_runs_while_the_training_goes_on(tmp_path):
+    """The evaluations run in a process of their own: training episodes finish between an
+    evaluation's start and its end, at more steps than it was made at; each evaluation's
+    snapshot is kept, and the best one is the best model."""
+    import csv
+
+    from coopmanip.learning.rl import train
+
+    res = train("carry", "ppo", steps=1024, n_envs=2, out=tmp_path, eval_every=256,
+                eval_episodes=2, episode_steps=40, vec_env="dummy", progress=False, seed=1)
+    assert [e["timesteps"] for e in res.evals] == [256, 512, 768, 1024]
+    rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    overlapped = [e for e in res.evals
+                  if any(e["wall_s"] < float(r["wall_s"]) < e["done_wall_s"]
+                         and int(r["timesteps"]) > e["timesteps"] for r in rows)]
+    assert overlapped, (res.evals, rows[:5])
+    assert sorted(p.name for p in (tmp_path / "evals").glob("*.zip")) == [
+        "step_1024.zip", "step_256.zip", "step_512.zip", "step_768.zip"]
+    best = max(res.evals, key=lambda e: e["success_rate"])
+    assert (tmp_path / "best_model.zip").read_bytes() == (
+        tmp_path / "evals" / f"step_{best['timesteps']}.zip").read_bytes()
+    info = json.loads((tmp_path / "train.json").read_text())
+    assert info["learn_steps_per_s"] >= info["steps_per_s"] > 0

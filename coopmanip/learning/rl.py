@@ -12,8 +12,10 @@ task, :mod:`coopmanip.policies.baselines`), ``random`` and, on Carry, ``linear``
 linear rule on the learned policy's own observation and action), with ``--task``.
 
 What ``train`` writes in ``--out``: ``model.zip`` (the final policy), ``best_model.zip`` (the
-best periodic evaluation), ``checkpoints/step_<N>.zip``, ``episodes.csv`` (every training
-episode: steps, return, length, success), ``evals.json`` (the periodic evaluations),
+best periodic evaluation), ``checkpoints/step_<N>.zip``, ``evals/step_<N>.zip`` (the snapshots
+the periodic evaluations ran on, in a process of their own while the training went on),
+``episodes.csv`` (every training episode: steps, return, length, success), ``evals.json`` (the
+periodic evaluations),
 ``train.json`` (the run's settings and timing) and ``tb/`` (TensorBoard logs, when TensorBoard
 is installed). Model files hold pickles: never load one from a source you do not trust
 (:func:`~coopmanip.policies.agents.load_model` rebuilds the pickled fields instead of
@@ -31,6 +33,7 @@ import functools
 import importlib.util
 import json
 import math
+import shutil
 import statistics
 import time
 from collections.abc import Callable
@@ -454,9 +457,57 @@ def limit_threads() -> None:
         pass
 
 
-def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
-              eval_episodes: int, checkpoint_every: int, deadline: float | None,
-              eval_seed: int, log: bool) -> Any:
+#: the periodic-evaluation process's env, kept between evaluations: (key, env)
+_EVAL_ENV: dict[str, gym.Env] = {}
+
+
+def _eval_snapshot(path: str, task: str, base_fidelity: str, ep_steps: int, episodes: int,
+                   seed: int) -> dict[str, Any]:
+    """Evaluate a saved policy (in the evaluation process: module level, for pickling); its
+    env is made once and kept."""
+    key = f"{task}/{base_fidelity}/{ep_steps}"
+    env = _EVAL_ENV.get(key)
+    if env is None:
+        limit_threads()
+        env = _EVAL_ENV[key] = make_env(task, base_fidelity, ep_steps)
+    op = AgentOperator(path, env)
+    return run_episodes(env, op, episodes, seed=seed).summary()
+
+
+class _Evaluator:
+    """Periodic evaluations of snapshots of the policy: in a process of their own, while the
+    training goes on (``background``), or here, the training waiting."""
+
+    def __init__(self, task: str, base_fidelity: str, ep_steps: int, episodes: int, seed: int,
+                 background: bool) -> None:
+        self.args = (task, base_fidelity, ep_steps, episodes, seed)
+        self.pool = None
+        if background:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, path: Path) -> Any:
+        if self.pool is None:
+            return _eval_snapshot(str(path), *self.args)
+        return self.pool.submit(_eval_snapshot, str(path), *self.args)
+
+    @staticmethod
+    def ready(pending: Any) -> bool:
+        return not hasattr(pending, "done") or pending.done()
+
+    @staticmethod
+    def result(pending: Any) -> dict[str, Any]:
+        return pending.result() if hasattr(pending, "result") else pending
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _callback(spec: PolicySpec, out: Path, evaluator: _Evaluator, eval_every: int,
+              checkpoint_every: int, deadline: float | None, log: bool) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Periodic(BaseCallback):
@@ -475,25 +526,37 @@ def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
             self._writer.writerow(["timesteps", "return", "length", "success", "termination",
                                    "wall_s"])
             self._t0 = time.monotonic()
+            # evaluations submitted and not yet taken in: (timesteps, wall_s, snapshot, job)
+            self._pending: list[tuple[int, float, Path, Any]] = []
 
         def run_eval(self) -> None:
-            op = AgentOperator(self.model, eval_env, spec=spec)
-            res = run_episodes(eval_env, op, eval_episodes, seed=eval_seed)
-            s = res.summary()
-            s.update(timesteps=int(self.num_timesteps),
-                     wall_s=round(time.monotonic() - self._t0, 1))
-            self.evals.append(s)
-            (out / "evals.json").write_text(json.dumps(json_safe(self.evals), indent=1,
-                                                              allow_nan=False))
-            self.logger.record("eval/success_rate", s["success_rate"])
-            self.logger.record("eval/peak_force_N", s["peak_force_mean_N"])
-            if s["success_rate"] > self.best:
-                self.best = s["success_rate"]
-                self.best_path = save_model(self.model, spec, out / "best_model.zip")
-            if log:
-                print(f"[eval] {self.num_timesteps} steps: success {100 * s['success_rate']:.0f}%"
-                      f", time to goal {_seconds(s['time_to_goal_s'])}, "
-                      f"{s['wall_s'] / 60:.1f} min", flush=True)
+            """Evaluate a snapshot of the policy now (in the background if the evaluator is)."""
+            n = int(self.num_timesteps)
+            snap = save_model(self.model, spec, out / "evals" / f"step_{n}.zip")
+            self._pending.append((n, round(time.monotonic() - self._t0, 1), snap,
+                                  evaluator.submit(snap)))
+            self.collect()
+
+        def collect(self, wait: bool = False) -> None:
+            """Take in the evaluations that have finished, in the order they were made."""
+            while self._pending and (wait or evaluator.ready(self._pending[0][3])):
+                n, wall, snap, job = self._pending.pop(0)
+                s = evaluator.result(job)
+                s.update(timesteps=n, wall_s=wall,
+                         done_wall_s=round(time.monotonic() - self._t0, 1))
+                self.evals.append(s)
+                (out / "evals.json").write_text(json.dumps(json_safe(self.evals), indent=1,
+                                                                  allow_nan=False))
+                self.logger.record("eval/success_rate", s["success_rate"])
+                self.logger.record("eval/peak_force_N", s["peak_force_mean_N"])
+                if s["success_rate"] > self.best:
+                    self.best = s["success_rate"]
+                    self.best_path = out / "best_model.zip"
+                    shutil.copyfile(snap, self.best_path)
+                if log:
+                    print(f"[eval] {n} steps: success {100 * s['success_rate']:.0f}%, time to "
+                          f"goal {_seconds(s['time_to_goal_s'])}, {wall / 60:.1f} min",
+                          flush=True)
 
         def _on_step(self) -> bool:
             for info, done in zip(self.locals["infos"], self.locals["dones"]):
@@ -504,6 +567,8 @@ def _callback(spec: PolicySpec, out: Path, eval_env: gym.Env, eval_every: int,
                                            info.get("termination", ""),
                                            round(time.monotonic() - self._t0, 1)])
                     self._csv.flush()  # a run cut short still leaves its curve
+            if self._pending:
+                self.collect()
             if eval_every and self.num_timesteps >= self._next_eval:
                 self._next_eval += eval_every
                 self.run_eval()
@@ -526,7 +591,8 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
           action: str | None = None, eval_every: int = 25_000, eval_episodes: int = 10,
           checkpoint_every: int | None = None, max_minutes: float | None = None,
           episode_steps: int | None = None, vec_env: str = "subproc",
-          hyper: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+          hyper: dict[str, Any] | None = None, progress: bool = True,
+          eval_background: bool = True) -> TrainResult:
     """Train a policy on a task with stable-baselines3.
 
     Args:
@@ -542,7 +608,10 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
         action: the policy's action (:data:`~coopmanip.policies.agents.ACTIONS`; default the
             task's).
         eval_every: evaluate the deterministic policy every this many steps (0: never), on
-            ``eval_episodes`` episodes with fixed seeds, in the main process.
+            ``eval_episodes`` episodes with fixed seeds: a snapshot of the policy
+            (``evals/step_<N>.zip``) is evaluated in a process of its own while the training
+            goes on, and taken in when done (``eval_background=False``: here, the training
+            waiting). The last one is waited for at the end.
         checkpoint_every: save a checkpoint every this many steps (default: ``eval_every``).
         max_minutes: stop when this much wall time has passed (the model is still saved).
         episode_steps: training and periodic-evaluation episodes are cut here (default
@@ -550,6 +619,7 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
         vec_env: ``'subproc'`` (one process per env) or ``'dummy'`` (all in this process).
         hyper: overrides of the algorithm's keyword arguments (:data:`DEFAULT_HYPER`).
         progress: show a progress bar (tqdm + rich).
+        eval_background: run the periodic evaluations in a process of their own (default).
 
     Raises:
         ConfigError: a bad value (the message names it), or the ``rl`` extra is missing.
@@ -611,7 +681,8 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
     factory = functools.partial(_train_env, task, base_fidelity, spec.to_json(), ep_steps)
     vec_cls = SubprocVecEnv if vec_env == "subproc" and n_envs > 1 else DummyVecEnv
     venv = make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
-    eval_env = make_env(task, base_fidelity, ep_steps)
+    evaluator = _Evaluator(task, base_fidelity, ep_steps, eval_episodes, 10_000,
+                           background=eval_background and bool(eval_every))
     tb = str(out / "tb") if importlib.util.find_spec("tensorboard") is not None else None
     if progress and (importlib.util.find_spec("tqdm") is None
                      or importlib.util.find_spec("rich") is None):
@@ -623,24 +694,30 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
                 "eval_episodes": eval_episodes, "max_minutes": max_minutes,
                 "vec_env": vec_cls.__name__, "hyper": kw, "tensorboard": tb is not None}
     (out / "train.json").write_text(json.dumps({"settings": settings}, indent=1))
-    cb = _callback(spec, out, eval_env, eval_every, eval_episodes,
+    cb = _callback(spec, out, evaluator, eval_every,
                    checkpoint_every if checkpoint_every is not None else eval_every, deadline,
-                   eval_seed=10_000, log=progress)
+                   log=progress)
     try:
         model = cls("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                     **kw)
         model.learn(total_timesteps=total, callback=cb, progress_bar=progress,
                     tb_log_name=f"{task}_{algo}")
+        learn_wall = time.monotonic() - t0
         final = save_model(model, spec, out / "model.zip")
-        if eval_every and (not cb.evals or cb.evals[-1]["timesteps"] != model.num_timesteps):
+        evaluated = {e["timesteps"] for e in cb.evals} | {p[0] for p in cb._pending}
+        if eval_every and model.num_timesteps not in evaluated:
             cb.run_eval()
+        cb.collect(wait=True)
     finally:
         venv.close()
-        eval_env.close()
+        evaluator.close()
     wall = time.monotonic() - t0
     (out / "train.json").write_text(json.dumps({
         "settings": settings, "timesteps": int(model.num_timesteps), "wall_s": round(wall, 1),
-        "steps_per_s": round(model.num_timesteps / wall, 1), "stopped_early": cb.stopped_early,
+        "steps_per_s": round(model.num_timesteps / wall, 1),
+        "learn_wall_s": round(learn_wall, 1),
+        "learn_steps_per_s": round(model.num_timesteps / learn_wall, 1),
+        "stopped_early": cb.stopped_early,
         "best_eval_success": cb.best if cb.evals else None}, indent=1))
     return TrainResult(out, final, cb.best_path, int(model.num_timesteps), wall,
                        tuple(cb.evals), cb.stopped_early)
