@@ -3,7 +3,8 @@ a NaN; every episode that ends is counted and explained.
 
 Run: ``OPENBLAS_NUM_THREADS=1 nohup python benchmarks/soak.py > soak.log 2>&1 &`` (prints a
 table, writes ``benchmarks/results/soak.json`` after every episode, so a run that is stopped
-keeps what it did). Options: ``--sim-seconds`` per preset (default 3600), ``--presets``,
+keeps what it did; with ``--ray [ADDRESS]``, the runs go to Ray workers at once and each is
+written when it ends). Options: ``--sim-seconds`` per preset (default 3600), ``--presets``,
 ``--fidelities`` (``ideal`` first, then ``gait`` where a preset has legged bases),
 ``--episode-seconds`` (default 600), ``--seed``, ``--out``. It takes hours: at the speeds of
 ``coopmanip bench`` an hour simulated is 10-40 minutes of wall time per preset and fidelity.
@@ -283,6 +284,33 @@ def print_table(rows: list[dict[str, Any]]) -> None:
               f"{r['exceptions']:>5}{r['nan_observations']:>5}  {r['done']}")
 
 
+def _soak_on_ray(plan: list[tuple[str, str]], args: argparse.Namespace, doc: dict[str, Any],
+                 write: Any) -> None:
+    """Each (preset, fidelity) run of ``plan`` as a Ray task of one CPU, with the seed it has
+    without Ray; each run's row is put in ``doc`` (in plan order) and written as it ends."""
+    from coopmanip.distributed import connect
+
+    ray = connect(args.ray or None)
+    cap = args.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+    task = ray.remote(num_cpus=1)(
+        lambda p, f, sim, ep, seed: soak_one(p, f, sim, ep, seed, lambda row: None))
+    slots: list[dict[str, Any]] = [{} for _ in plan]
+    doc["runs"].extend(slots)
+    todo = list(enumerate(plan))
+    running: dict[Any, int] = {}
+    while todo or running:
+        while todo and len(running) < cap:
+            i, (preset, fid) = todo.pop(0)
+            running[task.remote(preset, fid, args.sim_seconds, args.episode_seconds,
+                                args.seed + i)] = i
+        done, _ = ray.wait(list(running), num_returns=1)
+        i = running.pop(done[0])
+        slots[i].update(json.loads(json.dumps(ray.get(done[0]), default=str)))
+        write()
+        print_table([slots[i]])
+        sys.stdout.flush()
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sim-seconds", type=float, default=3600.0)
@@ -291,6 +319,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--fidelities", default="ideal,gait")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                    help="run the presets and fidelities on Ray workers at once (extra ray): "
+                         "alone, the cluster RAY_ADDRESS names or a local instance; or a "
+                         "cluster's address. Each run is the one it would be without Ray; the "
+                         "file is written as each run ends")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="with --ray: at most this many runs at once (default: the CPUs)")
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = Path(args.out)
@@ -317,6 +352,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         tmp.write_text(json.dumps(doc, indent=2, allow_nan=False, default=str) + "\n")
         os.replace(tmp, out)
 
+    if args.ray is not None:
+        _soak_on_ray(plan, args, doc, write)
+        print_table(doc["runs"])
+        print(f"wrote {out}")
+        return doc
     for i, (preset, fid) in enumerate(plan):
         current: dict[str, Any] = {}
         doc["runs"].append(current)

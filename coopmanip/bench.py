@@ -670,6 +670,20 @@ def markers_table(res: dict[str, Any]) -> str:
                   "position error RMS / max [mm]", "rotation error RMS [deg]"], rows)
 
 
+def ray_scaling_table(res: dict[str, Any]) -> str:
+    """The table of ``benchmarks/ray_scaling.py`` (``ray_scaling.json``): episodes per second
+    without Ray and on local Ray workers, and whether the episodes were the same."""
+    base = res["runs"][0]["episodes_per_s"]
+    rows = []
+    for r in res["runs"]:
+        k = r["workers"]
+        rows.append([r["how"], f"{r['wall_s']:.1f}", f"{r['episodes_per_s']:.2f}",
+                     f"{r['episodes_per_s'] / base:.2f}",
+                     "-" if not k else ("yes" if res["same_as_without_ray"][str(k)] else "no")])
+    return table(["run", "wall [s]", "episodes/s", "vs no Ray", "same episodes as no Ray"],
+                 rows)
+
+
 def soak_table(soak: dict[str, Any]) -> str:
     """The soak's runs (``benchmarks/results/soak.json``) as a Markdown table."""
     rows = []

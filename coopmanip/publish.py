@@ -539,6 +539,23 @@ def _markers_cost(res: Results) -> str:
             "runs, the ratio less")
 
 
+@_block("ray-scaling")
+def _ray_scaling(res: Results) -> str:
+    from coopmanip.bench import ray_scaling_table
+
+    r = res("ray_scaling")
+    w = r["worker"]
+    two = next(x for x in r["runs"] if x["workers"] == 2)
+    one = next(x for x in r["runs"] if x["workers"] == 1)
+    return (ray_scaling_table(r) + "\n\n"
+            f"{r['episodes']} episodes of `coopmanip eval {r['operator']} --task {r['task']}` at "
+            f"`{r['base_fidelity']}` ({r['simulated_s']:.0f} s simulated), on a local Ray "
+            f"instance of 2 CPUs (`benchmarks/ray_scaling.py`, each way twice in alternating "
+            f"order, the mean). 2 workers run {two['episodes_per_s'] / one['episodes_per_s']:.2f}"
+            f"x as many episodes per second as 1. A worker costs {w['start_s']:.1f} s to start "
+            f"(its env and operator made) and {w['rss_mb']:.0f} MB of memory.")
+
+
 @_block("soak-force-limit")
 def _soak_force_limit(res: Results) -> str:
     runs = [r for r in res("soak")["runs"] if r]

@@ -107,3 +107,24 @@ def test_the_cli_eval_with_ray_prints_the_same_table(tmp_path):
     assert out["ray"] == out["serial"]
     assert np.isclose(out["serial"]["peak_force_max_N"],
                       max(e["peak_force"] for e in out["serial"]["records"]))
+
+
+def test_the_soak_on_ray_runs_what_it_runs_without(tmp_path):
+    """``benchmarks/soak.py --ray --workers 2`` (two presets at once, in a process of its own
+    with its own local Ray instance): every run's row is the one without Ray, but for its
+    wall time."""
+    from pathlib import Path
+
+    soak = Path(__file__).resolve().parents[1] / "benchmarks" / "soak.py"
+    rows = {}
+    for name, extra in (("serial", []), ("ray", ["--ray", "--workers", "2"])):
+        out = tmp_path / f"{name}.json"
+        r = subprocess.run([sys.executable, str(soak), "--sim-seconds", "4",
+                            "--episode-seconds", "2", "--presets", "fixed-pair,paper-sim",
+                            "--fidelities", "ideal", "--out", str(out), *extra],
+                           capture_output=True, text=True, timeout=300, cwd=soak.parent)
+        assert r.returncode == 0, r.stderr[-2000:]
+        rows[name] = [{k: v for k, v in row.items() if k not in ("wall_s", "rtf")}
+                      for row in json.loads(out.read_text())["runs"]]
+    assert [r["preset"] for r in rows["ray"]] == ["fixed-pair", "paper-sim"]
+    assert rows["ray"] == rows["serial"] and all(r["steps"] == 80 for r in rows["ray"])
