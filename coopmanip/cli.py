@@ -8,6 +8,7 @@ replay whose metrics miss its script's checks exits with code 1 (its outputs are
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -15,16 +16,30 @@ from pathlib import Path
 from coopmanip.errors import CoopManipError
 
 
+def _scene_and_out(args: argparse.Namespace, suffix: str) -> tuple[str, Path]:
+    """``[SCENE] OUT`` or ``OUT --scene SCENE``: the scene and the output file, checked."""
+    paths = list(args.paths)
+    if len(paths) > 2 or (len(paths) == 2 and args.scene is not None):
+        raise CoopManipError(f"give the scene once, as --scene SCENE or before OUT, and one "
+                             f"OUT{suffix} file; got {' '.join(paths)}")
+    scene = paths[0] if len(paths) == 2 else args.scene
+    if scene is None:
+        raise CoopManipError(f"which scene? give --scene SCENE (a preset, e.g. paper-real) "
+                             f"and OUT{suffix}")
+    out = Path(paths[-1])
+    if out.suffix.lower() != suffix:
+        raise CoopManipError(f"OUT must be a {suffix} file, got {str(out)!r}")
+    return scene, out
+
+
 def _render_scene(args: argparse.Namespace) -> int:
     from coopmanip._gl import set_default_gl
 
+    scene, out = _scene_and_out(args, ".png")
     set_default_gl()
     from coopmanip.render import render_still
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise CoopManipError(f"OUT must be a .png file, got {str(out)!r}")
-    render_still(args.preset, out, width=args.width, height=args.height,
+    render_still(scene, out, width=args.width, height=args.height,
                  camera=args.camera, settle_s=args.settle)
     print(f"wrote {out}")
     return 0
@@ -45,6 +60,23 @@ def _render_modes(args: argparse.Namespace) -> int:
         print(f"group {p['group']} ({p['mode']}): moved up to {100 * moved:.1f} cm"
               + (f"; ended: {p['termination']}" if p["termination"] else ""))
     print(f"wrote {out}")
+    return 0
+
+
+def _export_xml(args: argparse.Namespace) -> int:
+    import mujoco
+
+    from coopmanip.models.scene import build_spec
+
+    scene, out = _scene_and_out(args, ".xml")
+    spec = build_spec(scene)
+    spec.compile()
+    xml = spec.to_xml()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(xml)
+    model = mujoco.MjModel.from_xml_path(str(out))  # it loads as written
+    print(f"wrote {out} ({model.nbody} bodies, {model.ngeom} geoms, {model.nu} actuators); "
+          f"open it with: python -m mujoco.viewer --mjcf {out}")
     return 0
 
 
@@ -173,21 +205,32 @@ def _teleop(args: argparse.Namespace) -> int:
 
 
 def _build_parser() -> argparse.ArgumentParser:
+    from coopmanip import __version__
+
     parser = argparse.ArgumentParser(
         prog="coopmanip",
         description="Cooperative mobile manipulation teams in MuJoCo (see README.md).",
     )
+    parser.add_argument("--version", action="version", version=f"coopmanip {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("render-scene", help="render a still of a preset scene to a PNG")
-    p.add_argument("preset", help="preset scene name (e.g. paper-real)")
-    p.add_argument("out", help="output .png file")
+    p.add_argument("paths", nargs="+", metavar="[SCENE] OUT",
+                   help="output .png file, after the scene's name if --scene is not given")
+    p.add_argument("--scene", default=None, help="preset scene (e.g. paper-real)")
     p.add_argument("--width", type=int, default=960)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--camera", default="team", help="camera name (default: team)")
     p.add_argument("--settle", type=float, default=0.0,
                    help="simulate this long [s] under a joint hold before rendering")
     p.set_defaults(func=_render_scene)
+
+    p = sub.add_parser("export-xml", help="write a scene as one MJCF file (python -m "
+                                          "mujoco.viewer --mjcf OUT.xml opens it)")
+    p.add_argument("paths", nargs="+", metavar="[SCENE] OUT",
+                   help="output .xml file, after the scene's name if --scene is not given")
+    p.add_argument("--scene", default=None, help="preset scene (e.g. paper-real)")
+    p.set_defaults(func=_export_xml)
 
     p = sub.add_parser("render-modes", help="draw one panel per mode group (the paper's "
                                             "Figure 3): the start translucent, the pose after "
@@ -212,8 +255,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default=None,
                    help="run in this preset: it wins over the script's 'scene' field, and "
                         "supplies the scene of a script that has none")
-    p.add_argument("--fidelity", default=None, choices=("gait", "ideal"),
-                   help="legged base fidelity instead of the script's")
+    p.add_argument("--base-fidelity", "--fidelity", dest="fidelity", default=None,
+                   choices=("gait", "ideal"), help="legged base fidelity instead of the "
+                                                  "script's (--fidelity: the same)")
     p.add_argument("--seed", type=int, default=None, help="reset seed instead of the script's")
     p.add_argument("--grasp", default=None, choices=("weld", "contact"),
                    help="how the hands hold the object: weld (default) or contact (finger "
@@ -228,7 +272,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="gamepad (SDL2, extra 'teleop'), keyboard (MuJoCo viewer keys) or "
                         "virtual (a scripted gamepad: --input FILE, headless)")
     p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
-    p.add_argument("--fidelity", default=None, choices=("gait", "ideal"))
+    p.add_argument("--base-fidelity", "--fidelity", dest="fidelity", default=None,
+                   choices=("gait", "ideal"),
+                   help="legged base fidelity (default: the scene's; --fidelity: the same)")
     p.add_argument("--localisation", default="optitrack",
                    choices=("optitrack", "ground-truth", "optitrack-markers"),
                    help="optitrack (default: the box tracker), ground-truth, or "
@@ -270,7 +316,36 @@ def _build_parser() -> argparse.ArgumentParser:
     datasets.add_cli(sub)
     bench.add_cli(sub)
     publish.add_cli(sub)
+    for sp in sub.choices.values():  # every sub-command's --help shows its defaults
+        sp.formatter_class = _DefaultsFormatter
+        for action in sp._actions:
+            if action.help is None and action.option_strings:
+                action.help = ""  # argparse prints no line for an option without help
     return parser
+
+
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Help that ends each option with its default, where the text does not already say it
+    and there is one to say (not None, not a switch's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if ("default" in text.lower() or d is None or d is False or d is argparse.SUPPRESS
+                or not action.option_strings or isinstance(action, argparse._HelpAction)):
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if action.help == "" and action.option_strings:
+            d = action.default
+            if d is None or d is False or d is argparse.SUPPRESS:
+                action = copy.copy(action)
+                action.help = None  # nothing to say: the option alone, as argparse prints it
+            else:
+                action = copy.copy(action)
+                action.help = "default: %(default)s"
+        return super()._format_action(action)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

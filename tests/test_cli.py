@@ -231,3 +231,54 @@ def test_render_modes_draws_one_panel_per_mode_group_with_the_start_translucent(
 
     with pytest.raises(ConfigError, match="render_modes.width"):
         render_modes("paper-sim", tmp_path / "x.png", width=2)
+
+
+def test_version_and_python_m_coopmanip():
+    import coopmanip
+
+    proc = _run("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"coopmanip {coopmanip.__version__}"
+    mod = subprocess.run([sys.executable, "-m", "coopmanip", "modes", "--scene", "fixed-pair"],
+                         capture_output=True, text=True, timeout=120)
+    assert mod.returncode == 0 and "manipulators" in mod.stdout
+
+
+@pytest.mark.parametrize("scene", ["paper-real", "trio"])
+def test_export_xml_writes_a_file_mujoco_loads_as_the_scene(tmp_path, scene):
+    """The written MJCF compiles on its own into the scene's model (the same bodies, geoms,
+    joints and actuators) and steps."""
+    import mujoco
+
+    from coopmanip.models.scene import build_scene
+
+    out = tmp_path / "team.xml"
+    proc = _run("export-xml", "--scene", scene, str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "python -m mujoco.viewer --mjcf" in proc.stdout
+    m, ref = mujoco.MjModel.from_xml_path(str(out)), build_scene(scene)
+    assert (m.nbody, m.ngeom, m.njnt, m.nu, m.neq) == (ref.nbody, ref.ngeom, ref.njnt, ref.nu,
+                                                        ref.neq)
+    assert np.allclose(m.body_mass, ref.body_mass) and m.opt.timestep == ref.opt.timestep
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d)
+    assert np.all(np.isfinite(d.qpos))
+
+
+def test_export_xml_and_render_scene_name_a_missing_scene_or_a_bad_file(tmp_path):
+    proc = _run("export-xml", str(tmp_path / "a.xml"))
+    assert proc.returncode == 2 and "which scene" in proc.stderr
+    proc = _run("export-xml", "fixed-pair", str(tmp_path / "a.txt"))
+    assert proc.returncode == 2 and ".xml" in proc.stderr
+    proc = _run("render-scene", "fixed-pair", str(tmp_path / "a.png"), "--scene", "trio")
+    assert proc.returncode == 2 and "give the scene once" in proc.stderr
+
+
+def test_one_name_per_option_with_the_old_spelling_kept():
+    from coopmanip.cli import _build_parser
+
+    p = _build_parser()
+    for flag in ("--base-fidelity", "--fidelity"):
+        assert p.parse_args(["replay", "fig9_sequence", flag, "ideal"]).fidelity == "ideal"
+        assert p.parse_args(["teleop", flag, "gait"]).fidelity == "gait"
+    helps = _run("eval", "--help").stdout
+    assert "default: 50" in " ".join(helps.split())  # defaults shown in --help
