@@ -310,9 +310,10 @@ def _build_parser() -> argparse.ArgumentParser:
     # train / eval (stable-baselines3, extra 'rl'), record (extra 'datasets'), bench and
     # publish: their modules register themselves
     from coopmanip import bench, publish
-    from coopmanip.learning import datasets, rl
+    from coopmanip.learning import datasets, plot_training, rl
 
     rl.add_cli(sub)
+    plot_training.add_cli(sub)
     datasets.add_cli(sub)
     bench.add_cli(sub)
     publish.add_cli(sub)

@@ -78,3 +78,22 @@ def test_periodic_evaluation_runs_while_the_training_goes_on(tmp_path):
         tmp_path / "evals" / f"step_{best['timesteps']}.zip").read_bytes()
     info = json.loads((tmp_path / "train.json").read_text())
     assert info["learn_steps_per_s"] >= info["steps_per_s"] > 0
+
+
+def test_training_logs_through_sb3s_logger_and_plot_training_draws_them(tmp_path):
+    import csv
+
+    from cli_harness import run_cli
+
+    res = _short(tmp_path, 2048, eval_every=1024, eval_episodes=1, episode_steps=20)
+    rows = list(csv.DictReader((tmp_path / "logs" / "progress.csv").open()))
+    # a row per rollout; an update's losses are in the next rollout's row
+    assert len(rows) == 2 and [int(float(r["time/total_timesteps"])) for r in rows] == [
+        1024, res.timesteps]
+    assert float(rows[-1]["train/value_loss"]) > 0
+    proc = run_cli("plot-training", str(tmp_path), "--out", str(tmp_path / "curves.png"))
+    assert proc.returncode == 0, proc.stderr
+    png = tmp_path / "curves.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    proc = run_cli("plot-training", str(tmp_path / "nothing"))
+    assert proc.returncode == 2 and "not a training run" in proc.stderr

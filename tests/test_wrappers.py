@@ -110,3 +110,56 @@ def test_an_episode_written_to_mp4(tmp_path):
     assert not list(tmp_path.glob("*.partial.mp4"))
     with pytest.raises(ConfigError, match="mp4"):
         coopmanip.write_mp4(frames, tmp_path / "ep.avi")
+
+
+def test_flat_observation_is_gymnasiums_flatten_with_the_bounds_kept():
+    env = SingleMode(_carry(), mode=0)
+    flat = FlatObservation(env)
+    want = gym.spaces.flatten_space(env.observation_space)
+    assert isinstance(flat, gym.wrappers.FlattenObservation)
+    assert flat.observation_space.shape == want.shape
+    assert np.array_equal(flat.observation_space.low, want.low.astype(np.float32))
+    assert np.array_equal(flat.observation_space.high, want.high.astype(np.float32))
+    assert np.isfinite(flat.observation_space.low).any()  # real bounds, not -inf everywhere
+    obs, _ = flat.reset(seed=0)
+    raw, _ = env.reset(seed=0)
+    assert obs.dtype == np.float32 and flat.observation_space.contains(obs)
+    assert np.allclose(obs, gym.spaces.flatten(env.observation_space, raw))
+    assert flat.keys == tuple(env.observation_space.spaces)
+    with pytest.raises(ConfigError, match="Dict observation"):
+        FlatObservation(flat)
+
+
+def test_discrete_commands_give_gymnasium_play_its_keys():
+    """Every key combination maps to a valid, distinct command: one axis pushed in one mode
+    (a digit picks the mode), and no key is the noop."""
+    env = DiscreteCommands(_carry())
+    keys = env.get_keys_to_action()
+    assert all(env.action_space.contains(a.astype(np.int64)) for a in keys.values())
+    assert len({tuple(a) for a in keys.values()}) == len(keys)
+    assert keys[("w",)].tolist() == [0, 0, 1] and keys[("e",)].tolist() == [0, 5, 0]
+    assert keys[("2", "a")].tolist() == [1, 1, 1] and keys[("2",)].tolist() == [1, 6, 0]
+    assert env.action_space.contains(env.noop.astype(np.int64))
+    assert env.action(env.noop)["axes"].tolist() == [0.0] * 6
+    # gymnasium's play finds them on the env it is given, wrapped or not
+    pytest.importorskip("pygame")
+    from gymnasium.utils.play import PlayableGame
+
+    game = PlayableGame.__new__(PlayableGame)
+    game.env = gym.wrappers.RecordEpisodeStatistics(env)
+    assert game._get_relevant_keys(None) == {c for k in keys for c in k}
+
+
+def test_gymnasium_make_with_the_module_prefix_in_a_fresh_process():
+    """``gym.make("coopmanip:coopmanip/Carry-v0")`` imports coopmanip itself."""
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym\n"
+            "env = gym.make('coopmanip:coopmanip/Carry-v0', scene='fixed-mobile', "
+            "base_fidelity='ideal')\n"
+            "obs, info = env.reset(seed=0)\n"
+            "print(type(env.unwrapped).__name__, sorted(obs)[:2])\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert r.stdout.startswith("CoopManipEnv")

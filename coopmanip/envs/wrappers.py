@@ -4,14 +4,15 @@
   grips held closed (or as given).
 - :class:`DiscreteCommands`: ``MultiDiscrete([T, 7, 2])`` = (mode, axis, sign): push one axis
   (or none: axis 6) full stick in one direction, the gamepad's d-pad as an action space.
-- :class:`FlatObservation`: the Dict observation flattened to one float32 vector (for
-  algorithms without Dict support); the layout is in :attr:`FlatObservation.keys`.
+- :class:`FlatObservation`: Gymnasium's ``FlattenObservation`` (one float32 vector for
+  algorithms without Dict support, bounds kept); the layout is in :attr:`FlatObservation.keys`.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import FlattenObservation
 
 from coopmanip.envs.teleop_env import coop_env
 from coopmanip.errors import ConfigError, InvalidAction
@@ -81,6 +82,29 @@ class DiscreteCommands(gym.ActionWrapper):
         self._space = gym.spaces.MultiDiscrete([len(self.modes), 7, 2])
         self.action_space = self._space
 
+    #: the keys :meth:`get_keys_to_action` pushes each axis with: (+, -)
+    AXIS_KEYS = (("w", "s"), ("a", "d"), ("r", "f"), ("l", "j"), ("i", "k"), ("q", "e"))
+
+    def get_keys_to_action(self) -> dict[tuple[str, ...], np.ndarray]:
+        """Keys for :func:`gymnasium.utils.play.play` (``noop`` = :attr:`noop`): ``w``/``s``
+        push x +/-, ``a``/``d`` y, ``r``/``f`` z, ``l``/``j`` roll, ``i``/``k`` pitch,
+        ``q``/``e`` yaw, in the first mode; a digit ``1``-``9`` held with them picks the
+        wrapper's first nine modes (alone: that mode, no axis)."""
+        out: dict[tuple[str, ...], np.ndarray] = {}
+        for m in range(min(len(self.modes), 9)):
+            digit = () if m == 0 else (str(m + 1),)
+            if digit:
+                out[digit] = np.array([m, 6, 0])
+            for axis, (plus, minus) in enumerate(self.AXIS_KEYS):
+                out[tuple(sorted((*digit, plus)))] = np.array([m, axis, 1])
+                out[tuple(sorted((*digit, minus)))] = np.array([m, axis, 0])
+        return out
+
+    @property
+    def noop(self) -> np.ndarray:
+        """The action of no key: the first mode, no axis."""
+        return np.array([0, 6, 0])
+
     def action(self, action: np.ndarray) -> dict:
         a = np.asarray(action).astype(int)
         if a.shape != (3,) or not self.action_space.contains(a.astype(np.int64)):
@@ -92,30 +116,21 @@ class DiscreteCommands(gym.ActionWrapper):
         return {"mode": self.modes[a[0]], "axes": axes, "grip": self.grip}
 
 
-class FlatObservation(gym.ObservationWrapper):
-    """Flatten the Dict observation to float32 (one-hot for the mode)."""
+class FlatObservation(FlattenObservation):
+    """Gymnasium's :class:`~gymnasium.wrappers.FlattenObservation` (one float32 vector, a
+    one-hot for the mode, the Dict's bounds kept), with the layout named: :attr:`keys` are
+    the Dict's keys in the order they are laid out."""
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
         space = env.observation_space
-        assert isinstance(space, gym.spaces.Dict)
+        if not isinstance(space, gym.spaces.Dict):
+            raise ConfigError(f"FlatObservation flattens a Dict observation, got {space!r}")
+        super().__init__(env)
         self.keys = tuple(space.spaces)
-        self._dict_space = space
-        size = 0
-        for k in self.keys:
-            s = space[k]
-            size += (int(s.n) if isinstance(s, gym.spaces.Discrete)
-                     else int(np.prod(s.shape or ())))
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        box = self.observation_space
+        assert isinstance(box, gym.spaces.Box)
+        self.observation_space = gym.spaces.Box(box.low.astype(np.float32),
+                                                box.high.astype(np.float32), dtype=np.float32)
 
     def observation(self, obs: dict) -> np.ndarray:
-        parts = []
-        for k in self.keys:
-            s = self._dict_space[k]
-            if isinstance(s, gym.spaces.Discrete):
-                one = np.zeros(s.n, np.float32)
-                one[int(obs[k])] = 1.0
-                parts.append(one)
-            else:
-                parts.append(np.asarray(obs[k], np.float32).ravel())
-        return np.concatenate(parts)
+        return np.asarray(super().observation(obs), dtype=np.float32)
