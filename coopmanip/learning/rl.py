@@ -15,11 +15,12 @@ What ``train`` writes in ``--out``: ``model.zip`` (the final policy), ``best_mod
 best periodic evaluation), ``checkpoints/step_<N>.zip``, ``evals/step_<N>.zip`` (the snapshots
 the periodic evaluations ran on, in a process of their own while the training went on),
 ``episodes.csv`` (every training episode: steps, return, length, success), ``evals.json`` (the
-periodic evaluations),
-``train.json`` (the run's settings and timing) and ``tb/`` (TensorBoard logs, when TensorBoard
-is installed). Model files hold pickles: never load one from a source you do not trust
-(:func:`~coopmanip.policies.agents.load_model` rebuilds the pickled fields instead of
-unpickling them, and refuses anything that is not a coopmanip model zip).
+periodic evaluations), ``train.json`` (the run's settings and timing) and ``logs/``
+(stable-baselines3's logger: ``progress.csv``, and TensorBoard's event files when TensorBoard
+is installed; ``coopmanip plot-training OUT`` draws the curves). Model files hold pickles:
+never load one from a source you do not trust (:func:`~coopmanip.policies.agents.load_model`
+rebuilds the pickled fields instead of unpickling them, and refuses anything that is not a
+coopmanip model zip).
 
 Nothing heavy is imported with this module: SB3 and torch load inside :func:`train` and when
 a model is evaluated.
@@ -325,10 +326,12 @@ def make_operator(which: str | Path, env: gym.Env, seed: int = 0,
         return LinearCarry(env)
     if str(which) == "random":
         return RandomOperator(env, seed=seed)
-    from coopmanip.learning import bc
+    from coopmanip.learning import bc, rllib
 
     if bc.is_bc_model(which):
         return bc.BCOperator(which, env)
+    if rllib.is_rllib_model(which):
+        return rllib.RLlibOperator(which, env)
     return AgentOperator(which, env, deterministic=deterministic)
 
 
@@ -359,7 +362,7 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         ConfigError: not a model zip (see
             :func:`~coopmanip.policies.agents.check_model_file`), a task mismatch, bad values.
     """
-    from coopmanip.learning import bc
+    from coopmanip.learning import bc, rllib
 
     name = str(model)
     if name in BASELINES:
@@ -374,6 +377,12 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         task = bspec.task
         fid = base_fidelity or "ideal"
         name = "bc"
+    elif rllib.is_rllib_model(model):
+        rspec = rllib.RLlibPolicy(model).spec
+        if task is not None and task != rspec.task:
+            raise ConfigError(f"model {name!r} was trained on task {rspec.task!r}, not {task!r}")
+        task = rspec.task
+        fid = base_fidelity or rspec.base_fidelity
     else:
         spec = read_spec(check_model_file(model))
         if task is not None and task != spec.task:
@@ -683,7 +692,7 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
     venv = make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
     evaluator = _Evaluator(task, base_fidelity, ep_steps, eval_episodes, 10_000,
                            background=eval_background and bool(eval_every))
-    tb = str(out / "tb") if importlib.util.find_spec("tensorboard") is not None else None
+    tb = str(out / "logs") if importlib.util.find_spec("tensorboard") is not None else None
     if progress and (importlib.util.find_spec("tqdm") is None
                      or importlib.util.find_spec("rich") is None):
         print("no progress bar: it needs tqdm and rich (pip install 'coopmanip[rl]')")
@@ -698,8 +707,12 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
                    checkpoint_every if checkpoint_every is not None else eval_every, deadline,
                    log=progress)
     try:
-        model = cls("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
-                    **kw)
+        model = cls("MlpPolicy", venv, seed=seed, verbose=0, device="cpu", **kw)
+        # stable-baselines3's own logger: logs/progress.csv, and TensorBoard's event files in
+        # logs/ when TensorBoard is installed
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(str(out / "logs"), ["csv"] + (["tensorboard"] if tb else [])))
         model.learn(total_timesteps=total, callback=cb, progress_bar=progress,
                     tb_log_name=f"{task}_{algo}")
         learn_wall = time.monotonic() - t0
@@ -727,6 +740,8 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.backend == "rllib":
+        return _cmd_train_rllib(args)
     if args.algo == "bc":
         return _cmd_train_bc(args)
     if args.task not in TASKS:
@@ -742,6 +757,22 @@ def _cmd_train(args: argparse.Namespace) -> int:
         last = res.evals[-1]
         print(f"last evaluation: success {100 * last['success_rate']:.0f}% over "
               f"{last['episodes']} episodes")
+    return 0
+
+
+def _cmd_train_rllib(args: argparse.Namespace) -> int:
+    from coopmanip.learning.rllib import train_rllib
+
+    if args.algo != "ppo":
+        raise ConfigError(f"--backend rllib trains ppo, not {args.algo!r}")
+    res = train_rllib(args.task, steps=args.steps, n_envs=args.n_envs,
+                      base_fidelity=args.base_fidelity, out=args.out, seed=args.seed,
+                      action=args.action, max_minutes=args.max_minutes,
+                      episode_steps=args.episode_steps, address=args.ray or None,
+                      progress=not args.no_progress)
+    print(f"trained {res.timesteps} steps in {res.wall_s / 60:.1f} min with RLlib "
+          f"({res.iterations} iterations{', time budget reached' if res.stopped_early else ''})"
+          f"; saved {res.model} (coopmanip eval {res.model})")
     return 0
 
 
@@ -797,7 +828,8 @@ def add_cli(subparsers: Any) -> None:
     Each sets ``func`` (``args -> exit code``); errors are :class:`CoopManipError` for the
     caller to report.
     """
-    p = subparsers.add_parser("train", help="train a policy with stable-baselines3 (extra rl)")
+    p = subparsers.add_parser("train", help="train a policy with stable-baselines3 (extra rl) or "
+                                            "RLlib (--backend rllib, extra rllib)")
     p.add_argument("--task", choices=EVAL_TASKS, required=True,
                    help="the task (transport: ppo or sac with the hybrid action, or bc)")
     p.add_argument("--algo", choices=(*ALGOS, "bc"), default="ppo",
@@ -830,6 +862,13 @@ def add_cli(subparsers: Any) -> None:
                    help="cut training episodes at N control steps (default: 400 carry, "
                         "200 reorient)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
+                   help="sb3: stable-baselines3 in this process and --n-envs env processes "
+                        "(default); rllib: RLlib's PPO with --n-envs Ray env runners (extra "
+                        "rllib)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="--backend rllib: the Ray cluster (default: RAY_ADDRESS or a local "
+                        "instance)")
     p.set_defaults(func=_cmd_train)
 
     e = subparsers.add_parser("eval", help="evaluate a model zip, or the scripted / random / "
