@@ -442,6 +442,7 @@ class TeamController:
         self._last_pos_error = {}
         self._follow_scale = 1.0
         self._strain_sum, self._strain_n, self._comply, self._strain_filt = {}, 0, {}, {}
+        self._each_targets: dict[str, np.ndarray] = {}
         est = self.estimate(data)
         self.ik.set_bases(est.bases, est.state.object_pose)
         return est
@@ -597,6 +598,61 @@ class TeamController:
             notes.append(bump)
         notes += self._drive(twists)
         return ControlStep(mode, refused, twists, targets, formation_err, ik_res, events, notes)
+
+    def command_each(self, model: mujoco.MjModel, data: mujoco.MjData,
+                     base_axes: Mapping[str, np.ndarray], ee_axes: Mapping[str, np.ndarray],
+                     grip: np.ndarray) -> ControlStep:
+        """One control step in which every robot is commanded on its own, with no mode to
+        couple them (one agent per robot, :mod:`coopmanip.pettingzoo`): ``base_axes[name]``
+        (vx, vy, yaw) in [-1, 1] scaled by :attr:`rate_limits` (a fixed base ignores it),
+        ``ee_axes[name]`` (vx, vy, vz, wx, wy, wz) in [-1, 1] the EE's linear rate
+        (``ee_linear`` per axis) and angular rate (``object_angular``) in the robot's base
+        frame, and ``grip`` (n,) of 0/1. Nothing keeps the robots that hold the object
+        together: pulling it apart is theirs to avoid (the internal force and the slips say
+        when they do). The team's mode is left as it was."""
+        events = self._grips(data, grip)
+        est = self.estimate(data)
+        self._set_holding(data)
+        self._captured = None  # a mode entered after this starts from the scene as it is
+        rl, dt = self.rate_limits, self.control_dt
+        twists = {n: np.zeros(3) for n in self.names}
+        targets: dict[str, np.ndarray | None] = dict.fromkeys(self.names)
+        each = self._each_targets
+        for n in self.names:
+            if self._mobile[n] and est.tracking != "lost":
+                a = np.clip(np.asarray(base_axes.get(n, np.zeros(3)), dtype=float), -1.0, 1.0)
+                twists[n] = rl.base_twist(np.array([a[0], a[1], 0.0, 0.0, 0.0, a[2]]))
+            e = np.clip(np.asarray(ee_axes.get(n, np.zeros(6)), dtype=float), -1.0, 1.0)
+            T = each.get(n)
+            if T is None:
+                T = np.array(est.state.ee_poses[n], dtype=float)
+            R_base = est.bases[n][:3, :3]
+            T = T.copy()
+            T[:3, 3] += R_base @ (e[:3] * rl.ee_linear * dt)
+            w = R_base @ (e[3:] * rl.object_angular * dt)
+            if np.any(w):
+                rot = np.empty(9)
+                quat = np.empty(4)
+                mujoco.mju_axisAngle2Quat(quat, w / np.linalg.norm(w), float(np.linalg.norm(w)))
+                mujoco.mju_quat2Mat(rot, quat)
+                T[:3, :3] = rot.reshape(3, 3) @ T[:3, :3]
+            targets[n] = T
+        self._keep_stations(self.mode, est, twists)
+        ik_res = self._plan_arms(est, twists, targets)
+        # the targets follow the arms where they fall short (a target run ahead of a stopped
+        # arm would pull it on later)
+        self._each_targets = {n: (T if ik_res.pos_error.get(n, 0.0) < 0.02
+                                  else np.array(est.state.ee_poses[n], dtype=float))
+                              for n, T in targets.items() if T is not None}
+        self.servo.set_targets(ik_res.q, dt)
+        self._planned_q = {n: np.array(q, dtype=float) for n, q in ik_res.q.items()}
+        self._last_pos_error = dict(ik_res.pos_error)
+        notes = self._unreached_notes(ik_res)
+        bump = self._bumpers(data, twists, est)
+        if bump:
+            notes.append(bump)
+        notes += self._drive(twists)
+        return ControlStep(self.mode, "", twists, targets, {}, ik_res, events, notes)
 
     def _couple(self, mode: Mode, axes: np.ndarray, est: Estimate, captured: Captured
                 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray | None],

@@ -538,8 +538,41 @@ class CoopManipEnv(gym.Env):
         if not self._reset_done:
             raise CoopManipError("call reset() before step()")
         mode_i, axes, grip = self._check_action(action)
+        return self._run(self.team.command(self.model, self.data, mode_i, axes, grip))
+
+    def step_robots(self, base: Any, ee: Any, grip: Any):
+        """A step in which every robot is commanded on its own, with no mode coupling them
+        (one agent per robot: :mod:`coopmanip.pettingzoo`): ``base`` (n, 3) the bases'
+        (vx, vy, yaw) and ``ee`` (n, 6) the EEs' linear and angular rates in each robot's base
+        frame, all in [-1, 1] of the rate limits, and ``grip`` (n,) of 0/1, in robot order.
+        Returns what :meth:`step` does."""
+        if not self._reset_done:
+            raise CoopManipError("call reset() before step_robots()")
+        n = len(self._names)
+        arrays = []
+        for name, v, shape in (("base", base, (n, 3)), ("ee", ee, (n, 6)), ("grip", grip, (n,))):
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                raise InvalidAction(f"step_robots: {name} must be numbers of shape {shape}, "
+                                    f"got {v!r}") from None
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise InvalidAction(f"step_robots: {name} must be finite numbers of shape "
+                                    f"{shape} (robot order {list(self._names)}), got shape "
+                                    f"{a.shape}")
+            arrays.append(a)
+        b, e, g = arrays
+        if np.any((g != 0) & (g != 1)):
+            raise InvalidAction(f"step_robots: grip must be 0 or 1 per robot, got {g.tolist()}")
+        names = self._names
+        control = self.team.command_each(
+            self.model, self.data, {r: b[i] for i, r in enumerate(names)},
+            {r: e[i] for i, r in enumerate(names)}, g.astype(np.int8))
+        return self._run(control)
+
+    def _run(self, control: ControlStep):
+        """The physics of a control step after its command, and what the step returns."""
         m, d = self.model, self.data
-        control = self.team.command(m, d, mode_i, axes, grip)
         for k in range(self.n_sub):
             self.team.before_substep(d)
             mujoco.mj_step(m, d)
