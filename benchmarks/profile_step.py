@@ -1,11 +1,13 @@
 """Where an env step's time goes: wall time per control step of each piece, on one preset.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/profile_step.py [PRESET] [FIDELITY] [STEPS]``
-(defaults ``paper-real gait 300``; prints a table, writes nothing). The env runs the bench
-workload (``coopmanip.bench``: the whole team moving with the object at half stick). Each
-piece (``mj_step``, the base drivers, their gaits and trunk estimators, the IK, the servo, the
-tracker, the team's command / estimate / per-physics-step work, the coupling, the grasp
-wrenches, the observation...) is wrapped with a ``perf_counter`` timer, so
+(defaults ``paper-real gait 300``; prints a table, writes nothing), or ``... profile_step.py
+--write [FILE]``: ``paper-real`` at ``gait`` and ``ideal`` and ``trio`` at ``gait``, each beside
+bare ``mj_step`` on its model, into ``benchmarks/results/profile_step.json`` (docs/scale.md).
+The env runs the bench workload (``coopmanip.bench``: the whole team moving with the object
+at half stick). Each piece (``mj_step``, the base drivers, their gaits and trunk estimators,
+the IK, the servo, the tracker, the team's command / estimate / per-physics-step work, the
+coupling, the grasp wrenches, the observation...) is wrapped with a ``perf_counter`` timer, so
 the whole step is a little slower than in ``coopmanip bench``; the pieces' shares are what
 this is for. Nested pieces (``ArmIK.forward`` inside the estimate) are also counted in their
 caller.
@@ -109,10 +111,50 @@ def profile(preset: str = "paper-real", fidelity: str = "gait", steps: int = 300
     for label, t in sorted(total.items(), key=lambda kv: -kv[1]):
         print(f"{label:28s} {1e3 * t / steps:9.3f} {calls[label] / steps:12.1f} "
               f"{1e6 * t / max(calls[label], 1):9.1f}")
-    return {"step_s": step, "pieces_s": {k: v / steps for k, v in total.items()}}
+    return {"step_s": step, "control_dt": env.control_dt,
+            "pieces_s": {k: v / steps for k, v in total.items()},
+            "calls_per_step": {k: calls[k] / steps for k in total}}
+
+
+def _bare_rate(preset: str, fidelity: str, steps: int = 2000) -> float:
+    """Real-time factor of bare ``mj_step`` on the preset's model from its start pose."""
+    env = CoopManipEnv(scene=preset, base_fidelity=fidelity)
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    t = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    rate = steps * m.opt.timestep / (time.perf_counter() - t)
+    env.close()
+    return rate
+
+
+def write(path: str) -> dict:
+    """Profiles of ``paper-real`` at ``gait`` and ``ideal`` and ``trio`` at ``gait``, each
+    beside bare ``mj_step`` on its model, as JSON (docs/scale.md's tables)."""
+    import json
+
+    from coopmanip.bench import _load, _machine
+
+    out: dict[str, Any] = {"machine": _machine(), "load_before": _load(), "cases": []}
+    for preset, fidelity in (("paper-real", "gait"), ("paper-real", "ideal"),
+                             ("trio", "gait")):
+        bare = _bare_rate(preset, fidelity)
+        res = profile(preset, fidelity, 300)
+        bare = (bare + _bare_rate(preset, fidelity)) / 2.0  # before and after: the drift
+        out["cases"].append({"preset": preset, "fidelity": fidelity, "bare_rtf": bare, **res})
+    with open(path, "w") as f:
+        json.dump(out, f, indent=2)
+        f.write("\n")
+    print(f"wrote {path}")
+    return out
 
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    profile(args[0] if args else "paper-real", args[1] if len(args) > 1 else "gait",
-            int(args[2]) if len(args) > 2 else 300)
+    if args and args[0] == "--write":
+        write(args[1] if len(args) > 1 else os.path.join(
+            os.path.dirname(os.path.abspath(__file__)), "results", "profile_step.json"))
+    else:
+        profile(args[0] if args else "paper-real", args[1] if len(args) > 1 else "gait",
+                int(args[2]) if len(args) > 2 else 300)

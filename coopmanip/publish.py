@@ -539,6 +539,71 @@ def _markers_cost(res: Results) -> str:
             "runs, the ratio less")
 
 
+#: what each profiled piece is and where it runs (docs/scale.md's table; a description, not a
+#: measurement)
+_SCALE_WHERE = {
+    "mj_step": "MuJoCo (C): the physics, every physics step",
+    "team.before_substep": "Python: per physics step, the base drivers and the arm servo",
+    "LeggedDriver.apply": "Python: per physics step and legged base, its gait and estimator",
+    "LeggedController.compute": "Python (plain floats): the gait's stance QP and torques",
+    "TrunkEstimator.update": "Python (plain floats): the trunk's IMU, legs and Kalman filter",
+    "ArmServo.apply": "numpy: the arm servo's set-points",
+    "team.after_substep": "Python: per physics step, the tracker and the grasp checks",
+    "team.command": "Python: per control step, modes, coupling, IK and the checks",
+    "ArmIK.solve": "mink + daqp (a QP per iteration, C): the arms' IK",
+    "couple": "numpy: the mode's coupling (targets for every arm and base)",
+    "team.estimate": "Python: per control step, the team's estimated state",
+    "team.status": "Python: per control step, grasps, forces, falls",
+}
+#: the pieces docs/scale.md's profile lists, in order (the others are inside them or small)
+_SCALE_PIECES = ("mj_step", "team.command", "ArmIK.solve", "couple", "team.before_substep",
+                 "LeggedDriver.apply", "LeggedController.compute", "TrunkEstimator.update",
+                 "ArmServo.apply", "team.after_substep", "team.estimate", "team.status")
+
+
+@_block("scale-profile")
+def _scale_profile(res: Results) -> str:
+    from coopmanip.bench import table
+
+    prof = res("profile_step")
+    where = _SCALE_WHERE
+    cases = prof["cases"]
+    head = ["piece", "where it runs"] + [f"`{c['preset']}` {c['fidelity']} [ms]" for c in cases]
+    rows = []
+    for piece in _SCALE_PIECES:
+        if not any(piece in c["pieces_s"] for c in cases):
+            continue
+        rows.append([f"`{piece}`", where.get(piece, "Python")] + [
+            f"{1e3 * c['pieces_s'][piece]:.2f}" if piece in c["pieces_s"] else "-"
+            for c in cases])
+    rows.append(["whole control step", ""] + [f"{1e3 * c['step_s']:.2f}" for c in cases])
+    return table(head, rows) + (
+        "\n\nMilliseconds per 50 ms control step (`benchmarks/results/profile_step.json`). "
+        "`LeggedDriver.apply` (the gait and the estimator of each legged base) runs inside "
+        "`team.before_substep`, and `ArmIK.solve` and `couple` inside `team.command`.")
+
+
+@_block("scale-bound")
+def _scale_bound(res: Results) -> str:
+    from coopmanip.bench import table
+
+    rows = []
+    for c in res("profile_step")["cases"]:
+        step, dt = c["step_s"], c["control_dt"]
+        phys = c["pieces_s"].get("mj_step", 0.0)
+        rest = step - phys
+        rows.append([f"`{c['preset']}` {c['fidelity']}", f"{dt / step:.1f}",
+                     f"{c['bare_rtf']:.0f}", f"{100 * phys / step:.0f}%",
+                     f"{1e3 * rest:.2f}", f"{dt / rest:.1f}"])
+    return table(["team", "env real-time factor (timers on)", "bare mj_step real-time factor",
+                  "physics' share of the step", "controllers per control step [ms]",
+                  "controllers' own bound (physics free) [x real time]"], rows) + (
+        "\n\nThe last column is what one core could reach per env if the physics cost "
+        "nothing: the controllers alone, as they run today, allow no more. A batched port "
+        "therefore has to move the controllers onto the accelerator with the physics; then "
+        "the bound is the accelerator's throughput of both, which only a port can measure.")
+
+
 @_block("ray-scaling")
 def _ray_scaling(res: Results) -> str:
     from coopmanip.bench import ray_scaling_table
@@ -850,6 +915,28 @@ def _rl_curve(res: Results) -> str:
         lines.append(f"| {_n(e['timesteps'])} | {e['wall_s'] / 60:.1f} | {train} | "
                      f"{100 * e['success_rate']:.0f}% | {e['time_to_goal_s']:.1f} |")
     return "\n".join(lines)
+
+
+@_block("rl-throughput")
+def _rl_throughput(res: Results) -> str:
+    t = res("throughput")
+    before, after = t["env_rate_before"]["steps_per_s"], t["env_rate_after"]["steps_per_s"]
+    ratio = t["ppo_over_env"]
+    verdict = "meets" if ratio >= t["target"] else "misses"
+    overlap = t["eval_overlap_s"]
+    return _wrap_prose(
+            f"PPO on Carry at `{t['base_fidelity']}` with {t['n_envs']} envs trained for "
+            f"{t['ppo_learn_wall_s'] / 60:.0f} minutes at {t['ppo_learn_steps_per_s']:.0f} env "
+            f"steps per second ({_n(t['ppo_timesteps'])} steps), against the envs' own "
+            f"{t['env_steps_per_s']:.0f} steps per second (the same two env processes stepped "
+            f"with random actions, {before:.0f} before the training and {after:.0f} after): "
+            f"{100 * ratio:.0f}%, which {verdict} the {100 * t['target']:.0f}% target "
+            f"(`benchmarks/throughput.py`). Its {t['evaluations']} periodic evaluations ran "
+            f"in a process of their own while the training went on (each took "
+            f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end). The gap to the envs' "
+            "own rate is the learner's share of the two cores: its policy runs between the env "
+            "steps, its updates while the envs wait, and the evaluation process shares the "
+            "cores with the env processes.")
 
 
 @_block("rl-training")

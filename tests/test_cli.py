@@ -282,3 +282,18 @@ def test_one_name_per_option_with_the_old_spelling_kept():
         assert p.parse_args(["teleop", flag, "gait"]).fidelity == "gait"
     helps = _run("eval", "--help").stdout
     assert "default: 50" in " ".join(helps.split())  # defaults shown in --help
+
+
+def test_the_api_reference_builds_from_the_docstrings(tmp_path):
+    """``python docs/build_api.py OUT``: a page per public module, with the classes and their
+    methods' docstrings in it."""
+    pytest.importorskip("pdoc")
+    r = subprocess.run([sys.executable, str(ROOT / "docs" / "build_api.py"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "MUJOCO_GL": "egl"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    page = (tmp_path / "coopmanip" / "envs" / "teleop_env.html").read_text()
+    assert "CoopManipEnv" in page and "step_robots" in page
+    for mod in ("markers", "distributed", "pettingzoo", "dm_env"):
+        assert (tmp_path / "coopmanip" / f"{mod}.html").is_file(), mod
+    assert (tmp_path / "index.html").is_file() and (tmp_path / "search.js").is_file()

@@ -59,7 +59,7 @@ from coopmanip.models.config import (
     TerrainConfig,
     scene_preset,
 )
-from coopmanip.models.scene import compile_scene, reset_to_start
+from coopmanip.models.scene import TRACK_CAMERA, compile_scene, reset_to_start, wrist_camera
 
 __all__ = ["CoopManipEnv", "INFO_KEYS", "Limits", "LOCALISATIONS", "UNREACHED_M",
            "UNREACHED_RAD"]
@@ -112,6 +112,15 @@ class CoopManipEnv(gym.Env):
         rate_limits, ik, servo, formation, limits: controller configs.
         max_episode_seconds: truncation time [s] (``None``: never truncates).
         width, height: render size [px].
+        render_camera: the camera ``render()`` shows in ``rgb_array`` mode (default
+            ``'team_track'``, which follows the team; ``'team'`` stays where it is).
+        obs_mode: ``'state'`` (default), ``'rgb'`` (also an image from each camera of
+            ``obs_cameras``: ``rgb_<camera>``, (H, W, 3) uint8) or ``'rgbd'`` (and its depth:
+            ``depth_<camera>``, (H, W, 1) float32 [m]), rendered offscreen on the CPU
+            (camera names with ``/`` as ``_``).
+        obs_cameras: the cameras of the images (default: every robot's wrist camera,
+            ``'<robot>/wrist'``, and ``'team_track'``).
+        obs_width, obs_height: the images' size [px] (default 128 x 96).
 
     Raises:
         ConfigError: a bad option (the message names it and what is allowed), ``'human'``
@@ -142,6 +151,11 @@ class CoopManipEnv(gym.Env):
         max_episode_seconds: float | None = None,
         width: int = 640,
         height: int = 480,
+        render_camera: str = TRACK_CAMERA,
+        obs_mode: str = "state",
+        obs_cameras: tuple[str, ...] | list[str] | None = None,
+        obs_width: int = 128,
+        obs_height: int = 96,
     ) -> None:
         task_obj = make_task(task, task_params)
         #: the trunk estimator of the legged bases at gait fidelity: 'kalman' or 'ground-truth'
@@ -206,11 +220,66 @@ class CoopManipEnv(gym.Env):
             "mode": gym.spaces.Discrete(T),
         }
         obs.update(self.task.observation_space())
+        self.obs_mode, self.obs_cameras, self._obs_size = self._check_camera_options(
+            obs_mode, obs_cameras, obs_width, obs_height, render_camera)
+        h, w = self._obs_size
+        for cam in self.obs_cameras:
+            key = cam.replace("/", "_")
+            obs[f"rgb_{key}"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
+            if self.obs_mode == "rgbd":
+                obs[f"depth_{key}"] = gym.spaces.Box(0.0, np.inf, (h, w, 1), np.float32)
         self.observation_space = gym.spaces.Dict(obs)
+        self.render_camera = render_camera
         self._renderer: mujoco.Renderer | None = None
+        self._cam_renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
         self._width, self._height = int(width), int(height)
         self._reset_done = False
+
+    def _check_camera_options(self, obs_mode: str, cams: Any, width: Any, height: Any,
+                              render_camera: str) -> tuple[str, tuple[str, ...],
+                                                           tuple[int, int]]:
+        from coopmanip.validate import check_int
+
+        modes = ("state", "rgb", "rgbd")
+        if obs_mode not in modes:
+            raise UnknownNameError("obs_mode", obs_mode, modes)
+        names = [self.model.camera(i).name for i in range(self.model.ncam)]
+        for cam in (render_camera, *(cams or ())):
+            if cam not in names:
+                raise UnknownNameError("camera", cam, names)
+        w = check_int("CoopManipEnv", "obs_width", width, 8, 2048)
+        h = check_int("CoopManipEnv", "obs_height", height, 8, 2048)
+        if obs_mode == "state":
+            return obs_mode, (), (h, w)
+        if cams is None:
+            cams = [wrist_camera(r.name) for r in self.layout.robots] + [TRACK_CAMERA]
+        cams = tuple(cams)
+        if not cams or len(set(cams)) < len(cams):
+            raise ConfigError(f"obs_cameras must name one or more cameras, each once; got "
+                              f"{list(cams)} (cameras: {', '.join(names)})")
+        return obs_mode, cams, (h, w)
+
+    def _images(self) -> dict[str, np.ndarray]:
+        """The camera observations of the scene as it is now."""
+        r = self._cam_renderer
+        if r is None:
+            set_default_gl()
+            from coopmanip.render import offscreen_renderer
+
+            h, w = self._obs_size
+            r = self._cam_renderer = offscreen_renderer(self.model, h, w)
+        out: dict[str, np.ndarray] = {}
+        for cam in self.obs_cameras:
+            key = cam.replace("/", "_")
+            r.update_scene(self.data, camera=cam)
+            out[f"rgb_{key}"] = r.render().copy()
+            if self.obs_mode == "rgbd":
+                r.enable_depth_rendering()
+                depth = r.render()
+                r.disable_depth_rendering()
+                out[f"depth_{key}"] = np.asarray(depth, np.float32)[..., None].copy()
+        return out
 
     def _check_options(self, scene: SceneConfig | str, base_fidelity: str | None,
                        terrain: str | TerrainConfig | None,
@@ -377,6 +446,8 @@ class CoopManipEnv(gym.Env):
             "mode": np.int64(self.team.mode_id),
         }
         obs.update(self.task.observe(view))
+        if self.obs_cameras:
+            obs.update(self._images())
         return obs
 
     def _check_action(self, action: Any) -> tuple[int, np.ndarray, np.ndarray]:
@@ -628,22 +699,39 @@ class CoopManipEnv(gym.Env):
                 from coopmanip.render import offscreen_renderer
 
                 self._renderer = offscreen_renderer(self.model, self._height, self._width)
-            self._renderer.update_scene(self.data, camera=self.layout.camera)
+            self._renderer.update_scene(self.data, camera=self.render_camera)
             return self._renderer.render()
         if self._viewer is None:
             from mujoco import viewer as mj_viewer
 
             self._viewer = mj_viewer.launch_passive(self.model, self.data)
+            frame_team(self._viewer.cam, self.model, self.data)
         self._viewer.sync()
         return None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for attr in ("_renderer", "_cam_renderer"):
+            r = getattr(self, attr, None)
+            if r is not None:
+                r.close()
+                setattr(self, attr, None)
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def frame_team(cam: Any, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Point a viewer's free camera at the team as the ``team`` camera sees it (from the front
+    left, 35 degrees down, the whole team in view), instead of the viewer's default close
+    top view; the user can still move it."""
+    cid = model.camera(TRACK_CAMERA).id
+    pos = data.cam_xpos[cid]
+    fwd = -data.cam_xmat[cid].reshape(3, 3)[:, 2]  # a camera looks along its -z
+    look = pos + fwd * (max(0.1, (pos[2] - 0.45)) / max(1e-6, -fwd[2]))
+    cam.lookat[:] = look
+    cam.distance = float(np.linalg.norm(look - pos))
+    cam.azimuth = math.degrees(math.atan2(fwd[1], fwd[0]))
+    cam.elevation = math.degrees(math.asin(max(-1.0, min(1.0, fwd[2]))))
 
 
 def _replace(obj, **changes):

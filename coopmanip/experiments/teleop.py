@@ -184,6 +184,10 @@ def run_teleop(session: Session, make_operator: Callable[[Any], Any], *,
 
         key_cb = getattr(operator, "on_key", None)
         handle = mj_viewer.launch_passive(env.model, env.data, key_callback=key_cb)
+        from coopmanip.envs.teleop_env import frame_team
+
+        with handle.lock():
+            frame_team(handle.cam, env.model, env.data)
     result = TeleopResult()
     logger = TrajectoryLogger(env)
     from coopmanip.learning.datasets import EpisodeRecorder

@@ -501,6 +501,39 @@ def _add_team_camera(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.column_stack([x, y, -fwd]).ravel())
     spec.worldbody.add_camera(name="team", pos=pos.tolist(), quat=quat.tolist(), fovy=45.0)
+    # the same view, following the team: at a fixed offset from the centre of mass of
+    # everything that moves (the world's subtree), so a walking team stays in frame
+    spec.worldbody.add_camera(name=TRACK_CAMERA, pos=pos.tolist(), quat=quat.tolist(),
+                              fovy=45.0, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM)
+
+
+#: the camera that follows the team (the env's renders and camera observations use it)
+TRACK_CAMERA = "team_track"
+
+
+def wrist_camera(robot: str) -> str:
+    """The name of ``robot``'s wrist camera."""
+    return f"{robot}/wrist"
+
+
+def _add_wrist_cameras(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
+    """A camera on each hand, 16 cm behind the EE site along its approach axis (the site's z)
+    and 5 cm off it along its x, looking along that axis at the fingers and what they hold."""
+    for rl in layout.robots:
+        site = spec.site(rl.ee_site)
+        if site is None:
+            continue
+        body = site.parent
+        q = np.array(site.quat, dtype=float)
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, q / np.linalg.norm(q))
+        R = rot.reshape(3, 3)
+        pos = np.array(site.pos, dtype=float) - 0.16 * R[:, 2] + 0.05 * R[:, 0]
+        # a camera looks along its -z: turn the site's frame half a turn about its x
+        cam = np.empty(4)
+        mujoco.mju_mulQuat(cam, q / np.linalg.norm(q), np.array([0.0, 1.0, 0.0, 0.0]))
+        body.add_camera(name=wrist_camera(rl.name), pos=pos.tolist(), quat=cam.tolist(),
+                        fovy=70.0)
 
 
 # ----------------------------------------------------------------------------- object
@@ -776,6 +809,7 @@ def _build(cfg: SceneConfig) -> CompiledScene:
                                              quat=quat_from_yaw(wrap_angle(float(r.yaw))))
         frame.attach_body(root, rl.prefix, "")
     _add_team_camera(spec, cfg)
+    _add_wrist_cameras(spec, layout)
     _robots_collide(spec, layout)
     # first compile: where do the EEs sit at home?
     model = spec.compile()
