@@ -59,3 +59,64 @@ def window_problem(environ: MutableMapping[str, str] | None = None,
 
 
 __all__ = ["OFFSCREEN_BACKENDS", "has_display", "set_default_gl", "window_problem"]
+
+
+#: installed Python packages that embed their own LLVM: loaded after a software GL context
+#: (Mesa's llvmpipe, which has its own LLVM), they crash the process
+LLVM_PACKAGES = ("triton",)
+
+
+def load_llvm_packages() -> tuple[str, ...]:
+    """Load :data:`LLVM_PACKAGES` that are installed, if ``MUJOCO_GL`` is a software backend
+    (``egl``, ``osmesa``); nothing for a GLFW (display) backend. Returns those it loaded."""
+    import importlib
+    import importlib.util
+    import sys
+
+    if os.environ.get("MUJOCO_GL", "").lower() not in OFFSCREEN_BACKENDS:
+        return ()
+    loaded = []
+    for name in LLVM_PACKAGES:
+        if name in sys.modules:
+            continue
+        try:
+            if importlib.util.find_spec(name) is None:
+                continue
+            importlib.import_module(name)
+        except Exception:  # a broken optional package must not stop rendering
+            continue
+        loaded.append(name)
+    return tuple(loaded)
+
+
+def _mesa_llvm_loaded() -> bool:
+    """Whether this process has loaded Mesa's software GL with its LLVM (Linux: from the
+    process's memory map; elsewhere: not known, taken as no)."""
+    try:
+        with open("/proc/self/maps") as f:
+            maps = f.read()
+    except OSError:
+        return False
+    return "libLLVM" in maps or "swrast_dri" in maps or "libgallium" in maps
+
+
+def check_llvm_order() -> None:
+    """Before RLlib: its torch loads triton, which embeds LLVM, and a software GL context
+    (``MUJOCO_GL=egl`` or ``osmesa`` on the CPU) loads Mesa's; triton second crashes the
+    process. Loads triton now if Mesa's GL is not loaded yet; if it is, raises
+    :class:`ConfigError` saying how to order things, instead of the process crashing."""
+    import importlib.util
+    import sys
+
+    if os.environ.get("MUJOCO_GL", "").lower() not in OFFSCREEN_BACKENDS:
+        return
+    if "triton" in sys.modules or importlib.util.find_spec("triton") is None:
+        return
+    if _mesa_llvm_loaded():
+        from coopmanip.errors import ConfigError
+
+        raise ConfigError("RLlib's torch loads triton, which crashes a process that has "
+                          "already made a software GL context (MUJOCO_GL=egl/osmesa): call "
+                          "coopmanip.render.prepare_software_gl() before the first render, or "
+                          "run coopmanip train --backend rllib in a process of its own")
+    load_llvm_packages()

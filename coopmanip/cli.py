@@ -350,6 +350,12 @@ class _DefaultsFormatter(argparse.HelpFormatter):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if "rllib" in args_in and "train" in args_in:
+        # before the parser's imports bring in MuJoCo (coopmanip.learning.rllib)
+        from coopmanip._gl import check_llvm_order
+
+        check_llvm_order()
     parser = _build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func

@@ -174,6 +174,9 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
             raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
     if max_minutes is not None and not max_minutes > 0:
         raise ConfigError(f"max_minutes must be > 0, got {max_minutes!r}")
+    from coopmanip._gl import check_llvm_order
+
+    check_llvm_order()
     PPOConfig = import_rllib()
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.tune.registry import register_env
