@@ -79,6 +79,10 @@ class CoopDmEnv(dm_env.Environment if dm_env is not None else object):  # type: 
     def physics(self) -> Any:
         """A ``dm_control.mujoco.Physics`` over the env's own ``MjData`` (made on first use)."""
         if self._physics is None:
+            # dm_control sets up offscreen GL on import: torch's triton must load first
+            from coopmanip._gl import load_llvm_packages
+
+            load_llvm_packages()
             from dm_control.mujoco import Physics
             from dm_control.mujoco.wrapper import MjData
 
