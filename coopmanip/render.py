@@ -2,48 +2,30 @@
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import os
-import sys
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from coopmanip._gl import load_llvm_packages
 from coopmanip.errors import UnknownNameError
 from coopmanip.models.config import SceneConfig
 from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
-
-# Python packages that carry their own copy of LLVM. Mesa's software GL (llvmpipe, behind
-# MUJOCO_GL=egl or osmesa on a machine without a GPU driver) loads another; whichever of the two
-# loads second crashes the process (SIGSEGV) when it is the Python package. torch's optimisers
-# import torch._dynamo, which imports triton, so rendering a video and then training in one
-# process would crash. Loading the package first is safe both ways.
-_LLVM_PACKAGES = ("triton",)
 
 
 def prepare_software_gl() -> tuple[str, ...]:
     """Load the installed Python packages that embed LLVM before the first software GL context.
 
-    Called by every offscreen renderer coopmanip creates; call it yourself before creating a
-    ``mujoco.Renderer`` of your own in a process that may later import torch's optimisers.
-    Does nothing for a GLFW (display) backend. Returns the packages it loaded.
+    Mesa's software GL (llvmpipe, behind ``MUJOCO_GL=egl`` or ``osmesa`` on a machine without a
+    GPU driver) loads its own LLVM; whichever of the two loads second crashes the process
+    (SIGSEGV) when it is the Python package. torch's optimisers import ``torch._dynamo``, which
+    imports triton, so rendering a video and then training in one process would crash; loading
+    the package first is safe both ways. Called by every offscreen renderer coopmanip creates;
+    call it yourself before creating a ``mujoco.Renderer`` of your own in a process that may
+    later import torch's optimisers. Does nothing for a GLFW (display) backend. Returns the
+    packages it loaded (:func:`coopmanip._gl.load_llvm_packages`).
     """
-    if os.environ.get("MUJOCO_GL", "").lower() not in ("egl", "osmesa"):
-        return ()
-    loaded = []
-    for name in _LLVM_PACKAGES:
-        if name in sys.modules:
-            continue
-        try:
-            if importlib.util.find_spec(name) is None:
-                continue
-            importlib.import_module(name)
-        except Exception:  # a broken optional package must not stop rendering
-            continue
-        loaded.append(name)
-    return tuple(loaded)
+    return load_llvm_packages()
 
 
 def offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
