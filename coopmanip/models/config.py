@@ -333,9 +333,88 @@ PRESETS: dict[str, SceneConfig] = {
 }
 
 
+SCENE_FILE_SUFFIXES = (".yaml", ".yml")
+
+
 def scene_preset(name: str = "paper-real") -> SceneConfig:
-    """The named preset scene; :class:`UnknownNameError` lists the valid names."""
+    """The named preset scene, or the scene of a YAML file (a name ending in ``.yaml`` or
+    ``.yml``: :func:`load_scene_file`); :class:`UnknownNameError` lists the valid names."""
+    if isinstance(name, (str, Path)) and str(name).lower().endswith(SCENE_FILE_SUFFIXES):
+        return load_scene_file(name)
     try:
         return PRESETS[name]
-    except KeyError:
+    except (KeyError, TypeError):
         raise UnknownNameError("preset", name, PRESETS) from None
+
+
+def _fields(what: str, d: object, cls: type, paths: tuple[str, ...] = (),
+            root: Path | None = None) -> dict:
+    """``d`` (a mapping) as keyword arguments of the dataclass ``cls``, checked against its
+    fields (``paths``: fields that are file paths, relative to ``root``)."""
+    import dataclasses
+
+    if not isinstance(d, dict):
+        raise ConfigError(f"{what} must be a mapping of {cls.__name__}'s fields, got {d!r}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in d if k not in names]
+    if unknown:
+        raise ConfigError(f"{what}: unknown field(s) {unknown}; allowed: {', '.join(names)}")
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, list):
+            v = tuple(tuple(x) if isinstance(x, list) else x for x in v)
+        if k in paths and root is not None and v is not None and not Path(v).is_absolute():
+            v = str(root / v)
+        out[k] = v
+    return out
+
+
+def load_scene_file(path: str | Path) -> SceneConfig:
+    """A scene from a YAML file: the fields of :class:`SceneConfig`, with ``robots`` a list of
+    :class:`RobotConfig` mappings (a ``custom`` entry is a :class:`CustomRobot`, its ``path``
+    relative to the YAML file), ``object`` an :class:`ObjectConfig` and ``terrain`` a
+    :class:`TerrainConfig` mapping; ``name`` defaults to the file's stem. For example::
+
+        name: my-pair
+        base_fidelity: gait
+        robots:
+          - {name: r1, base: a1, arm: coop6, pos: [-0.72, 0.0], yaw: 0.0}
+          - {name: r2, base: aliengo, arm: vx300s, pos: [0.82, 0.0], yaw: 3.14159}
+        object: {shape: bar, mass: 0.5}
+
+    Raises:
+        ConfigError: the file is missing or not YAML, or a field is unknown or out of range
+            (the message names it and what is allowed).
+    """
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"scene file {str(p)!r} does not exist")
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"scene file {str(p)!r} is not valid YAML: {exc}") from None
+    what = f"scene file {p.name}"
+    kw = _fields(what, doc, SceneConfig)
+    robots = doc.get("robots") if isinstance(doc, dict) else None
+    if not isinstance(robots, list) or not robots:
+        raise ConfigError(f"{what}: 'robots' must be a list of one or more robots")
+    built = []
+    for k, r in enumerate(robots):
+        rk = _fields(f"{what}: robots[{k}]", r, RobotConfig)
+        if rk.get("custom") is not None:
+            rk["custom"] = CustomRobot(**_fields(f"{what}: robots[{k}].custom", r["custom"],
+                                                 CustomRobot, ("path",), p.parent))
+        built.append(RobotConfig(**rk))
+    kw["robots"] = tuple(built)
+    if "object" in kw:
+        kw["object"] = ObjectConfig(**_fields(f"{what}: object", doc["object"], ObjectConfig))
+    if "terrain" in kw:
+        kw["terrain"] = TerrainConfig(**_fields(f"{what}: terrain", doc["terrain"],
+                                                TerrainConfig))
+    kw.setdefault("name", p.stem)
+    try:
+        return SceneConfig(**kw)
+    except TypeError as exc:
+        raise ConfigError(f"{what}: {exc}") from None
