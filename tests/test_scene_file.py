@@ -79,3 +79,48 @@ def test_a_bad_scene_file_names_what_is_wrong(tmp_path):
         scene_preset(str(f))
     proc = run_cli("modes", "--scene", str(tmp_path / "none.yaml"))
     assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def test_a_robot_whose_actuators_are_not_named_after_its_joints_is_mapped(tmp_path):
+    """A copy of our arm file with every actuator renamed (``<joint>_act``), as Menagerie
+    files name them: without a map the joint's missing actuator is named; with the map from
+    a scene file, an arm-only command moves the hand up as with the original file."""
+    import re
+
+    src = arm_spec("vx300s").path
+    shutil.copytree(src.parent, tmp_path / "arm")
+    xml = tmp_path / "arm" / src.name
+    joints = ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"]
+    text = xml.read_text()
+    for j in joints:  # the actuators' names only (their joint= attributes stay)
+        text, n = re.subn(rf'(<position[^>]*name="){j}"', rf'\g<1>{j}_act"', text)
+        assert n == 1, j
+    xml.write_text(text)
+    rel = xml.relative_to(tmp_path)
+    common = (f"start: free\nrobots:\n  - name: mine\n    pos: [-0.82, 0.0]\n"
+              f"    custom:\n      path: {rel}\n      base_body: base_link\n      ee_site: tcp\n"
+              f"      arm_joints: [{', '.join(joints)}]\n"
+              f"      home: {list(arm_spec('vx300s').home)}\n      gripper_actuator: gripper\n")
+    other = "  - {name: r2, base: pedestal, arm: vx300s, pos: [0.82, 0.0], yaw: 3.14159}\n"
+    bare, mapped = tmp_path / "bare.yaml", tmp_path / "mapped.yaml"
+    bare.write_text(common + other)
+    mapped.write_text(common + "      actuators: {" + ", ".join(f"{j}: {j}_act" for j in joints)
+                      + "}\n" + other)
+    with pytest.raises(ConfigError, match="'waist' needs an actuator named 'waist'.*actuators"):
+        build_scene(scene_preset(str(bare)))
+    env = gym.make("coopmanip/Teleop-v0", scene=str(mapped), disable_env_checker=True)
+    obs0, _ = env.reset(seed=0)
+    u = env.unwrapped
+    mode = [m.id for m in u.modes if m.label == "1 arm mine"][0]
+    for _ in range(20):  # 1 s of full stick up at 0.1 m/s
+        obs, *_ = env.step({"mode": mode, "axes": np.array([0, 0, 1.0, 0, 0, 0], np.float32),
+                            "grip": np.zeros(2, np.int8)})
+    rise = obs["ee_pos"][0, 2] - obs0["ee_pos"][0, 2]
+    assert 0.07 < rise < 0.11, rise
+    assert abs(obs["ee_pos"][1, 2] - obs0["ee_pos"][1, 2]) < 0.005
+    env.close()
+    from coopmanip.models.config import CustomRobot
+
+    with pytest.raises(ConfigError, match="not in arm_joints or leg_joints"):
+        CustomRobot(path=xml, base_body="base_link", ee_site="tcp", arm_joints=("waist",),
+                    actuators={"elbow": "elbow_act"})

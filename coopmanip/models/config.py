@@ -45,6 +45,9 @@ class CustomRobot:
         gripper_actuator: the gripper's position actuator (0 open, 1 closed), or ``None``.
         height: the base body's height above the floor at rest [m].
         kind: ``'legged'``, ``'skid_steer'``, ``'omni'`` or ``'fixed'``.
+        actuators: the actuator of each arm or leg joint whose actuator is not named after it,
+            ``{joint: actuator}`` (as MuJoCo Menagerie's Go2 drives ``FR_hip_joint`` with
+            ``FR_hip``); a mapping or ``(joint, actuator)`` pairs, kept as sorted pairs.
     """
 
     path: str | Path
@@ -57,8 +60,21 @@ class CustomRobot:
     gripper_actuator: str | None = None
     height: float = 0.0
     kind: str = "fixed"
+    actuators: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
+        acts = self.actuators
+        pairs = list(acts.items()) if isinstance(acts, dict) else list(acts or ())
+        if not all(is_sequence(p, 2) and all(isinstance(x, str) and x for x in p)
+                   for p in pairs):
+            raise ConfigError(f"CustomRobot.actuators must map joint names to actuator names, "
+                              f"got {acts!r}")
+        object.__setattr__(self, "actuators", tuple(sorted((str(j), str(a)) for j, a in pairs)))
+        unknown = [j for j, _ in self.actuators
+                   if j not in (*self.arm_joints, *self.leg_joints)]
+        if unknown:
+            raise ConfigError(f"CustomRobot.actuators names joint(s) {unknown} that are not in "
+                              f"arm_joints or leg_joints")
         if self.kind not in ("legged", "skid_steer", "omni", "fixed"):
             raise ConfigError(
                 f"CustomRobot.kind {self.kind!r} is not allowed; valid kinds: "
@@ -76,6 +92,10 @@ class CustomRobot:
                 f"CustomRobot.leg_home has {len(self.leg_home)} values; leg_joints has "
                 f"{len(self.leg_joints)}"
             )
+
+    def actuator_of(self, joint: str) -> str:
+        """The actuator that drives ``joint``: the mapped one, else the one named after it."""
+        return dict(self.actuators).get(joint, joint)
 
 
 @dataclass(frozen=True)

@@ -166,12 +166,12 @@ def _robot_layout(r: RobotConfig, fidelity: str) -> RobotLayout:
             mount_site="",
             ee_site=p + c.ee_site,
             arm_joints=tuple(p + j for j in c.arm_joints),
-            arm_actuators=tuple(p + j for j in c.arm_joints),
+            arm_actuators=tuple(p + c.actuator_of(j) for j in c.arm_joints),
             arm_home=tuple(c.home) if c.home else (0.0,) * len(c.arm_joints),
             gripper_actuator=(p + c.gripper_actuator) if c.gripper_actuator else None,
             finger_joints=(),
             leg_joints=tuple(p + j for j in c.leg_joints),
-            leg_actuators=tuple(p + j for j in c.leg_joints),
+            leg_actuators=tuple(p + c.actuator_of(j) for j in c.leg_joints),
             leg_home=tuple(c.leg_home) if c.leg_home else (0.0,) * len(c.leg_joints),
             feet=(),
             base_joints=(),
@@ -344,10 +344,13 @@ def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.Mj
             if j not in names:
                 raise UnknownNameError("joint", j, sorted(n for n in names if n))
         acts = {a.name for a in spec.actuators}
-        for j in c.arm_joints:
-            if j not in acts:
+        for j in (*c.arm_joints, *c.leg_joints):
+            name = c.actuator_of(j)
+            if name not in acts:
+                how = ("" if name != j else
+                       " (or map it to the actuator that drives it: CustomRobot.actuators)")
                 raise ConfigError(
-                    f"CustomRobot arm joint {j!r} needs a position actuator named {j!r}; "
+                    f"CustomRobot joint {j!r} needs an actuator named {name!r}{how}; "
                     f"actuators in {str(c.path)!r}: {sorted(a for a in acts if a)}"
                 )
         if c.gripper_actuator and c.gripper_actuator not in acts:
