@@ -110,7 +110,8 @@ def check_llvm_order() -> None:
 
     if os.environ.get("MUJOCO_GL", "").lower() not in OFFSCREEN_BACKENDS:
         return
-    if "triton" in sys.modules or importlib.util.find_spec("triton") is None:
+    if not any(name not in sys.modules and importlib.util.find_spec(name) is not None
+               for name in LLVM_PACKAGES):
         return
     if _mesa_llvm_loaded():
         from coopmanip.errors import ConfigError

@@ -8,7 +8,6 @@ replay whose metrics miss its script's checks exits with code 1 (its outputs are
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -320,8 +319,10 @@ def _build_parser() -> argparse.ArgumentParser:
     for sp in sub.choices.values():  # every sub-command's --help shows its defaults
         sp.formatter_class = _DefaultsFormatter
         for action in sp._actions:
-            if action.help is None and action.option_strings:
-                action.help = ""  # argparse prints no line for an option without help
+            d = action.default
+            if action.help is None and action.option_strings and not (
+                    d is None or d is False or d is argparse.SUPPRESS):
+                action.help = "default: %(default)s"  # argparse skips an option without help
     return parser
 
 
@@ -335,18 +336,7 @@ class _DefaultsFormatter(argparse.HelpFormatter):
         if ("default" in text.lower() or d is None or d is False or d is argparse.SUPPRESS
                 or not action.option_strings or isinstance(action, argparse._HelpAction)):
             return text
-        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
-
-    def _format_action(self, action: argparse.Action) -> str:
-        if action.help == "" and action.option_strings:
-            d = action.default
-            if d is None or d is False or d is argparse.SUPPRESS:
-                action = copy.copy(action)
-                action.help = None  # nothing to say: the option alone, as argparse prints it
-            else:
-                action = copy.copy(action)
-                action.help = "default: %(default)s"
-        return super()._format_action(action)
+        return f"{text} (default: %(default)s)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -375,6 +375,8 @@ class MarkerTracker(OptiTrack):
         self._cam_list = [(self._cam_pos[c], float(cams[c].range_m)) for c in range(len(cams))]
         self._cam_noise = np.radians([c.noise_deg for c in cams])
         self._ray_noisy = bool(np.any(self._cam_noise > 0.0))
+        # one frame's ray noise: (cameras, markers, 3)
+        self._ray_shape = (len(cams), self._local[..., 0].size, 3)
         self._eye = np.eye(3)
         self._ray_rng = np.random.default_rng([self._seed, 2])
         self._ray_k = _FRAME_BATCH
@@ -448,8 +450,7 @@ class MarkerTracker(OptiTrack):
         was."""
         noise = None
         if self._ray_noisy:
-            shape = (1, len(self._cam_pos), self._local[..., 0].size, 3)
-            noise = (np.random.default_rng().normal(size=shape), 0)
+            noise = (np.random.default_rng().normal(size=(1, *self._ray_shape)), 0)
         frame = self._take(data, float(data.time), None, noise)
         self._evaluate(frame, stats=False)
         assert frame.rays is not None
@@ -473,8 +474,7 @@ class MarkerTracker(OptiTrack):
             # drawn for every camera and marker in every frame, so that the stream does not
             # depend on what is seen or which frames are evaluated
             if self._ray_k >= _FRAME_BATCH:
-                self._ray_batch = self._ray_rng.normal(
-                    size=(_FRAME_BATCH, len(self._cam_pos), self._local[..., 0].size, 3))
+                self._ray_batch = self._ray_rng.normal(size=(_FRAME_BATCH, *self._ray_shape))
                 self._ray_k = 0
             noise = (self._ray_batch, self._ray_k)
             self._ray_k += 1
@@ -634,7 +634,7 @@ class MarkerTracker(OptiTrack):
         if frame._pos is not None:
             return
         self._evaluate(frame)
-        assert frame.rays is not None and frame.true_pos is not None
+        assert frame.rays is not None and frame.true_pos is not None and frame.counts is not None
         d, seen, good = frame.rays
         cfg, n, k = self.markers, self._n, self._per_body
         true_pos, true_quat = frame.true_pos, frame.true_quat
@@ -645,8 +645,7 @@ class MarkerTracker(OptiTrack):
                 blk, j = frame.noise
                 d = d + blk[j] * self._cam_noise[:, None, None]
                 d /= np.sqrt(np.einsum("cmi,cmi->cm", d, d))[..., None]
-            counts = seen.sum(axis=0)
-            a = self._normal_matrix(d, seen, counts)
+            a = self._normal_matrix(d, seen, frame.counts)
             sd = d * seen[..., None]
             b = seen.T.astype(float) @ self._cam_pos - (
                 sd * (d @ self._cam_pos[:, :, None])).sum(axis=0)

@@ -52,7 +52,13 @@ from coopmanip.controllers.formation import FormationController, FormationGains
 from coopmanip.controllers.grasp import GraspConfig, GraspEvent, GraspManager
 from coopmanip.controllers.modes import Mode
 from coopmanip.errors import CoopManipError
-from coopmanip.geometry import advance_by_planar_twist, pose_from_estimate, yaw_of_mat
+from coopmanip.geometry import (
+    advance_by_planar_twist,
+    pose_from_estimate,
+    quat_exp,
+    quat_to_mat,
+    yaw_of_mat,
+)
 from coopmanip.models.scene import CompiledScene, _hand_bodies, ground_height
 
 #: the sideways feed-forward speed a skid-steer follower may be asked for [m/s]: what its
@@ -588,11 +594,21 @@ class TeamController:
             if est.tracking != "lost":
                 self._keep_stations(mode, est, twists)
             ik_res = self._plan_arms(est, twists, targets)
+        notes = [n for n in (follow_note, scaled_note, fence_note, alone_note, reach_note) if n]
+        return self._finish(data, est, mode, refused, twists, targets, formation_err, ik_res,
+                            events, notes)
+
+    def _finish(self, data: mujoco.MjData, est: Estimate, mode: Mode, refused: str,
+                twists: dict[str, np.ndarray], targets: dict[str, np.ndarray | None],
+                formation_err: dict[str, tuple[float, float]], ik_res: IKResult,
+                events: list[GraspEvent], notes: list[str]) -> ControlStep:
+        """The end of a control step, however it was commanded: the servos get the IK's joint
+        targets and the drivers their twists; the notes gain the arms that fall short, the
+        bumpers and the drivers' own."""
         self.servo.set_targets(ik_res.q, self.control_dt)
         self._planned_q = {n: np.array(q, dtype=float) for n, q in ik_res.q.items()}
         self._last_pos_error = dict(ik_res.pos_error)
-        notes = [n for n in (follow_note, scaled_note, fence_note, alone_note, reach_note) if n]
-        notes += self._unreached_notes(ik_res)
+        notes = notes + self._unreached_notes(ik_res)
         bump = self._bumpers(data, twists, est)
         if bump:
             notes.append(bump)
@@ -631,11 +647,7 @@ class TeamController:
             T[:3, 3] += R_base @ (e[:3] * rl.ee_linear * dt)
             w = R_base @ (e[3:] * rl.object_angular * dt)
             if np.any(w):
-                rot = np.empty(9)
-                quat = np.empty(4)
-                mujoco.mju_axisAngle2Quat(quat, w / np.linalg.norm(w), float(np.linalg.norm(w)))
-                mujoco.mju_quat2Mat(rot, quat)
-                T[:3, :3] = rot.reshape(3, 3) @ T[:3, :3]
+                T[:3, :3] = quat_to_mat(quat_exp(w)) @ T[:3, :3]
             targets[n] = T
         self._keep_stations(self.mode, est, twists)
         ik_res = self._plan_arms(est, twists, targets)
@@ -644,15 +656,7 @@ class TeamController:
         self._each_targets = {n: (T if ik_res.pos_error.get(n, 0.0) < 0.02
                                   else np.array(est.state.ee_poses[n], dtype=float))
                               for n, T in targets.items() if T is not None}
-        self.servo.set_targets(ik_res.q, dt)
-        self._planned_q = {n: np.array(q, dtype=float) for n, q in ik_res.q.items()}
-        self._last_pos_error = dict(ik_res.pos_error)
-        notes = self._unreached_notes(ik_res)
-        bump = self._bumpers(data, twists, est)
-        if bump:
-            notes.append(bump)
-        notes += self._drive(twists)
-        return ControlStep(self.mode, "", twists, targets, {}, ik_res, events, notes)
+        return self._finish(data, est, self.mode, "", twists, targets, {}, ik_res, events, [])
 
     def _couple(self, mode: Mode, axes: np.ndarray, est: Estimate, captured: Captured
                 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray | None],

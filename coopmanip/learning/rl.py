@@ -498,17 +498,14 @@ class _Evaluator:
             self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, path: Path) -> Any:
+        """The evaluation of the snapshot at ``path``, as a future (already done here)."""
         if self.pool is None:
-            return _eval_snapshot(str(path), *self.args)
+            from concurrent.futures import Future
+
+            done: Future = Future()
+            done.set_result(_eval_snapshot(str(path), *self.args))
+            return done
         return self.pool.submit(_eval_snapshot, str(path), *self.args)
-
-    @staticmethod
-    def ready(pending: Any) -> bool:
-        return not hasattr(pending, "done") or pending.done()
-
-    @staticmethod
-    def result(pending: Any) -> dict[str, Any]:
-        return pending.result() if hasattr(pending, "result") else pending
 
     def close(self) -> None:
         if self.pool is not None:
@@ -548,9 +545,9 @@ def _callback(spec: PolicySpec, out: Path, evaluator: _Evaluator, eval_every: in
 
         def collect(self, wait: bool = False) -> None:
             """Take in the evaluations that have finished, in the order they were made."""
-            while self._pending and (wait or evaluator.ready(self._pending[0][3])):
+            while self._pending and (wait or self._pending[0][3].done()):
                 n, wall, snap, job = self._pending.pop(0)
-                s = evaluator.result(job)
+                s = job.result()
                 s.update(timesteps=n, wall_s=wall,
                          done_wall_s=round(time.monotonic() - self._t0, 1))
                 self.evals.append(s)
