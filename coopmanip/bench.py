@@ -395,7 +395,7 @@ def _low_level_wall_per_sim_s(n: int, fidelity: str, seconds: float) -> dict[str
     import mujoco
 
     from coopmanip.controllers.arm_servo import ArmServo
-    from coopmanip.controllers.bases import make_driver
+    from coopmanip.controllers.bases import driver_base, make_driver
     from coopmanip.models.scene import build_scene, reset_to_start, scene_layout
 
     cfg = ring_scene(n, fidelity)
@@ -403,7 +403,8 @@ def _low_level_wall_per_sim_s(n: int, fidelity: str, seconds: float) -> dict[str
     data = mujoco.MjData(model)
     reset_to_start(model, data)
     mujoco.mj_forward(model, data)
-    drivers = [make_driver(model, rl, rc.base) for rl, rc in zip(layout.robots, cfg.robots)]
+    drivers = [make_driver(model, rl, driver_base(rc))
+               for rl, rc in zip(layout.robots, cfg.robots)]
     for d in drivers:
         d.reset(data)
     servo = ArmServo(model, layout)

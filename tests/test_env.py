@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -253,27 +254,56 @@ def _byo_legged_scene(tmp_path):
                               yaw=math.pi)), start="free")
 
 
-def test_custom_legged_robot_is_refused_by_the_env_with_what_is_allowed(tmp_path):
+def test_a_users_legged_robot_gets_the_derived_gait_and_walks(tmp_path):
+    """Our A1-class file with the coop6 arm, written out as one file and loaded as the user's:
+    the env builds its gait from the model (the A1 preset's figures, near enough), and at full
+    backward stick (away from the stand) it walks at the base rate limit, at gait and at ideal
+    fidelity, without falling."""
+    from coopmanip.controllers.locomotion import gait_config
+
+    cfg = _byo_legged_scene(tmp_path)
+    for fidelity in ("gait", "ideal"):
+        env = gym.make("coopmanip/Teleop-v0", scene=cfg, base_fidelity=fidelity,
+                       localisation="ground-truth", disable_env_checker=True)
+        env.reset(seed=0)
+        u = env.unwrapped
+        if fidelity == "gait":
+            got, a1 = u.team.drivers[0].controller.config, gait_config("a1")
+            assert got.step_height == pytest.approx(a1.step_height, abs=1e-6)
+            assert got.max_step == pytest.approx(a1.max_step, abs=1e-6)
+            assert got.swing_kp == pytest.approx(a1.swing_kp, rel=0.01)
+            assert 0.8 * a1.fz_max < got.fz_max < 1.3 * a1.fz_max
+        base = [m.id for m in u.modes if m.label == "1 base mine"][0]
+        xs = []
+        for _ in range(80):  # 4 s at full backward stick
+            *_, info = env.step(_action(env, mode=base, axes=[-1, 0, 0, 0, 0, 0],
+                                        grip=np.zeros(2, np.int8)))
+            assert not info["termination"], (fidelity, info["termination"])
+            xs.append(float(u.data.body("mine/trunk").xpos[0]))
+        speed = (xs[19] - xs[79]) / 3.0  # from 1 s to 4 s, the ramp done
+        assert speed == pytest.approx(u.rate_limits.base_vx, rel=0.1), (fidelity, speed)
+        assert u.data.body("mine/trunk").xpos[2] > 0.2
+        env.close()
+
+
+def test_a_users_wheeled_base_is_refused_with_what_is_allowed(tmp_path):
     from coopmanip.controllers.bases import make_driver
 
     cfg = _byo_legged_scene(tmp_path)
+    mine = dataclasses.replace(cfg.robots[0].custom, kind="skid_steer", leg_joints=(),
+                               leg_home=())
+    cfg = dataclasses.replace(cfg, robots=(dataclasses.replace(cfg.robots[0], custom=mine),
+                                           cfg.robots[1]))
     for make in (lambda: coopmanip.CoopManipEnv(scene=cfg),
-                 lambda: gym.make("coopmanip/Teleop-v0", scene=cfg, base_fidelity="ideal")):
+                 lambda: gym.make("coopmanip/Teleop-v0", scene=cfg)):
         with pytest.raises(ConfigError) as exc:
             make()
         msg = str(exc.value)
-        assert "'mine'" in msg and "no gait controller" in msg
-        assert "kind='fixed'" in msg and "'a1'" in msg
-    # the bare model still builds (to render it or drive it yourself), and undriven it does
-    # collapse: which is why the env refuses it
-    model = coopmanip.build_scene(cfg)
-    data = mujoco.MjData(model)
-    coopmanip.reset_to_start(model, data)
-    z0 = float(data.body("mine/trunk").xpos[2])
-    mujoco.mj_step(model, data, nstep=int(2.0 / model.opt.timestep))
-    assert z0 > 0.25 and data.body("mine/trunk").xpos[2] < 0.5 * z0
-    with pytest.raises(ConfigError, match="no gait controller"):
-        make_driver(model, coopmanip.scene_layout(cfg).robots[0], None)
+        assert "'mine'" in msg and "no wheel driver" in msg
+        assert "kind='fixed'" in msg and "'husky'" in msg and "kind='legged'" in msg
+    model = coopmanip.build_scene(cfg)  # the bare model still builds
+    with pytest.raises(ConfigError, match="no wheel driver"):
+        make_driver(model, coopmanip.scene_layout(cfg).robots[0], mine)
 
 
 def test_custom_fixed_robot_still_runs_in_the_env():

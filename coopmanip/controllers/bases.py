@@ -11,13 +11,14 @@
   driver says so in :attr:`BaseDriver.note`); the operator turns and drives instead;
 - fixed: nothing to drive.
 
-A bring-your-own robot (:class:`~coopmanip.models.config.CustomRobot`) gets a driver only when
-its kind is ``'fixed'``: there is no gait controller for a user's legs, and no wheel or planar
-driver for a user's wheeled base, yet. :func:`check_drivable` (called by the env before it
-builds anything) and :func:`make_driver` refuse such a robot with a
-:class:`~coopmanip.errors.ConfigError` instead of leaving it undriven (an undriven legged robot
-sinks to the floor within 2 s while its base modes are still offered). ``build_scene`` still
-builds its bare ``MjModel``, to render it or to drive it with a controller of your own.
+A bring-your-own robot (:class:`~coopmanip.models.config.CustomRobot`) gets a driver when its
+kind is ``'fixed'`` or ``'legged'`` (the same gait, with parameters derived from its model:
+:func:`~coopmanip.controllers.locomotion.derive_gait`, and its ``gait`` overrides; at ``ideal``
+fidelity the planar driver). There is no wheel or planar driver for a user's wheeled base yet:
+:func:`check_drivable` (called by the env before it builds anything) and :func:`make_driver`
+refuse such a robot with a :class:`~coopmanip.errors.ConfigError` instead of leaving it
+undriven. ``build_scene`` still builds its bare ``MjModel``, to render it or to drive it with a
+controller of your own.
 
 Twists are in the base's heading frame: x forward, y left [m/s], yaw rate [rad/s].
 """
@@ -32,12 +33,18 @@ import mujoco
 import numpy as np
 
 from coopmanip.controllers.estimation import TrunkEstimator
-from coopmanip.controllers.locomotion import BaseState, GaitConfig, LeggedController, gait_config
+from coopmanip.controllers.locomotion import (
+    BaseState,
+    GaitConfig,
+    LeggedController,
+    derive_gait,
+    gait_config,
+)
 from coopmanip.errors import ConfigError, InvalidState
 from coopmanip.geometry import yaw_of_mat, yaw_of_quat
-from coopmanip.models.config import RobotConfig
+from coopmanip.models.config import CustomRobot, RobotConfig
 from coopmanip.models.robots import base_spec
-from coopmanip.models.scene import RobotLayout
+from coopmanip.models.scene import RobotLayout, custom_base_spec
 
 
 def _check_twist(twist: np.ndarray) -> np.ndarray:
@@ -175,11 +182,20 @@ class LeggedDriver(BaseDriver):
     fidelity = "gait"
     CONTROL_HZ = 1.0 / GaitConfig.control_dt
 
-    def __init__(self, model: mujoco.MjModel, robot: RobotLayout, base: str) -> None:
+    def __init__(self, model: mujoco.MjModel, robot: RobotLayout,
+                 base: str | CustomRobot) -> None:
         super().__init__(model, robot)
-        self.spec = base_spec(base)
-        config = dataclasses.replace(gait_config(base), control_dt=1.0 / self.CONTROL_HZ)
-        self.controller = LeggedController(model, robot.prefix, self.spec, config)
+        arm_root = _arm_root(model, robot)
+        if isinstance(base, CustomRobot):
+            # a bring-your-own robot: its gait derived from its model, then its overrides
+            self.spec = custom_base_spec(base)
+            probe = LeggedController(model, robot.prefix, self.spec, GaitConfig(), arm_root)
+            config = derive_gait(probe, **dict(base.gait))
+        else:
+            self.spec = base_spec(base)
+            config = gait_config(base)
+        config = dataclasses.replace(config, control_dt=1.0 / self.CONTROL_HZ)
+        self.controller = LeggedController(model, robot.prefix, self.spec, config, arm_root)
         #: the trunk state estimator the gait computes on (``None``: ground truth)
         self.estimator: TrunkEstimator | None = None
         self._seed = 0
@@ -220,10 +236,22 @@ class LeggedDriver(BaseDriver):
         return bool(self.controller.is_fallen(data))
 
 
+def _arm_root(model: mujoco.MjModel, robot: RobotLayout) -> str | None:
+    """The arm's root body, below the robot's prefix: the child of the base body that carries
+    the arm's first joint (``None``: no arm)."""
+    if not robot.arm_joints:
+        return None
+    base = model.body(robot.base_body).id
+    b = int(model.jnt_bodyid[model.joint(robot.arm_joints[0]).id])
+    while b > 0 and int(model.body_parentid[b]) != base:
+        b = int(model.body_parentid[b])
+    if b <= 0:
+        return None
+    return model.body(b).name[len(robot.prefix):]
+
+
 #: what a bring-your-own base of each mobile kind lacks, and the built-in parts to use instead
 _CUSTOM_MISSING = {
-    "legged": ("has no gait controller yet (its leg motors would get no torque: it would sink "
-               "to the floor and never report a fall)", "'a1' or 'aliengo'"),
     "skid_steer": ("has no wheel driver yet (its wheels would get no speed commands)",
                    "'husky'"),
     "omni": ("has no planar base driver yet (no planar joints or servos are added to a custom "
@@ -235,11 +263,10 @@ def _custom_refusal(name: str, kind: str) -> str:
     missing, builtin = _CUSTOM_MISSING[kind]
     return (f"robot {name!r}: a bring-your-own {kind} robot (CustomRobot(kind={kind!r})) "
             f"{missing}, so an env cannot drive its base. Allowed instead: CustomRobot("
-            f"kind='fixed') (your arm on a fixed mount), or a built-in base (RobotConfig(base="
-            f"{builtin}, arm='coop6', 'vx300s' or 'gen3')"
-            + (", at base_fidelity 'gait' or 'ideal'" if kind == "legged" else "")
-            + "). build_scene() still builds the bare MjModel (to render it, or to drive it "
-              "with your own controller)")
+            f"kind='fixed') (your arm on a fixed mount), a built-in base (RobotConfig(base="
+            f"{builtin}, arm='coop6', 'vx300s' or 'gen3') or CustomRobot(kind='legged'). "
+            "build_scene() still builds the bare MjModel (to render it, or to drive it "
+            "with your own controller)")
 
 
 def check_drivable(robots: Iterable[RobotConfig]) -> None:
@@ -249,7 +276,7 @@ def check_drivable(robots: Iterable[RobotConfig]) -> None:
         ConfigError: naming the robot, what is missing and what is allowed instead.
     """
     for r in robots:
-        if r.custom is not None and r.custom.kind != "fixed":
+        if r.custom is not None and r.custom.kind in _CUSTOM_MISSING:
             raise ConfigError(_custom_refusal(r.name, r.custom.kind))
 
 
@@ -270,16 +297,28 @@ def register_driver(kind: str, factory: Callable[[mujoco.MjModel, RobotLayout, s
     DRIVERS[kind] = factory
 
 
-def make_driver(model: mujoco.MjModel, robot: RobotLayout, base: str | None) -> BaseDriver:
-    """The driver for ``robot`` (its layout) built on part ``base`` (``None`` for custom), from
-    :data:`DRIVERS`.
+def driver_base(robot: RobotConfig) -> str | CustomRobot:
+    """What :func:`make_driver` builds ``robot``'s driver on: its base part's name, or its
+    :class:`~coopmanip.models.config.CustomRobot`."""
+    return robot.custom if robot.custom is not None else robot.base
+
+
+def make_driver(model: mujoco.MjModel, robot: RobotLayout,
+                base: str | CustomRobot | None) -> BaseDriver:
+    """The driver for ``robot`` (its layout) built on ``base`` (a part's name, a
+    :class:`~coopmanip.models.config.CustomRobot`, or ``None`` for a custom fixed robot;
+    :func:`driver_base`), from :data:`DRIVERS`.
 
     Raises:
-        ConfigError: a custom (``base=None``) robot whose kind is not ``'fixed'`` (see
+        ConfigError: a custom robot of a kind no driver here moves (see
             :func:`check_drivable`), or a kind no driver is registered for.
     """
-    if base is None and robot.kind != "fixed":
+    custom = base is None or isinstance(base, CustomRobot)
+    if custom and robot.kind in _CUSTOM_MISSING:
         raise ConfigError(_custom_refusal(robot.name, robot.kind))
+    if base is None and robot.kind == "legged" and not robot.planar:
+        raise ConfigError(f"robot {robot.name!r}: a bring-your-own legged robot's driver needs "
+                          "its CustomRobot (make_driver(model, layout, robot_config.custom))")
     key = "planar" if robot.planar else robot.kind
     if key not in DRIVERS:
         raise ConfigError(f"robot {robot.name!r}: no driver for base kind {key!r}; drivers: "

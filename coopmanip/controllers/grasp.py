@@ -39,7 +39,13 @@ import numpy as np
 from coopmanip.errors import ConfigError, UnknownNameError
 from coopmanip.geometry import mat_to_quat, quat_rows, rotation_angle
 from coopmanip.models.config import SceneConfig
-from coopmanip.models.scene import GRASP_USERDATA, OBJECT_BODY, SceneLayout, scene_layout
+from coopmanip.models.scene import (
+    GRASP_USERDATA,
+    OBJECT_BODY,
+    SceneLayout,
+    finger_coupling,
+    scene_layout,
+)
 from coopmanip.validate import check_int, check_real, is_sequence
 
 #: the kinds of grasp (:attr:`GraspConfig.kind`)
@@ -184,6 +190,25 @@ def _half_extents(model: mujoco.MjModel, geom: int) -> np.ndarray:
     return np.array(model.geom_aabb[geom][3:6], dtype=float)
 
 
+def gripper_setpoints(model: mujoco.MjModel, robot) -> tuple[float, float]:  # noqa: ANN001
+    """The ``(open, closed)`` set-points of ``robot``'s gripper (a
+    :class:`~coopmanip.models.scene.RobotLayout`): the ends of its actuator's control range,
+    the closed one at ``robot.gripper_closed`` (``'high'`` or ``'low'``); ``(0, 1)`` without a
+    gripper or a control range.
+
+    Raises:
+        ConfigError: the gripper's actuator has no control range to map open and closed onto.
+    """
+    if not robot.gripper_actuator:
+        return 0.0, 1.0
+    a = model.actuator(robot.gripper_actuator)
+    if not model.actuator_ctrllimited[a.id]:
+        raise ConfigError(f"gripper actuator {robot.gripper_actuator!r} has no ctrlrange; "
+                          "open and closed are its range's two ends: give it one")
+    lo, hi = (float(v) for v in model.actuator_ctrlrange[a.id])
+    return (lo, hi) if robot.gripper_closed == "high" else (hi, lo)
+
+
 class GraspManager:
     """Attaches and releases the robots' hands on the object and reads their wrenches.
 
@@ -208,6 +233,8 @@ class GraspManager:
         self._hand = {r.name: int(m.eq_obj1id[self._eq[r.name][0]]) for r in self.layout.robots}
         self._gripper = {r.name: (m.actuator(r.gripper_actuator).id if r.gripper_actuator
                                   else None) for r in self.layout.robots}
+        #: each gripper's (open, closed) set-points: the ends of its actuator's control range
+        self.grip_ctrl = {r.name: gripper_setpoints(m, r) for r in self.layout.robots}
         # boolean masks over geom ids: the contact scan in wrenches() runs every physics step
         self._pad_mask: dict[str, np.ndarray] = {}
         for r in self.layout.robots:
@@ -361,7 +388,7 @@ class GraspManager:
     def _squeeze_at_force_limit(self, robot: str) -> None:
         """A contact grasp's gripper squeezes the object with its actuator's force limit, as
         a gripper under force (current) control does: its position gain is raised, where it
-        would fall short, so that the closed set-point (1) saturates the force once the fingers
+        would fall short, so that the closed set-point saturates the force once the fingers
         are half-way from the object's faces to it. A weld's gripper keeps its own gains."""
         m = self.model
         act, hold = self._gripper[robot], self._hold_ctrl[robot]
@@ -370,7 +397,7 @@ class GraspManager:
         if m.actuator_biastype[act] != mujoco.mjtBias.mjBIAS_AFFINE \
                 or m.actuator_gainprm[act, 0] != -m.actuator_biasprm[act, 1]:
             return  # not a position servo: leave it as it is
-        deficit = float(m.actuator_ctrlrange[act, 1]) - hold
+        deficit = abs(self.grip_ctrl[robot][1] - hold)
         if deficit <= 0.0:
             return
         f_max = float(np.max(np.abs(m.actuator_forcerange[act])))
@@ -421,13 +448,25 @@ class GraspManager:
             rel = np.abs(r_site.T @ d.geom_xmat[g].reshape(3, 3))
             width = max(width, 2.0 * float(rel[1] @ _half_extents(m, int(g))))
         jnts = [m.joint(j) for j in r.finger_joints]
-        lo = max(float(j.range[0]) for j in jnts)
-        hi = min(float(j.range[1]) for j in jnts)
+        follow = finger_coupling(m, [int(j.id) for j in jnts], act)
+        if follow is None:  # every finger at the same position (one tendon over them)
+            lo = max(float(j.range[0]) for j in jnts)
+            hi = min(float(j.range[1]) for j in jnts)
+        else:  # one finger driven, the others follow it through joint equalities
+            lead = m.joint(follow[0])
+            lo, hi = float(lead.range[0]), float(lead.range[1])
         tcp = self._ee[r.name]
 
         def gap(q: float) -> tuple[float, float]:
-            for j in jnts:
-                d.qpos[j.qposadr[0]] = q
+            if follow is None:
+                for j in jnts:
+                    d.qpos[j.qposadr[0]] = q
+            else:
+                x0 = float(m.qpos0[m.jnt_qposadr[follow[0]]])
+                d.qpos[m.jnt_qposadr[follow[0]]] = q
+                for j, coef in follow[1]:  # y - y0 = poly(x - x0), MuJoCo's joint equality
+                    y0 = float(m.qpos0[m.jnt_qposadr[j]])
+                    d.qpos[m.jnt_qposadr[j]] = y0 + np.polyval(coef[::-1], q - x0)
             mujoco.mj_fwdPosition(m, d)
             r_tcp = d.site_xmat[tcp].reshape(3, 3)
             ys, halves = [], []
@@ -515,7 +554,7 @@ class GraspManager:
             if q is not None:
                 data.qpos[self._finger_qadr[r]] = q
             if self._gripper[r] is not None:
-                data.ctrl[self._gripper[r]] = 1.0
+                data.ctrl[self._gripper[r]] = self.grip_ctrl[r][1]
 
     # ------------------------------------------------------------------ commands
 
@@ -523,7 +562,7 @@ class GraspManager:
         """Close ``robot``'s gripper; attach it if its EE is on a free grasp site."""
         self._check(robot)
         if self._gripper[robot] is not None:
-            data.ctrl[self._gripper[robot]] = 1.0
+            data.ctrl[self._gripper[robot]] = self.grip_ctrl[robot][1]
         held = self.held_site(data, robot)
         if held is not None:
             return GraspEvent(robot, "attached", self.layout.grasp_sites[held], "already held")
@@ -569,7 +608,7 @@ class GraspManager:
         """Open ``robot``'s gripper and release any grasp."""
         self._check(robot)
         if self._gripper[robot] is not None:
-            data.ctrl[self._gripper[robot]] = 0.0
+            data.ctrl[self._gripper[robot]] = self.grip_ctrl[robot][0]
         held = self.held_site(data, robot)
         self._pads(data, robot, False)
         if held is None:

@@ -66,7 +66,8 @@ from coopmanip.geometry import quat_rows
 from coopmanip.models.robots import LEG_NAMES, BaseSpec
 from coopmanip.validate import check_int, check_real
 
-__all__ = ["BaseState", "GaitConfig", "LegReading", "LeggedController", "gait_config", "is_fallen"]
+__all__ = ["BaseState", "GaitConfig", "LegReading", "LeggedController", "derive_gait",
+           "gait_config", "is_fallen"]
 
 _G = 9.81
 _COS45 = math.cos(math.radians(45.0))
@@ -320,6 +321,66 @@ def register_gait(base: str, config: GaitConfig) -> GaitConfig:
     return config
 
 
+#: the two tuned presets' figures the derived gait is anchored on (A1, Aliengo): leg length
+#: (thigh + calf) [m] and one leg's mass [kg]
+_A1_LEG, _ALIENGO_LEG = 0.4, 0.5
+_A1_LEG_MASS = 1.694
+
+
+def derive_gait(controller: LeggedController, **overrides: object) -> GaitConfig:
+    """A gait for a legged robot that has no tuned one, from its model (read by
+    ``controller``), then ``overrides`` (GaitConfig fields).
+
+    The rules reproduce our two tuned presets from their models (A1: legs 0.2 + 0.2 m,
+    1.69 kg a leg; Aliengo: 0.25 + 0.25 m, 2.90 kg), so a robot between or near them gets
+    what they would have:
+
+    - swing height: 0.07 m at a 0.4 m leg, 0.08 m at 0.5 m, linear in the leg length;
+    - largest foothold offset: 0.3 and 0.2 leg lengths (x, y);
+    - stance force bound ``fz_max``: the vertical force a foot can push at the standing pose
+      within the knee's (and thigh's) torque limits, ``tau / lever`` (A1: 223 N against its
+      preset's 200 N; Aliengo: 261 N against 300 N);
+    - swing stiffness: 500 N/m at the A1's leg mass, growing as mass^0.63 (700 N/m at the
+      Aliengo's); damping 12 N s/m scaled by the square root of the stiffness.
+
+    Everything else (period, duty, trunk gains, which are accelerations per kilogram) is the
+    default :class:`GaitConfig`.
+
+    Raises:
+        ConfigError: an override is not a GaitConfig field or is out of range.
+    """
+    import dataclasses
+
+    c = controller
+    leg = float(np.mean([a + b for a, b in zip(c._l1, c._l2)]))
+    m_leg = float(np.mean([sum(float(c.model.body_mass[b]) for b in bodies)
+                           for bodies in c.leg_bodies]))
+    caps = []
+    for k in range(4):
+        _, q1, q2 = c.home[k].tolist()
+        l1, l2 = c._l1[k], c._l2[k]
+        lever_knee = abs(l2 * math.sin(q1 + q2))
+        lever_thigh = abs(l1 * math.sin(q1) + l2 * math.sin(q1 + q2))
+        tau_thigh = min(abs(c._lo[3 * k + 1]), abs(c._hi[3 * k + 1]))
+        tau_knee = min(abs(c._lo[3 * k + 2]), abs(c._hi[3 * k + 2]))
+        caps.append(min(tau_knee / max(lever_knee, 1e-6), tau_thigh / max(lever_thigh, 1e-6)))
+    step = 0.07 + (leg - _A1_LEG) * (0.08 - 0.07) / (_ALIENGO_LEG - _A1_LEG)
+    kp = 500.0 * (m_leg / _A1_LEG_MASS) ** 0.63
+    derived = GaitConfig(step_height=round(max(step, 0.02), 4),
+                         max_step=(round(0.3 * leg, 4), round(0.2 * leg, 4)),
+                         fz_max=round(max(min(caps), 4.0), 1), swing_kp=round(kp, 1),
+                         swing_kd=round(12.0 * math.sqrt(kp / 500.0), 2))
+    fields = {f.name for f in dataclasses.fields(GaitConfig)}
+    bad = [k for k in overrides if k not in fields]
+    if bad:
+        raise ConfigError(f"gait override(s) {bad} are not GaitConfig fields; allowed: "
+                          f"{', '.join(sorted(fields))}")
+    try:
+        return dataclasses.replace(derived, **overrides)
+    except TypeError as exc:
+        raise ConfigError(f"gait overrides {overrides!r}: {exc}") from None
+
+
 def is_fallen(model: mujoco.MjModel, data: mujoco.MjData, prefix: str, spec: BaseSpec,
               ground: Callable[[float, float], float] | None = None) -> bool:
     """Whether the legged robot ``prefix`` (e.g. ``'r1/'``) has fallen: its trunk below half its
@@ -397,7 +458,8 @@ class LeggedController:
         self._root_q = int(model.jnt_qposadr[root])
         self._root_v = int(model.jnt_dofadr[root])
         jids = [self._id(mujoco.mjtObj.mjOBJ_JOINT, j, "joint") for j in spec.joints]
-        acts = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, j, "actuator") for j in spec.joints]
+        acts = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
+                for a in spec.joint_actuators]
         qadr = np.array([model.jnt_qposadr[j] for j in jids])
         vadr = np.array([model.jnt_dofadr[j] for j in jids])
         acts_a = np.array(acts)
@@ -409,27 +471,44 @@ class LeggedController:
         self._hi = model.actuator_ctrlrange[acts_a, 1].tolist()
         self.home = np.array(spec.home, dtype=float).reshape(4, 3)
         # leg geometry, read from the model: hip joint positions in the trunk frame, the thigh's
-        # lateral offset, thigh and calf lengths, foot radius
-        hips, yoff, l1, l2, rad = [], [], [], [], []
-        for leg in LEG_NAMES:
-            hip = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_hip", "body")
-            thigh = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_thigh", "body")
-            calf = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{leg}_calf", "body")
-            foot = self._id(mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot", "geom")
+        # lateral offset, thigh and calf lengths, foot radius; each leg's bodies are those its
+        # hip, thigh and calf joints move
+        feet = spec.feet or tuple(f"{leg}_foot" for leg in LEG_NAMES)
+        hips, yoff, l1, l2, rad, leg_bodies = [], [], [], [], [], []
+        for k, leg in enumerate(LEG_NAMES):
+            hip, thigh, calf = (int(model.jnt_bodyid[jids[3 * k + i]]) for i in range(3))
+            foot = self._id(mujoco.mjtObj.mjOBJ_GEOM, feet[k], "geom")
+            names = [model.joint(jids[3 * k + i]).name for i in range(3)]
             if model.body_parentid[hip] != self.trunk:
-                raise ConfigError(f"{prefix}{leg}_hip is not a child of the trunk")
+                raise ConfigError(f"{names[0]} (the {leg} hip) does not move a child body of "
+                                  f"the trunk {prefix}{spec.root_body}")
+            if model.body_parentid[thigh] != hip or model.body_parentid[calf] != thigh:
+                raise ConfigError(f"{', '.join(names)}: a leg's hip, thigh and calf joints "
+                                  "must move a chain of bodies, each the child of the last")
             if not all(np.allclose(model.body_quat[b], [1, 0, 0, 0]) for b in (hip, thigh, calf)):
                 raise ConfigError(f"{prefix}{leg} leg bodies must not be rotated in their parents "
                                   "(the analytic leg kinematics assume it)")
+            if model.geom_bodyid[foot] != calf:
+                raise ConfigError(f"foot geom {model.geom(foot).name!r} is not on the calf "
+                                  f"{model.body(calf).name!r} of leg {leg}")
+            hx, hy = model.body_pos[hip][:2]
+            if (hx > 0) != (leg[0] == "F") or (hy < 0) != (leg[1] == "R"):
+                raise ConfigError(
+                    f"leg joints {names} sit at ({hx:+.3f}, {hy:+.3f}) m from the trunk, not "
+                    f"where the {leg} leg is; name the legs in the order FR, FL, RR, RL "
+                    "(front right first; x forward, y left)")
+            leg_bodies.append((hip, thigh, calf))
             hips.append(model.body_pos[hip].copy())
             yoff.append(model.body_pos[thigh][1])
             l1.append(-model.body_pos[calf][2])
             l2.append(-model.geom_pos[foot][2])
             rad.append(model.geom_size[foot][0])
-            axes = [model.jnt_axis[jids[3 * LEG_NAMES.index(leg) + k]] for k in range(3)]
+            axes = [model.jnt_axis[jids[3 * k + i]] for i in range(3)]
             if not (np.allclose(axes[0], [1, 0, 0]) and np.allclose(axes[1], [0, 1, 0])
                     and np.allclose(axes[2], [0, 1, 0])):
                 raise ConfigError(f"{prefix}{leg} joint axes must be x, y, y (Unitree layout)")
+        #: each leg's hip, thigh and calf bodies
+        self.leg_bodies = tuple(leg_bodies)
         self._hip_t = tuple(tuple(float(v) for v in h) for h in hips)
         self._yoff = [float(v) for v in yoff]
         self._l1 = [float(v) for v in l1]

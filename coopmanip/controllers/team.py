@@ -38,7 +38,7 @@ import numpy as np
 
 from coopmanip.controllers.arm_ik import ArmIK, IKConfig, IKResult
 from coopmanip.controllers.arm_servo import ArmServo, ServoConfig
-from coopmanip.controllers.bases import LeggedDriver, make_driver
+from coopmanip.controllers.bases import LeggedDriver, driver_base, make_driver
 from coopmanip.controllers.coupling import (
     Captured,
     RateLimits,
@@ -303,7 +303,7 @@ class TeamController:
         self.ik = ArmIK(scene, ik)
         self.servo = ArmServo(model, layout, servo)
         self.grasp = GraspManager(model, layout, grasp)
-        self.drivers = [make_driver(model, rl, rc.base if rc.custom is None else None)
+        self.drivers = [make_driver(model, rl, driver_base(rc))
                         for rl, rc in zip(layout.robots, scene.config.robots)]
         if scene.config.terrain.kind != "flat":  # the gaits walk on the ground they measure
             ground = functools.partial(ground_height, scene.config.terrain)

@@ -27,27 +27,64 @@ OBJECT_STARTS = ("grasped", "free")
 OBJECT_SHAPES = ("bar", "disc")
 
 
+def _gait_fields() -> list[str]:
+    import dataclasses
+
+    from coopmanip.controllers.locomotion import GaitConfig  # (imports MuJoCo: only when asked)
+
+    return [f.name for f in dataclasses.fields(GaitConfig)]
+
+
 @dataclass(frozen=True)
 class CustomRobot:
-    """Bring-your-own robot: a user's MJCF file plus the names coopmanip needs.
+    """Bring-your-own robot: a user's MJCF file (or a base file and an arm file) plus the names
+    coopmanip needs.
 
     The file's root body is attached like one of our parts; every name is the *unprefixed*
-    name in that file.
+    name in its file. With ``arm_path`` the robot is composed as a user combines a MuJoCo
+    Menagerie quadruped with a Menagerie arm: the arm file's root body is attached at the base
+    file's ``mount_site`` (with the prefix ``arm/``, as our own arms are), and the arm's names
+    (``arm_joints``, ``ee_site``, ``gripper_actuator``, ``finger_joints`` and the arm joints'
+    entries of ``actuators``) are those of the arm file.
+
+    A ``'legged'`` robot gets the model-based gait of
+    :mod:`coopmanip.controllers.locomotion`: its 12 ``leg_joints`` are hip (about x), thigh
+    and calf (about y) of each leg in the order FR, FL, RR, RL (Unitree's and Menagerie's
+    order), each driven by a torque motor; the gait's parameters are derived from the model
+    (:func:`~coopmanip.controllers.locomotion.derive_gait`: leg lengths, masses, torque
+    limits) and ``gait`` overrides any of them.
 
     Attributes:
-        path: the MJCF file [path].
+        path: the MJCF file [path] (the base file when ``arm_path`` is given).
         base_body: the body attached to the world (carries the free joint, if any).
         ee_site: the tool-centre-point site (x approach, y finger closing, z up at home).
         arm_joints: the arm's joints in chain order; each needs a position actuator.
         leg_joints: a legged robot's leg joints (torque motors), else empty.
         home: home positions of ``arm_joints`` [rad]; zeros when empty.
-        leg_home: standing positions of ``leg_joints`` [rad]; zeros when empty.
-        gripper_actuator: the gripper's position actuator (0 open, 1 closed), or ``None``.
-        height: the base body's height above the floor at rest [m].
+        leg_home: standing positions of ``leg_joints`` [rad]; when empty, a legged robot's are
+            read from the file's keyframe ``home`` (as Menagerie files have one).
+        gripper_actuator: the gripper's position actuator, or ``None``.
+        gripper_closed: which end of the gripper actuator's control range closes the gripper,
+            ``'high'`` or ``'low'`` (Menagerie's ViperX drives its finger from 0.021 m, closed,
+            to 0.057 m, open: ``'low'``); the other end opens it.
+        finger_joints: the gripper's finger joints (their geoms are the pads that touch the
+            object; a position actuator on one of them, with the others coupled to it by joint
+            equalities, or on a tendon over them).
+        height: the base body's height above the floor at rest [m]; 0 for a legged robot: from
+            its legs at ``leg_home`` (the feet's lowest points on the floor).
         kind: ``'legged'``, ``'skid_steer'``, ``'omni'`` or ``'fixed'``.
         actuators: the actuator of each arm or leg joint whose actuator is not named after it,
             ``{joint: actuator}`` (as MuJoCo Menagerie's Go2 drives ``FR_hip_joint`` with
             ``FR_hip``); a mapping or ``(joint, actuator)`` pairs, kept as sorted pairs.
+        arm_path: an arm MJCF file attached at ``mount_site`` [path], or ``None``.
+        arm_root: the arm file's root body (``None``: the first body of its worldbody).
+        mount_site: the site of the base file where the arm is attached (needed with
+            ``arm_path``); for a legged robot in one file, the point the gait reads the arm's
+            wrench at (``None``: the arm's root body's origin).
+        feet: a legged robot's foot geoms, one per leg in leg order (``()``: in each calf,
+            the geom lowest at ``leg_home``).
+        gait: :class:`~coopmanip.controllers.locomotion.GaitConfig` fields that override the
+            derived gait, a mapping or ``(field, value)`` pairs (kept as sorted pairs).
     """
 
     path: str | Path
@@ -61,6 +98,13 @@ class CustomRobot:
     height: float = 0.0
     kind: str = "fixed"
     actuators: tuple[tuple[str, str], ...] = ()
+    gripper_closed: str = "high"
+    finger_joints: tuple[str, ...] = ()
+    arm_path: str | Path | None = None
+    arm_root: str | None = None
+    mount_site: str | None = None
+    feet: tuple[str, ...] = ()
+    gait: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self) -> None:
         acts = self.actuators
@@ -70,6 +114,39 @@ class CustomRobot:
             raise ConfigError(f"CustomRobot.actuators must map joint names to actuator names, "
                               f"got {acts!r}")
         object.__setattr__(self, "actuators", tuple(sorted((str(j), str(a)) for j, a in pairs)))
+        for fname in ("arm_joints", "leg_joints", "finger_joints", "feet"):
+            v = getattr(self, fname)
+            if isinstance(v, str) or not all(isinstance(x, str) and x for x in tuple(v)):
+                raise ConfigError(f"CustomRobot.{fname} must be a list of names, got {v!r}")
+            object.__setattr__(self, fname, tuple(v))
+        if self.gripper_closed not in ("high", "low"):
+            raise ConfigError(f"CustomRobot.gripper_closed {self.gripper_closed!r} is not "
+                              "allowed; valid: 'high', 'low' (the end of the gripper "
+                              "actuator's control range that closes it)")
+        if self.arm_path is not None and not self.mount_site:
+            raise ConfigError("CustomRobot.arm_path needs mount_site: the site of the base file "
+                              f"{str(self.path)!r} where the arm is attached")
+        g = self.gait
+        gpairs = list(g.items()) if isinstance(g, dict) else list(g or ())
+        if not all(is_sequence(p, 2) and isinstance(p[0], str) for p in gpairs):
+            raise ConfigError(f"CustomRobot.gait must map GaitConfig fields to values, got {g!r}")
+        names = _gait_fields() if gpairs else []
+        unknown = [k for k, _ in gpairs if k not in names]
+        if unknown:
+            raise ConfigError(f"CustomRobot.gait: unknown field(s) {unknown}; allowed: "
+                              f"{', '.join(names)}")
+        gpairs = [(k, tuple(v) if isinstance(v, list) else v) for k, v in gpairs]
+        object.__setattr__(self, "gait", tuple(sorted(gpairs)))
+        if self.gait and self.kind != "legged":
+            raise ConfigError("CustomRobot.gait is for a legged robot; this one's kind is "
+                              f"{self.kind!r}")
+        if self.kind == "legged" and len(self.leg_joints) != 12:
+            raise ConfigError(
+                f"a legged CustomRobot needs 12 leg_joints (hip, thigh, calf of FR, FL, RR, RL), "
+                f"got {len(self.leg_joints)}")
+        if self.feet and len(self.feet) != 4:
+            raise ConfigError(f"CustomRobot.feet names {len(self.feet)} geoms; a legged robot "
+                              "has 4 feet (FR, FL, RR, RL)")
         unknown = [j for j, _ in self.actuators
                    if j not in (*self.arm_joints, *self.leg_joints)]
         if unknown:
@@ -96,6 +173,11 @@ class CustomRobot:
     def actuator_of(self, joint: str) -> str:
         """The actuator that drives ``joint``: the mapped one, else the one named after it."""
         return dict(self.actuators).get(joint, joint)
+
+    @property
+    def arm_prefix(self) -> str:
+        """The prefix of the arm's names inside the robot (``'arm/'`` when composed)."""
+        return "arm/" if self.arm_path is not None else ""
 
 
 @dataclass(frozen=True)
@@ -424,8 +506,12 @@ def load_scene_file(path: str | Path) -> SceneConfig:
     for k, r in enumerate(robots):
         rk = _fields(f"{what}: robots[{k}]", r, RobotConfig)
         if rk.get("custom") is not None:
-            rk["custom"] = CustomRobot(**_fields(f"{what}: robots[{k}].custom", r["custom"],
-                                                 CustomRobot, ("path",), p.parent))
+            ck = _fields(f"{what}: robots[{k}].custom", r["custom"], CustomRobot,
+                         ("path", "arm_path"), p.parent)
+            if isinstance(r["custom"].get("gait"), dict):
+                ck["gait"] = {g: tuple(v) if isinstance(v, list) else v
+                              for g, v in r["custom"]["gait"].items()}
+            rk["custom"] = CustomRobot(**ck)
         built.append(RobotConfig(**rk))
     kw["robots"] = tuple(built)
     if "object" in kw:

@@ -47,6 +47,8 @@ class BaseSpec:
         height: nominal height of the root body above the floor at rest [m].
         mass_range: published total mass range of the bare base [kg].
         source: where the figures come from (also in the MJCF header).
+        feet: a legged base's foot geoms, one per leg (FR, FL, RR, RL).
+        actuators: the actuator of each entry of ``joints`` (``()``: named like the joints).
     """
 
     name: str
@@ -60,10 +62,16 @@ class BaseSpec:
     mass_range: tuple[float, float]
     source: str
     feet: tuple[str, ...] = ()
+    actuators: tuple[str, ...] = ()
 
     @property
     def path(self) -> Path:
         return ASSETS / self.asset
+
+    @property
+    def joint_actuators(self) -> tuple[str, ...]:
+        """The actuator of each joint of ``joints``."""
+        return self.actuators or self.joints
 
     @property
     def mobile(self) -> bool:

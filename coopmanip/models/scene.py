@@ -74,8 +74,10 @@ class RobotLayout:
         ee_site: the arm's tool-centre-point site.
         arm_joints / arm_actuators: the arm's joints and their position actuators.
         arm_home: home arm joint positions [rad].
-        gripper_actuator: the gripper's position actuator (0 open, 1 closed), or ``None``.
+        gripper_actuator: the gripper's position actuator, or ``None``.
         finger_joints: the gripper's finger joints.
+        gripper_closed: the end of the gripper actuator's control range that closes it
+            (``'high'`` or ``'low'``); the other end opens it. Our arms: 0 open, 1 closed.
         leg_joints / leg_actuators: legged bases at ``gait`` fidelity; else empty.
         leg_home: standing leg joint positions [rad].
         feet: foot geoms of a legged base.
@@ -102,6 +104,7 @@ class RobotLayout:
     base_joints: tuple[str, ...]
     base_actuators: tuple[str, ...]
     height: float
+    gripper_closed: str = "high"
 
     @property
     def prefix(self) -> str:
@@ -157,26 +160,31 @@ def _robot_layout(r: RobotConfig, fidelity: str) -> RobotLayout:
     ap = p + ARM_PREFIX
     if r.custom is not None:
         c = r.custom
-        planar = c.kind == "omni"
+        ideal_legs = c.kind == "legged" and fidelity == "ideal"
+        planar = c.kind == "omni" or ideal_legs
+        base = custom_base_spec(c) if c.kind == "legged" else None
+        legs = () if base is None or ideal_legs else base.joints
+        a = p + c.arm_prefix
         return RobotLayout(
             name=r.name,
             kind=c.kind,
             planar=planar,
             base_body=p + c.base_body,
-            mount_site="",
-            ee_site=p + c.ee_site,
-            arm_joints=tuple(p + j for j in c.arm_joints),
-            arm_actuators=tuple(p + c.actuator_of(j) for j in c.arm_joints),
-            arm_home=tuple(c.home) if c.home else (0.0,) * len(c.arm_joints),
-            gripper_actuator=(p + c.gripper_actuator) if c.gripper_actuator else None,
-            finger_joints=(),
-            leg_joints=tuple(p + j for j in c.leg_joints),
-            leg_actuators=tuple(p + c.actuator_of(j) for j in c.leg_joints),
-            leg_home=tuple(c.leg_home) if c.leg_home else (0.0,) * len(c.leg_joints),
-            feet=(),
-            base_joints=(),
-            base_actuators=(),
-            height=c.height,
+            mount_site=p + base.mount_site if base is not None else "",
+            ee_site=a + c.ee_site,
+            arm_joints=tuple(a + j for j in c.arm_joints),
+            arm_actuators=tuple(a + c.actuator_of(j) for j in c.arm_joints),
+            arm_home=custom_arm_home(c),
+            gripper_actuator=(a + c.gripper_actuator) if c.gripper_actuator else None,
+            finger_joints=tuple(a + j for j in c.finger_joints),
+            leg_joints=tuple(p + j for j in legs),
+            leg_actuators=tuple(p + c.actuator_of(j) for j in legs),
+            leg_home=base.home if legs else (),
+            feet=tuple(p + f for f in base.feet) if legs else (),
+            base_joints=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
+            base_actuators=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
+            height=base.height if base is not None else c.height,
+            gripper_closed=c.gripper_closed,
         )
     b = base_spec(r.base)
     a = arm_spec(r.arm)
@@ -252,6 +260,190 @@ def _find_body(spec: mujoco.MjSpec, name: str, what: str) -> mujoco.MjsBody:
     return body
 
 
+#: the site added at a one-file legged robot's arm root when it names no ``mount_site``
+ADDED_MOUNT_SITE = "coopmanip_arm_mount"
+#: the site the IMU sensors added to a legged robot without ``imu_gyro``/``imu_acc`` sit on
+ADDED_IMU_SITE = "coopmanip_imu"
+
+
+#: the physics options a robot's file may set and a scene keeps its own of
+_OPTIONS = ("timestep", "impratio", "cone", "integrator", "solver", "iterations", "tolerance",
+            "ls_iterations", "ls_tolerance", "noslip_iterations", "noslip_tolerance", "jacobian",
+            "gravity", "wind", "magnetic", "density", "viscosity", "o_margin", "o_solref",
+            "o_solimp", "o_friction", "disableflags", "enableflags", "ccd_iterations",
+            "ccd_tolerance")
+
+
+def match_options(parent: mujoco.MjSpec, child: mujoco.MjSpec) -> None:
+    """Give ``child`` the physics options of ``parent`` it is attached to: a file's own
+    ``<option>`` (Menagerie's set ``impratio`` and ``cone``) gives way to the scene's, without
+    MuJoCo's attach-conflict warning."""
+    for name in _OPTIONS:
+        if hasattr(parent.option, name):
+            try:
+                setattr(child.option, name, getattr(parent.option, name))
+            except (TypeError, ValueError):  # a field this MuJoCo spells otherwise
+                pass
+
+
+def _first_body(spec: mujoco.MjSpec) -> mujoco.MjsBody:
+    body = spec.worldbody.first_body()
+    if body is None:
+        raise ConfigError("the MJCF file has no body in its worldbody")
+    return body
+
+
+def _custom_parts(c: CustomRobot) -> mujoco.MjSpec:
+    """The robot's spec as the user's files give it: the base file, with the arm file's root
+    body attached at ``mount_site`` (prefix ``arm/``) when ``arm_path`` is set. Keyframes are
+    dropped (the homes are read from them first, :func:`_custom_model`)."""
+    spec = _load(c.path)
+    if c.arm_path is not None:
+        arm = _load(c.arm_path)
+        for key in list(arm.keys):
+            arm.delete(key)
+        mount = spec.site(c.mount_site)
+        if mount is None:
+            raise UnknownNameError(f"mount site in {str(c.path)!r}", c.mount_site,
+                                   [st.name for st in spec.sites if st.name])
+        root = (_find_body(arm, c.arm_root, "arm root") if c.arm_root
+                else _first_body(arm))
+        match_options(spec, arm)
+        mount.attach_body(root, c.arm_prefix, "")
+    for key in list(spec.keys):
+        spec.delete(key)
+    return spec
+
+
+@functools.lru_cache(maxsize=64)
+def _custom_model(c: CustomRobot) -> tuple[mujoco.MjModel, dict[str, float]]:
+    """The robot alone, compiled, and the joint positions of its files' ``home`` keyframes
+    (base file and arm file), by unprefixed joint name (arm joints with the arm's prefix)."""
+    homes: dict[str, float] = {}
+    for path, prefix in ((c.path, ""), (c.arm_path, c.arm_prefix)):
+        if path is None:
+            continue
+        m = _load(path).compile()
+        k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+        if k < 0:
+            continue
+        for j in range(m.njnt):
+            if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE),
+                                      int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                homes[prefix + m.joint(j).name] = float(m.key_qpos[k, m.jnt_qposadr[j]])
+    return _custom_parts(c).compile(), homes
+
+
+def custom_arm_home(c: CustomRobot) -> tuple[float, ...]:
+    """A custom robot's arm home [rad]: ``home``, else the arm's file's keyframe ``home``,
+    else zeros."""
+    if c.home:
+        return tuple(float(v) for v in c.home)
+    homes = _custom_model(c)[1]
+    return tuple(homes.get(c.arm_prefix + j, 0.0) for j in c.arm_joints)
+
+
+def _geom_bottom(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> float:
+    """The height of geom ``g``'s lowest point (spheres, capsules, cylinders and boxes exactly;
+    other shapes: the centre less the bounding radius)."""
+    t, size = int(model.geom_type[g]), model.geom_size[g]
+    zrow = np.abs(data.geom_xmat[g].reshape(3, 3)[2])  # |z| of the geom's axes
+    z = float(data.geom_xpos[g, 2])
+    if t == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+        return z - float(size[0])
+    if t == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
+        return z - float(zrow[2] * size[1] + size[0])
+    if t == int(mujoco.mjtGeom.mjGEOM_CYLINDER):
+        return z - float(zrow[2] * size[1] + size[0] * math.sqrt(max(0.0, 1 - zrow[2] ** 2)))
+    if t == int(mujoco.mjtGeom.mjGEOM_BOX):
+        return z - float(zrow @ size)
+    return z - float(model.geom_rbound[g])
+
+
+def _lowest_geom(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[int, float]:
+    """The colliding geom of ``body`` and its subtree that reaches lowest: its id and the
+    height of its lowest point."""
+    best, low = -1, math.inf
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        while b not in (0, body):
+            b = int(model.body_parentid[b])
+        if b != body or not (model.geom_contype[g] or model.geom_conaffinity[g]):
+            continue
+        z = _geom_bottom(model, data, g)
+        if z < low:
+            best, low = g, z
+    return best, low
+
+
+@functools.lru_cache(maxsize=64)
+def custom_base_spec(c: CustomRobot):  # noqa: ANN201 - a robots.BaseSpec
+    """The base part a legged :class:`CustomRobot` stands for, read from its model: its leg
+    joints, their motors and standing pose (``leg_home``, else the file's keyframe ``home``),
+    its feet (``feet``, else the lowest geom of each calf at that pose), its standing height
+    (``height``, else the trunk's height over the feet's lowest points) and its mount site.
+
+    Raises:
+        ConfigError: a name is missing, or the legs have no standing pose.
+    """
+    from coopmanip.models.robots import BaseSpec
+
+    model, homes = _custom_model(c)
+    names = {model.joint(j).name for j in range(model.njnt)}
+    for j in c.leg_joints:
+        if j not in names:
+            raise UnknownNameError("leg joint", j, sorted(n for n in names if n))
+    if c.leg_home:
+        leg_home = tuple(float(v) for v in c.leg_home)
+    elif all(j in homes for j in c.leg_joints):
+        leg_home = tuple(homes[j] for j in c.leg_joints)
+    else:
+        raise ConfigError(f"legged CustomRobot {str(c.path)!r} needs leg_home (its legs' "
+                          "standing joint positions), or a keyframe 'home' in its file")
+    data = mujoco.MjData(model)
+    for j, q in zip(c.leg_joints, leg_home):
+        data.qpos[model.joint(j).qposadr[0]] = q
+    mujoco.mj_kinematics(model, data)
+    trunk = model.body(c.base_body).id if c.base_body in {
+        model.body(b).name for b in range(model.nbody)} else None
+    if trunk is None:
+        raise UnknownNameError("base body", c.base_body,
+                               [model.body(b).name for b in range(1, model.nbody)])
+    feet, lows = [], []
+    for leg in range(4):
+        calf = int(model.joint(c.leg_joints[3 * leg + 2]).bodyid[0])
+        if c.feet:
+            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, c.feet[leg])
+            if g < 0:
+                raise UnknownNameError("foot geom", c.feet[leg],
+                                       [model.geom(k).name for k in range(model.ngeom)
+                                        if model.geom(k).name])
+            low = _geom_bottom(model, data, g)
+        else:
+            g, low = _lowest_geom(model, data, calf)
+            if g < 0 or not model.geom(g).name:
+                raise ConfigError(
+                    f"legged CustomRobot {str(c.path)!r}: the calf of leg {leg} "
+                    f"({c.leg_joints[3 * leg + 2]!r}) has no named colliding geom to take as "
+                    "its foot; name the feet (CustomRobot.feet)")
+        feet.append(model.geom(g).name)
+        lows.append(low)
+    height = c.height if c.height > 0 else float(data.xpos[trunk, 2] - min(lows))
+    mount = c.mount_site or ADDED_MOUNT_SITE
+    mass = float(model.body_subtreemass[trunk])
+    if c.arm_joints and c.arm_prefix + c.arm_joints[0] in names:  # the bare base's mass
+        b = int(model.joint(c.arm_prefix + c.arm_joints[0]).bodyid[0])
+        while b > 0 and int(model.body_parentid[b]) != trunk:
+            b = int(model.body_parentid[b])
+        if b > 0:
+            mass -= float(model.body_subtreemass[b])
+    return BaseSpec(name=f"custom:{Path(c.path).stem}", kind="legged", asset=str(c.path),
+                    root_body=c.base_body, mount_site=mount, joints=tuple(c.leg_joints),
+                    home=leg_home, height=height, mass_range=(mass, mass),
+                    source=f"bring-your-own ({c.path})", feet=tuple(feet),
+                    actuators=tuple(c.actuator_of(j) for j in c.leg_joints))
+
+
 def _bake_joint_angle(body: mujoco.MjsBody, joint: mujoco.MjsJoint, angle: float) -> None:
     """Fold a hinge's angle into its body's frame, about the joint anchor, then drop the joint."""
     axis = np.asarray(joint.axis, dtype=float)
@@ -324,38 +516,83 @@ def _idealise_legged(spec: mujoco.MjSpec, layout_spec, r: RobotConfig) -> None:
         if g is not None:  # the ideal base does not walk: feet never touch the floor
             g.contype = 0
             g.conaffinity = 0
-    mass = 12.0 if layout_spec.name == "a1" else 22.0
+    # the servos' gains per kilogram of base (our parts' figures: 12 kg and 22 kg)
+    mass = {"a1": 12.0, "aliengo": 22.0}.get(layout_spec.name, layout_spec.mass_range[0])
     # stiff velocity servos: the ideal base tracks its twist even when the held object pushes
     _make_planar(spec, root, r, layout_spec.height, kv=(400 * mass, 400 * mass, 400.0),
                  frc=(50 * mass, 50 * mass, 300.0))
+
+
+def _prepare_custom_legs(spec: mujoco.MjSpec, root: mujoco.MjsBody, c: CustomRobot,
+                         base) -> None:  # noqa: ANN001 - a robots.BaseSpec
+    """What the gait needs of a legged custom robot and its file may lack: a name for the
+    trunk's free joint, a mount site at the arm's root (one file), and an IMU (a gyro and an
+    accelerometer at the trunk's origin, as our quadrupeds carry)."""
+    for j in root.joints:
+        if j.type == mujoco.mjtJoint.mjJNT_FREE and not j.name:
+            j.name = "root"
+    if not c.mount_site and spec.site(ADDED_MOUNT_SITE) is None:
+        first = spec.joint(c.arm_prefix + c.arm_joints[0])
+        body = first.parent if first is not None else None
+        while body is not None and body.parent is not None and body.parent.name != root.name:
+            body = body.parent
+        if body is None or body.parent is None:
+            raise ConfigError(f"CustomRobot {str(c.path)!r}: the arm is not carried by the "
+                              f"base body {c.base_body!r}")
+        # its pose in the trunk's frame, as compiled (frames between them included)
+        model = _custom_model(c)[0]
+        b = model.body(body.name).id
+        root.add_site(name=ADDED_MOUNT_SITE, pos=model.body_pos[b].tolist(),
+                      quat=model.body_quat[b].tolist(), group=4)
+    have = {x.name for x in spec.sensors}
+    if not {"imu_gyro", "imu_acc"} <= have:
+        root.add_site(name=ADDED_IMU_SITE, group=4)
+        if "imu_gyro" not in have:
+            spec.add_sensor(name="imu_gyro", type=mujoco.mjtSensor.mjSENS_GYRO,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=ADDED_IMU_SITE)
+        if "imu_acc" not in have:
+            spec.add_sensor(name="imu_acc", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=ADDED_IMU_SITE)
 
 
 def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.MjsBody, bool]:
     """The robot's spec (base with arm attached) and its root body; whether placed by joints."""
     if r.custom is not None:
         c: CustomRobot = r.custom
-        spec = _load(c.path)
+        spec = _custom_parts(c)
         root = _find_body(spec, c.base_body, "base")
-        site = spec.site(c.ee_site)
+        # the file's own placement of its root (Menagerie's Go2 stands it at z = 0.445) gives
+        # way to the scene's: the robot's pose and height
+        root.pos = [0.0, 0.0, 0.0]
+        root.quat = [1.0, 0.0, 0.0, 0.0]
+        a = c.arm_prefix
+        site = spec.site(a + c.ee_site)
         if site is None:
             raise UnknownNameError("EE site", c.ee_site, [s.name for s in spec.sites if s.name])
         names = {j.name for j in spec.joints}
-        for j in (*c.arm_joints, *c.leg_joints):
+        for j in (*(a + j for j in (*c.arm_joints, *c.finger_joints)), *c.leg_joints):
             if j not in names:
                 raise UnknownNameError("joint", j, sorted(n for n in names if n))
-        acts = {a.name for a in spec.actuators}
-        for j in (*c.arm_joints, *c.leg_joints):
-            name = c.actuator_of(j)
+        acts = {x.name for x in spec.actuators}
+        for j, pre in (*((j, a) for j in c.arm_joints), *((j, "") for j in c.leg_joints)):
+            name = pre + c.actuator_of(j)
             if name not in acts:
-                how = ("" if name != j else
+                how = ("" if c.actuator_of(j) != j else
                        " (or map it to the actuator that drives it: CustomRobot.actuators)")
                 raise ConfigError(
-                    f"CustomRobot joint {j!r} needs an actuator named {name!r}{how}; "
-                    f"actuators in {str(c.path)!r}: {sorted(a for a in acts if a)}"
+                    f"CustomRobot joint {pre + j!r} needs an actuator named {name!r}{how}; "
+                    f"actuators in {str(c.path)!r}: {sorted(x for x in acts if x)}"
                 )
-        if c.gripper_actuator and c.gripper_actuator not in acts:
-            raise UnknownNameError("gripper actuator", c.gripper_actuator, sorted(acts))
-        return spec, root, False
+        if c.gripper_actuator and a + c.gripper_actuator not in acts:
+            raise UnknownNameError("gripper actuator", a + c.gripper_actuator, sorted(acts))
+        planar = False
+        if c.kind == "legged":
+            base = custom_base_spec(c)
+            _prepare_custom_legs(spec, root, c, base)
+            if fidelity == "ideal":
+                _idealise_legged(spec, base, r)
+                planar = True
+        return spec, root, planar
     b = base_spec(r.base)
     a = arm_spec(r.arm)
     spec = _load(b.path)
@@ -693,6 +930,56 @@ def _weld_data(model: mujoco.MjModel, rl: RobotLayout, site_pos: np.ndarray,
 # ----------------------------------------------------------------------------- state
 
 
+def finger_coupling(model: mujoco.MjModel, joints: list[int], act: int
+                     ) -> tuple[int, list[tuple[int, np.ndarray]]] | None:
+    """How a gripper's fingers move together: ``None`` when one tendon drives them all (each
+    finger at the same position); else the finger its actuator drives and, for each other one,
+    the polynomial (lowest power first) of a joint equality that sets it from that finger."""
+    if model.actuator_trntype[act] != mujoco.mjtTrn.mjTRN_JOINT:
+        return None
+    lead = int(model.actuator_trnid[act, 0])
+    if lead not in joints:
+        return None
+    follow = []
+    for j in joints:
+        if j == lead:
+            continue
+        coef = None
+        for e in range(model.neq):
+            if model.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT:
+                continue
+            poly = np.array(model.eq_data[e, :5], dtype=float)
+            ends = (int(model.eq_obj1id[e]), int(model.eq_obj2id[e]))
+            if ends == (j, lead):
+                coef = poly
+            elif ends == (lead, j) and poly[1] != 0.0 and not poly[2:].any():
+                # lead - lead0 = a0 + a1 (j - j0), a linear coupling, inverted
+                coef = np.array([-poly[0] / poly[1], 1.0 / poly[1], 0.0, 0.0, 0.0])
+        if coef is None:
+            return None
+        follow.append((j, coef))
+    return lead, follow
+
+
+def _open_fingers(model: mujoco.MjModel, qpos: np.ndarray, rl: RobotLayout,
+                  ctrl: float) -> None:
+    """Put a gripper whose actuator drives one finger joint (the others coupled to it) at the
+    set-point ``ctrl``: its fingers start where the servo holds them, inside their ranges (a
+    Menagerie finger's range, 0.021 to 0.057 m, leaves out the zero a file starts at)."""
+    if not rl.gripper_actuator or not rl.finger_joints:
+        return
+    act = model.actuator(rl.gripper_actuator).id
+    follow = finger_coupling(model, [model.joint(j).id for j in rl.finger_joints], act)
+    if follow is None:
+        return
+    lead, others = follow
+    x0 = float(model.qpos0[model.jnt_qposadr[lead]])
+    qpos[model.jnt_qposadr[lead]] = ctrl
+    for j, coef in others:
+        y0 = float(model.qpos0[model.jnt_qposadr[j]])
+        qpos[model.jnt_qposadr[j]] = y0 + np.polyval(coef[::-1], ctrl - x0)
+
+
 def _set_home(model: mujoco.MjModel, data: mujoco.MjData, layout: SceneLayout) -> None:
     for rl in layout.robots:
         for jname, q in zip((*rl.arm_joints, *rl.leg_joints), (*rl.arm_home, *rl.leg_home)):
@@ -755,7 +1042,13 @@ def _start_key(model: mujoco.MjModel, cfg: SceneConfig, layout: SceneLayout,
         for jname, aname in zip(rl.arm_joints, rl.arm_actuators):
             ctrl[model.actuator(aname).id] = data.qpos[model.joint(jname).qposadr[0]]
         if rl.gripper_actuator:
-            ctrl[model.actuator(rl.gripper_actuator).id] = 1.0 if cfg.start == "grasped" else 0.0
+            a = model.actuator(rl.gripper_actuator).id
+            lo, hi = (float(v) for v in model.actuator_ctrlrange[a])
+            closed, opened = (hi, lo) if rl.gripper_closed == "high" else (lo, hi)
+            if not model.actuator_ctrllimited[a]:
+                closed, opened = 1.0, 0.0
+            ctrl[a] = closed if cfg.start == "grasped" else opened
+            _open_fingers(model, data.qpos, rl, opened)
     return data.qpos.copy(), ctrl
 
 
@@ -810,6 +1103,7 @@ def _build(cfg: SceneConfig) -> CompiledScene:
         else:
             frame = spec.worldbody.add_frame(pos=[*map(float, r.pos), rl.height],
                                              quat=quat_from_yaw(wrap_angle(float(r.yaw))))
+        match_options(spec, rspec)
         frame.attach_body(root, rl.prefix, "")
     _add_team_camera(spec, cfg)
     _add_wrist_cameras(spec, layout)
