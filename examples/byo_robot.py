@@ -21,8 +21,8 @@ my_arm = CustomRobot(
     ee_site="tcp",                  # tool centre point: x approach, y closing, z up
     arm_joints=("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"),
     home=ours.home,                 # [rad]
-    gripper_actuator="gripper",     # 0 open, 1 closed; or None
-    kind="fixed",                   # 'legged', 'skid_steer', 'omni' or 'fixed'
+    gripper_actuator="gripper",     # closes at its range's high end (gripper_closed); or None
+    kind="fixed",                   # 'fixed' or 'legged' run in an env
 )
 scene = SceneConfig(
     robots=(

@@ -283,7 +283,8 @@ def check_drivable(robots: Iterable[RobotConfig]) -> None:
 #: drivers by what they drive: ``'planar'`` (an omni base, or a legged base at ``ideal``
 #: fidelity: planar joints with velocity servos), or a base kind (``'legged'`` at ``gait``,
 #: ``'skid_steer'``, ``'fixed'``); each is built as ``cls(model, robot, base)``
-DRIVERS: dict[str, Callable[[mujoco.MjModel, RobotLayout, str | None], BaseDriver]] = {
+DRIVERS: dict[str, Callable[[mujoco.MjModel, RobotLayout, str | CustomRobot | None],
+                             BaseDriver]] = {
     "planar": lambda model, robot, base: PlanarDriver(model, robot),
     "legged": lambda model, robot, base: LeggedDriver(model, robot, base or ""),
     "skid_steer": lambda model, robot, base: SkidSteerDriver(model, robot),
@@ -291,8 +292,9 @@ DRIVERS: dict[str, Callable[[mujoco.MjModel, RobotLayout, str | None], BaseDrive
 }
 
 
-def register_driver(kind: str, factory: Callable[[mujoco.MjModel, RobotLayout, str | None],
-                                                  BaseDriver]) -> None:
+def register_driver(kind: str, factory: Callable[[mujoco.MjModel, RobotLayout,
+                                                   str | CustomRobot | None], BaseDriver]
+                    ) -> None:
     """Drive bases of ``kind`` (or ``'planar'``) with ``factory(model, robot_layout, base)``."""
     DRIVERS[kind] = factory
 

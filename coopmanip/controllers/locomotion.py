@@ -376,7 +376,7 @@ def derive_gait(controller: LeggedController, **overrides: object) -> GaitConfig
         raise ConfigError(f"gait override(s) {bad} are not GaitConfig fields; allowed: "
                           f"{', '.join(sorted(fields))}")
     try:
-        return dataclasses.replace(derived, **overrides)
+        return dataclasses.replace(derived, **overrides)  # type: ignore[arg-type]
     except TypeError as exc:
         raise ConfigError(f"gait overrides {overrides!r}: {exc}") from None
 

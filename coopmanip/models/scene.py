@@ -164,23 +164,23 @@ def _robot_layout(r: RobotConfig, fidelity: str) -> RobotLayout:
         planar = c.kind == "omni" or ideal_legs
         base = custom_base_spec(c) if c.kind == "legged" else None
         legs = () if base is None or ideal_legs else base.joints
-        a = p + c.arm_prefix
+        cp = p + c.arm_prefix
         return RobotLayout(
             name=r.name,
             kind=c.kind,
             planar=planar,
             base_body=p + c.base_body,
             mount_site=p + base.mount_site if base is not None else "",
-            ee_site=a + c.ee_site,
-            arm_joints=tuple(a + j for j in c.arm_joints),
-            arm_actuators=tuple(a + c.actuator_of(j) for j in c.arm_joints),
+            ee_site=cp + c.ee_site,
+            arm_joints=tuple(cp + j for j in c.arm_joints),
+            arm_actuators=tuple(cp + c.actuator_of(j) for j in c.arm_joints),
             arm_home=custom_arm_home(c),
-            gripper_actuator=(a + c.gripper_actuator) if c.gripper_actuator else None,
-            finger_joints=tuple(a + j for j in c.finger_joints),
+            gripper_actuator=(cp + c.gripper_actuator) if c.gripper_actuator else None,
+            finger_joints=tuple(cp + j for j in c.finger_joints),
             leg_joints=tuple(p + j for j in legs),
             leg_actuators=tuple(p + c.actuator_of(j) for j in legs),
-            leg_home=base.home if legs else (),
-            feet=tuple(p + f for f in base.feet) if legs else (),
+            leg_home=base.home if base is not None and legs else (),
+            feet=tuple(p + f for f in base.feet) if base is not None and legs else (),
             base_joints=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
             base_actuators=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
             height=base.height if base is not None else c.height,
@@ -302,6 +302,7 @@ def _custom_parts(c: CustomRobot) -> mujoco.MjSpec:
         arm = _load(c.arm_path)
         for key in list(arm.keys):
             arm.delete(key)
+        arm.nkey = 0  # (a file written by MjSpec.to_xml reserves its keys' count)
         mount = spec.site(c.mount_site)
         if mount is None:
             raise UnknownNameError(f"mount site in {str(c.path)!r}", c.mount_site,
@@ -312,13 +313,30 @@ def _custom_parts(c: CustomRobot) -> mujoco.MjSpec:
         mount.attach_body(root, c.arm_prefix, "")
     for key in list(spec.keys):
         spec.delete(key)
+    spec.nkey = 0
     return spec
 
 
-@functools.lru_cache(maxsize=64)
+def _mtimes(c: CustomRobot) -> tuple[int, ...]:
+    """When the robot's files last changed (a cache key: an edited file is read again)."""
+    out = []
+    for path in (c.path, c.arm_path):
+        try:
+            out.append(Path(path).stat().st_mtime_ns if path is not None else 0)
+        except OSError:
+            out.append(-1)
+    return tuple(out)
+
+
 def _custom_model(c: CustomRobot) -> tuple[mujoco.MjModel, dict[str, float]]:
     """The robot alone, compiled, and the joint positions of its files' ``home`` keyframes
     (base file and arm file), by unprefixed joint name (arm joints with the arm's prefix)."""
+    return _custom_model_of(c, _mtimes(c))
+
+
+@functools.lru_cache(maxsize=64)
+def _custom_model_of(c: CustomRobot, mtimes: tuple[int, ...]
+                     ) -> tuple[mujoco.MjModel, dict[str, float]]:
     homes: dict[str, float] = {}
     for path, prefix in ((c.path, ""), (c.arm_path, c.arm_prefix)):
         if path is None:
@@ -376,7 +394,6 @@ def _lowest_geom(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple
     return best, low
 
 
-@functools.lru_cache(maxsize=64)
 def custom_base_spec(c: CustomRobot):  # noqa: ANN201 - a robots.BaseSpec
     """The base part a legged :class:`CustomRobot` stands for, read from its model: its leg
     joints, their motors and standing pose (``leg_home``, else the file's keyframe ``home``),
@@ -386,6 +403,11 @@ def custom_base_spec(c: CustomRobot):  # noqa: ANN201 - a robots.BaseSpec
     Raises:
         ConfigError: a name is missing, or the legs have no standing pose.
     """
+    return _custom_base_spec_of(c, _mtimes(c))
+
+
+@functools.lru_cache(maxsize=64)
+def _custom_base_spec_of(c: CustomRobot, mtimes: tuple[int, ...]):  # noqa: ANN202
     from coopmanip.models.robots import BaseSpec
 
     model, homes = _custom_model(c)
@@ -565,26 +587,26 @@ def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.Mj
         # way to the scene's: the robot's pose and height
         root.pos = [0.0, 0.0, 0.0]
         root.quat = [1.0, 0.0, 0.0, 0.0]
-        a = c.arm_prefix
-        site = spec.site(a + c.ee_site)
+        pre = c.arm_prefix
+        site = spec.site(pre + c.ee_site)
         if site is None:
             raise UnknownNameError("EE site", c.ee_site, [s.name for s in spec.sites if s.name])
         names = {j.name for j in spec.joints}
-        for j in (*(a + j for j in (*c.arm_joints, *c.finger_joints)), *c.leg_joints):
+        for j in (*(pre + j for j in (*c.arm_joints, *c.finger_joints)), *c.leg_joints):
             if j not in names:
                 raise UnknownNameError("joint", j, sorted(n for n in names if n))
         acts = {x.name for x in spec.actuators}
-        for j, pre in (*((j, a) for j in c.arm_joints), *((j, "") for j in c.leg_joints)):
-            name = pre + c.actuator_of(j)
+        for j, jp in (*((j, pre) for j in c.arm_joints), *((j, "") for j in c.leg_joints)):
+            name = jp + c.actuator_of(j)
             if name not in acts:
                 how = ("" if c.actuator_of(j) != j else
                        " (or map it to the actuator that drives it: CustomRobot.actuators)")
                 raise ConfigError(
-                    f"CustomRobot joint {pre + j!r} needs an actuator named {name!r}{how}; "
+                    f"CustomRobot joint {jp + j!r} needs an actuator named {name!r}{how}; "
                     f"actuators in {str(c.path)!r}: {sorted(x for x in acts if x)}"
                 )
-        if c.gripper_actuator and a + c.gripper_actuator not in acts:
-            raise UnknownNameError("gripper actuator", a + c.gripper_actuator, sorted(acts))
+        if c.gripper_actuator and pre + c.gripper_actuator not in acts:
+            raise UnknownNameError("gripper actuator", pre + c.gripper_actuator, sorted(acts))
         planar = False
         if c.kind == "legged":
             base = custom_base_spec(c)

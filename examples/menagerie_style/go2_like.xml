@@ -46,7 +46,8 @@
         <motor ctrlrange="-45.43 45.43"/>
       </default>
       <default class="collision">
-        <geom group="3" rgba="0.2 0.2 0.22 1"/>
+        <!-- group 0, not Menagerie's 3: these primitives are the visuals too (no meshes) -->
+        <geom rgba="0.2 0.2 0.22 1"/>
         <default class="foot">
           <geom type="sphere" size="0.022" pos="-0.002 0 -0.213" priority="1"
                 solimp="0.015 1 0.031" condim="6" friction="0.8 0.02 0.01" rgba="0.05 0.05 0.05 1"/>

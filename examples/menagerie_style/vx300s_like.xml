@@ -26,7 +26,8 @@
   <default>
     <default class="vx300s">
       <joint axis="0 1 0"/>
-      <geom type="capsule" rgba="0.12 0.12 0.13 1" group="3"/>
+      <!-- group 0: the primitives are the visuals too (no meshes) -->
+      <geom type="capsule" rgba="0.12 0.12 0.13 1"/>
       <position forcerange="-10 10"/>
       <default class="waist">
         <joint axis="0 0 1" range="-3.14158 3.14158" damping="12" armature="0.05"/>
