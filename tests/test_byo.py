@@ -167,3 +167,29 @@ def test_bad_byo_settings_name_what_is_wrong_and_what_is_allowed(tmp_path):
     with pytest.raises(ConfigError, match="'mine/gripper' has no ctrlrange"):
         gym.make("coopmanip/Teleop-v0", scene=_pair(_menagerie_arm(path=free)),
                  disable_env_checker=True)
+
+
+def test_a_jittered_start_never_puts_a_finger_into_the_bar(monkeypatch):
+    """Transport jitters the bases at reset; at seed 0 the first draw puts the Menagerie-style
+    team's open finger 2 cm into the bar, and the draw is made again."""
+    import coopmanip.envs.teleop_env as te
+
+    env = gym.make("coopmanip/Transport-v0", scene=str(TEAM), base_fidelity="ideal",
+                   disable_env_checker=True)
+    u = env.unwrapped
+    monkeypatch.setattr(te, "JITTER_TRIES", 1)
+    env.reset(seed=0)
+    assert u._start_overlaps()  # the first draw alone
+    monkeypatch.setattr(te, "JITTER_TRIES", 20)
+    for seed in range(4):
+        env.reset(seed=seed)
+        assert not u._start_overlaps(), seed
+        m, d = u.model, u.data
+        obj = m.body("object").id
+        deepest = min((d.contact[i].dist for i in range(d.ncon)
+                       if obj in (m.geom_bodyid[d.contact[i].geom1],
+                                  m.geom_bodyid[d.contact[i].geom2])
+                       and "arm" in m.body(m.geom_bodyid[d.contact[i].geom1]).name
+                       + m.body(m.geom_bodyid[d.contact[i].geom2]).name), default=0.0)
+        assert deepest > -1e-3, (seed, deepest)
+    env.close()

@@ -82,6 +82,10 @@ INFO_KEYS = ("grasp_events", "notes", "mode_refused", "mode_label", "internal_fo
 #: a task adds its own keys after these (:attr:`~coopmanip.envs.tasks.Task.info_keys`, e.g.
 #: Transport's ``phase``), present at reset and at every step as well
 
+#: how many times a base jitter is drawn again when it puts a robot into the object
+JITTER_TRIES = 20
+
+
 class CoopManipEnv(gym.Env):
     """A team of manipulators holding one object, driven by mode-and-axes commands.
 
@@ -586,6 +590,34 @@ class CoopManipEnv(gym.Env):
         if self.cfg.start != "free":
             raise ConfigError("options['base_jitter'] needs start='free' (a held object would "
                               "tear the grasps)")
+        d = self.data
+        start = d.qpos.copy()
+        # a draw that puts a robot into the object or its stand (an open finger beside the
+        # bar's end, say) is no start: it is drawn again (up to JITTER_TRIES times)
+        for _ in range(JITTER_TRIES):
+            d.qpos[:] = start
+            self._jitter_bases(dxy, dyaw)
+            if not self._start_overlaps():
+                break
+
+    def _start_overlaps(self) -> bool:
+        """Whether a robot's geom reaches more than 1 mm into the object or its stand."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        obj = m.body(self.layout.object_body).id
+        stand = (m.body(self.layout.stand_body).id if self.layout.stand_body is not None
+                 else -2)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist >= -1e-3:
+                continue
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            for a, b in ((b1, b2), (b2, b1)):
+                if a in (obj, stand) and int(m.body_rootid[b]) not in (0, obj, stand):
+                    return True
+        return False
+
+    def _jitter_bases(self, dxy: float, dyaw: float) -> None:
         m, d = self.model, self.data
         for rl in self.layout.robots:
             if not rl.mobile:

@@ -181,8 +181,10 @@ def _robot_layout(r: RobotConfig, fidelity: str) -> RobotLayout:
             leg_actuators=tuple(p + c.actuator_of(j) for j in legs),
             leg_home=base.home if base is not None and legs else (),
             feet=tuple(p + f for f in base.feet) if base is not None and legs else (),
-            base_joints=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
-            base_actuators=tuple(p + j for j in ("x", "y", "yaw")) if planar else (),
+            # planar joints are added to a legged robot at ideal fidelity (a user's omni base
+            # has none added: no driver moves it)
+            base_joints=tuple(p + j for j in ("x", "y", "yaw")) if ideal_legs else (),
+            base_actuators=tuple(p + j for j in ("x", "y", "yaw")) if ideal_legs else (),
             height=base.height if base is not None else c.height,
             gripper_closed=c.gripper_closed,
         )
