@@ -122,9 +122,9 @@ class EpisodeWorker:
     """Runs a job's episodes (a Ray actor: :func:`run_episodes_on_ray` makes them).
 
     Args:
-        job: ``{"kind": "eval" | "record", ...}``: for ``eval`` the task, ``base_fidelity``,
+        job: ``{"kind": "eval" | "record", ...}``: the task, ``scene``, ``base_fidelity``,
             ``max_episode_steps``, ``operator`` (:func:`pack_operator`), ``seed`` (the
-            operator's) and ``deterministic``; for ``record`` also ``scene``.
+            operator's) and ``deterministic``.
     """
 
     def __init__(self, job: dict[str, Any]) -> None:
@@ -136,7 +136,8 @@ class EpisodeWorker:
         if job["kind"] == "eval":
             from coopmanip.learning.rl import make_env
 
-            self.env = make_env(job["task"], job["base_fidelity"], job["max_episode_steps"])
+            self.env = make_env(job["task"], job["base_fidelity"], job["max_episode_steps"],
+                                scene=job.get("scene", "paper-real"))
         elif job["kind"] == "record":
             from coopmanip.envs.session import Session
 

@@ -193,3 +193,20 @@ def test_a_jittered_start_never_puts_a_finger_into_the_bar(monkeypatch):
                        + m.body(m.geom_bodyid[d.contact[i].geom2]).name), default=0.0)
         assert deepest > -1e-3, (seed, deepest)
     env.close()
+
+
+def test_the_baselines_are_evaluated_on_a_users_team_and_a_model_only_on_its_shape():
+    from cli_harness import run_cli
+
+    from coopmanip.learning.rl import _check_model_team, evaluate
+
+    res = evaluate("scripted", task="carry", episodes=2, base_fidelity="ideal", scene=TEAM)
+    assert res.success_rate == 1.0 and len(res.episodes) == 2
+    proc = run_cli("eval", "scripted", "--task", "carry", "--episodes", "1", "--scene",
+                   str(TEAM))
+    assert proc.returncode == 0 and "| scripted | carry | ideal | 1 | 100% |" in proc.stdout
+    # two legged robots, as paper-real's: a model trained there may drive them
+    _check_model_team("m.zip", "carry", "ideal", load_scene_file(TEAM))
+    for other in ("trio", "fixed-pair"):  # three robots; two on fixed mounts
+        with pytest.raises(ConfigError, match="trained on paper-real.*same shape"):
+            _check_model_team("m.zip", "carry", "ideal", other)

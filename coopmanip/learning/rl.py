@@ -93,7 +93,7 @@ DEFAULT_HYPER: dict[str, dict[str, Any]] = {
 
 
 def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | None = None,
-             render_mode: str | None = None) -> gym.Env:
+             render_mode: str | None = None, scene: Any = "paper-real") -> gym.Env:
     """The task's registered env (``coopmanip/Carry-v0`` or ``coopmanip/Reorient-v0``).
 
     Args:
@@ -101,6 +101,7 @@ def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | N
         base_fidelity: ``'ideal'`` or ``'gait'``.
         max_episode_steps: truncation [control steps] (default: the id's, 1200 / 400).
         render_mode: ``None`` or ``'rgb_array'``.
+        scene: the team (a preset's name, a scene file or a ``SceneConfig``).
     """
     from coopmanip.envs.session import Session
 
@@ -108,7 +109,8 @@ def make_env(task: str, base_fidelity: str = "ideal", max_episode_steps: int | N
         raise UnknownNameError("task", task, EVAL_TASKS)
     if base_fidelity not in BASE_FIDELITIES:
         raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
-    return Session(task=task, base_fidelity=base_fidelity, max_episode_steps=max_episode_steps,
+    return Session(scene=scene, task=task, base_fidelity=base_fidelity,
+                   max_episode_steps=max_episode_steps,
                    render_mode=render_mode).make_env(wrap=True)
 
 
@@ -339,7 +341,7 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
              base_fidelity: str | None = None, seed: int = 0, video: str | Path | None = None,
              max_episode_steps: int | None = None, deterministic: bool = True,
              progress: bool = False, ray: bool | str = False,
-             workers: int | None = None) -> EvalResult:
+             workers: int | None = None, scene: Any = None) -> EvalResult:
     """Evaluate a model zip, or a baseline by name, on its task.
 
     Args:
@@ -357,10 +359,15 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
             (the cluster ``RAY_ADDRESS`` names, else a local instance) or a cluster address;
             the results are those of a run without Ray.
         workers: Ray workers (default: the cluster's CPUs).
+        scene: the team the episodes run on (a preset's name, a scene file or a
+            ``SceneConfig``; default ``'paper-real'``, where the models are trained). A
+            baseline drives any team; a trained model, a team whose observations and actions
+            have the shapes of those it was trained on.
 
     Raises:
         ConfigError: not a model zip (see
-            :func:`~coopmanip.policies.agents.check_model_file`), a task mismatch, bad values.
+            :func:`~coopmanip.policies.agents.check_model_file`), a task mismatch, a team the
+            model cannot drive, bad values.
     """
     from coopmanip.learning import bc, rllib
 
@@ -391,6 +398,14 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         fid = base_fidelity or spec.base_fidelity
     if task not in EVAL_TASKS:
         raise UnknownNameError("task", task, EVAL_TASKS)
+    team = "paper-real" if scene is None else scene
+    if isinstance(team, (str, Path)):  # a scene file read here (its paths made absolute)
+        from coopmanip.models.config import scene_preset
+
+        team = scene_preset(str(team)) if str(team).lower().endswith((".yaml", ".yml")) \
+            else str(team)
+    if scene is not None and name not in BASELINES:
+        _check_model_team(name, task, fid, team)
 
     def show(rec: EpisodeRecord) -> None:
         print(f"  episode seed {rec.seed}: {'success' if rec.success else 'fail'} in "
@@ -405,7 +420,7 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
                               "without ray to record it")
         if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
             raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
-        job = {"kind": "eval", "task": task, "base_fidelity": fid,
+        job = {"kind": "eval", "task": task, "base_fidelity": fid, "scene": team,
                "max_episode_steps": max_episode_steps, "operator": pack_operator(model),
                "seed": int(seed), "deterministic": bool(deterministic)}
         recs = run_episodes_on_ray(job, [int(seed) + i for i in range(episodes)], workers,
@@ -413,13 +428,33 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
                                    progress=(lambda _k, r: show(r)) if progress else None)
         return EvalResult(name, task, fid, tuple(recs))
     env = make_env(task, fid, max_episode_steps,
-                   render_mode="rgb_array" if video is not None else None)
+                   render_mode="rgb_array" if video is not None else None, scene=team)
     try:
         op = make_operator(model, env, seed=seed, deterministic=deterministic)
         return run_episodes(env, op, episodes, seed=seed, name=name, video=video,
                             progress=show if progress else None)
     finally:
         env.close()
+
+
+def _check_model_team(name: str, task: str, fidelity: str, scene: Any) -> None:
+    """Refuse a team whose observation or action spaces are not those of the training team,
+    ``paper-real`` (a trained model's input and output have those shapes)."""
+    ours, theirs = make_env(task, fidelity, scene="paper-real"), make_env(task, fidelity,
+                                                                          scene=scene)
+    try:
+        for what in ("observation_space", "action_space"):
+            a, b = getattr(ours, what), getattr(theirs, what)
+            if gym.spaces.flatdim(a) != gym.spaces.flatdim(b):
+                label = getattr(scene, "name", scene)
+                raise ConfigError(
+                    f"model {name!r} was trained on paper-real, whose {what} holds "
+                    f"{gym.spaces.flatdim(a)} numbers; scene {label!r} gives "
+                    f"{gym.spaces.flatdim(b)}: a trained model drives a team of the same "
+                    "shape (the baselines scripted, random and linear drive any team)")
+    finally:
+        ours.close()
+        theirs.close()
 
 
 # ---------------------------------------------------------------------------------- training
@@ -808,7 +843,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     res = evaluate(args.model, task=args.task, episodes=args.episodes,
                    base_fidelity=args.base_fidelity, seed=args.seed, video=args.video,
                    max_episode_steps=args.episode_steps, deterministic=not args.stochastic,
-                   progress=args.verbose, ray=ray_option(args.ray), workers=args.workers)
+                   progress=args.verbose, ray=ray_option(args.ray), workers=args.workers,
+                   scene=args.scene)
     print(format_table([res]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -881,6 +917,10 @@ def add_cli(subparsers: Any) -> None:
     e.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default=None,
                    help="default: the model's training fidelity (ideal for the baselines)")
     e.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")
+    e.add_argument("--scene", default=None,
+                   help="the team: a preset or a scene file (.yaml); default paper-real, where "
+                        "models are trained (a model drives a team of the same shape; the "
+                        "baselines drive any)")
     e.add_argument("--video", default=None, metavar="FILE", help="mp4 of the first episode")
     e.add_argument("--json", default=None, metavar="FILE", help="write every episode as JSON")
     e.add_argument("--episode-steps", type=positive_int, default=None,

@@ -493,6 +493,7 @@ def load_scene_file(path: str | Path) -> SceneConfig:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"scene file {str(p)!r} does not exist")
+    p = p.resolve()  # the robots' files are named from its folder, wherever one runs from
     try:
         doc = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
