@@ -14,6 +14,9 @@ from pathlib import Path
 
 from coopmanip.errors import CoopManipError
 
+#: the help of every --scene option (argparse adds the default where there is one)
+SCENE_HELP = "a preset (e.g. paper-real) or a scene file (.yaml)"
+
 
 def _scene_and_out(args: argparse.Namespace, suffix: str) -> tuple[str, Path]:
     """``[SCENE] OUT`` or ``OUT --scene SCENE``: the scene and the output file, checked."""
@@ -213,10 +216,11 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"coopmanip {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("render-scene", help="render a still of a preset scene to a PNG")
+    p = sub.add_parser("render-scene", help="render a still of a scene (a preset or a scene "
+                                            "file) to a PNG")
     p.add_argument("paths", nargs="+", metavar="[SCENE] OUT",
                    help="output .png file, after the scene's name if --scene is not given")
-    p.add_argument("--scene", default=None, help="preset scene (e.g. paper-real)")
+    p.add_argument("--scene", default=None, help=SCENE_HELP)
     p.add_argument("--width", type=int, default=960)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--camera", default="team", help="camera name (default: team)")
@@ -228,14 +232,14 @@ def _build_parser() -> argparse.ArgumentParser:
                                           "mujoco.viewer --mjcf OUT.xml opens it)")
     p.add_argument("paths", nargs="+", metavar="[SCENE] OUT",
                    help="output .xml file, after the scene's name if --scene is not given")
-    p.add_argument("--scene", default=None, help="preset scene (e.g. paper-real)")
+    p.add_argument("--scene", default=None, help=SCENE_HELP)
     p.set_defaults(func=_export_xml)
 
     p = sub.add_parser("render-modes", help="draw one panel per mode group (the paper's "
                                             "Figure 3): the start translucent, the pose after "
                                             "a short command solid")
     p.add_argument("out", help="output .png file")
-    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.add_argument("--scene", default="paper-real", help=SCENE_HELP)
     p.add_argument("--width", type=int, default=480, help="panel width [px] (default 480)")
     p.add_argument("--height", type=int, default=360, help="panel height [px] (default 360)")
     p.add_argument("--seconds", type=float, default=1.5,
@@ -244,7 +248,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_render_modes)
 
     p = sub.add_parser("modes", help="print the mode table (the paper's Table 1) of a scene")
-    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.add_argument("--scene", default="paper-real", help=SCENE_HELP)
     p.set_defaults(func=_modes)
 
     p = sub.add_parser("replay", help="replay a script headless: trajectory, metrics, plots")
@@ -270,7 +274,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="gamepad", choices=("gamepad", "keyboard", "virtual"),
                    help="gamepad (SDL2, extra 'teleop'), keyboard (MuJoCo viewer keys) or "
                         "virtual (a scripted gamepad: --input FILE, headless)")
-    p.add_argument("--scene", default="paper-real", help="preset scene (default: paper-real)")
+    p.add_argument("--scene", default="paper-real", help=SCENE_HELP)
     p.add_argument("--base-fidelity", "--fidelity", dest="fidelity", default=None,
                    choices=("gait", "ideal"),
                    help="legged base fidelity (default: the scene's; --fidelity: the same)")

@@ -124,7 +124,7 @@ def test_record_refuses_what_it_cannot_write(tmp_path):
         datasets.record("scripted", "transport", 1, tmp_path, fmt="rlds")
     from coopmanip.models.config import scene_preset
 
-    with pytest.raises(ConfigError, match="preset name"):
+    with pytest.raises(ConfigError, match="a preset's name or a scene file.*got a SceneConfig"):
         datasets.record("scripted", "transport", 1, tmp_path, scene=scene_preset("paper-real"))
     with pytest.raises(ConfigError, match="neither 'scripted', 'random', a model zip file "
                                           "nor a BC model folder"):
@@ -174,3 +174,26 @@ def test_record_runs_a_model_zip_as_the_operator(tmp_path):
     assert len(ep) == 12 and bool(ep.truncations[-1])
     # the learned policy drives the group-5 formation mode with moving sticks
     assert set(ep.actions["mode"]) == {9} and np.abs(ep.actions["axes"]).max() > 0.05
+
+
+def test_a_dataset_recorded_on_a_scene_file_recovers_its_env_from_anywhere(tmp_path,
+                                                                           monkeypatch):
+    """The scene file is named relative to where record ran; the dataset keeps its absolute
+    path, so recover_environment builds the same team from another working directory."""
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(repo)
+    res = datasets.record("scripted", "carry", 1, tmp_path / "out",
+                          scene="examples/menagerie_style/team.yaml")
+    assert res.successes == 1
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "out"))
+    ds = minari.load_dataset(res.dataset_id)
+    assert ds.spec.env_spec.kwargs["scene"] == str(repo / "examples/menagerie_style/team.yaml")
+    env = ds.recover_environment()
+    env.reset(seed=0)
+    assert env.unwrapped.cfg.name == "menagerie-pair"
+    env.close()
+    with pytest.raises(ConfigError, match="does not exist"):
+        datasets.record("scripted", "carry", 1, tmp_path / "out", scene="no/such/team.yaml")

@@ -195,7 +195,8 @@ def _json_spec(env: Any) -> Any:
         except TypeError:
             raise ConfigError(f"the env's keyword argument {key}={value!r} cannot be stored as "
                               "JSON in the dataset's env spec; record takes the scene as a "
-                              "preset name and the defaults of the other settings") from None
+                              "preset's name or a scene file and the defaults of the other "
+                              "settings") from None
     return dataclasses.replace(spec, kwargs=kwargs)
 
 
@@ -737,8 +738,10 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
         base_fidelity: ``'ideal'`` (default) or ``'gait'``.
         fmt: ``'minari'`` (default; HDF5) or ``'lerobot'`` (LeRobot's v3.0 layout: Parquet
             files and JSON; needs pyarrow).
-        scene: a preset name (default: the task's, ``paper-real``); a ``SceneConfig`` is refused
-            because the dataset's env spec must hold it as JSON.
+        scene: a preset's name or a scene file (default: the task's, ``paper-real``; a file is
+            stored by its absolute path, so ``recover_environment`` finds it from any working
+            directory); a ``SceneConfig`` is refused because the dataset's env spec must hold
+            it as JSON.
         dataset_id: the Minari id (default ``coopmanip/<task>/<operator>-<fidelity>-v<k>``, the
             first free k in ``out_dir``) or the LeRobot repo id (default
             ``coopmanip/<task>_<operator>_<fidelity>``, then ``..._v<k>`` with the first free
@@ -759,7 +762,12 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
     """
     from coopmanip.envs.session import Session
     from coopmanip.envs.tasks import TASKS
-    from coopmanip.models.config import BASE_FIDELITIES, SceneConfig
+    from coopmanip.models.config import (
+        BASE_FIDELITIES,
+        SCENE_FILE_SUFFIXES,
+        SceneConfig,
+        scene_preset,
+    )
 
     if fmt not in FORMATS:
         raise UnknownNameError("format", fmt, FORMATS)
@@ -772,11 +780,17 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
     if base_fidelity not in BASE_FIDELITIES:
         raise UnknownNameError("base_fidelity", base_fidelity, BASE_FIDELITIES)
     if isinstance(scene, SceneConfig):
-        raise ConfigError("record takes the scene as a preset name (the dataset stores the "
-                          "env's keyword arguments as JSON for recover_environment), got a "
-                          "SceneConfig; register it as a preset or use one by name")
+        raise ConfigError("record takes the scene as a preset's name or a scene file (the "
+                          "dataset stores the env's keyword arguments as JSON for "
+                          "recover_environment), got a SceneConfig; write it as a scene file "
+                          "(YAML) or use a preset by name")
+    if isinstance(scene, Path):
+        scene = str(scene)
     if scene is not None and not isinstance(scene, str):
-        raise ConfigError(f"scene must be a preset name, got {scene!r}")
+        raise ConfigError(f"scene must be a preset's name or a scene file, got {scene!r}")
+    if scene is not None and scene.lower().endswith(SCENE_FILE_SUFFIXES):
+        scene_preset(scene)  # a missing or bad file is refused here, with what is wrong
+        scene = str(Path(scene).resolve())
     if ray is not False and not isinstance(operator, (str, Path)):
         raise ConfigError("with ray, the operator must be 'scripted', 'random' or a model path "
                           "(the workers build it), not an object")
@@ -968,7 +982,8 @@ def add_cli(subparsers: Any) -> None:
                         "folder is OUT/ID)")
     p.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")
     p.add_argument("--base-fidelity", choices=("ideal", "gait"), default="ideal")
-    p.add_argument("--scene", default=None, help="preset scene (default: paper-real)")
+    p.add_argument("--scene", default=None,
+                   help="a preset or a scene file (.yaml) (default: paper-real)")
     p.add_argument("--dataset-id", default=None,
                    help="Minari id (default coopmanip/TASK/OPERATOR-FIDELITY-vK, the first "
                         "free K) or LeRobot repo id (default coopmanip/TASK_OPERATOR_FIDELITY, "
