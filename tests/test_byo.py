@@ -109,8 +109,10 @@ def test_the_derived_gait_gives_our_quadrupeds_their_tuned_figures():
         assert got.max_step == pytest.approx(tuned.max_step, abs=1e-6)
         assert got.swing_kp == pytest.approx(tuned.swing_kp, rel=0.01)
         assert got.swing_kd == pytest.approx(tuned.swing_kd, rel=0.1)
-        # the knee's torque over its lever at the standing pose
-        assert 0.8 * tuned.fz_max < got.fz_max < 1.15 * tuned.fz_max
+        # the knee's torque over its lever at the standing pose (the figures derive_gait's
+        # docstring gives), within 15% of the tuned bound
+        assert got.fz_max == pytest.approx({"a1": 223.0, "aliengo": 261.0}[name], abs=1.0)
+        assert abs(got.fz_max - tuned.fz_max) < 0.15 * tuned.fz_max
         assert derive_gait(ctrl, period=0.4).period == 0.4
     with pytest.raises(ConfigError, match="not GaitConfig fields.*allowed"):
         derive_gait(ctrl, perod=0.4)
