@@ -212,3 +212,34 @@ def test_the_baselines_are_evaluated_on_a_users_team_and_a_model_only_on_its_sha
     for other in ("trio", "fixed-pair"):  # three robots; two on fixed mounts
         with pytest.raises(ConfigError, match="trained on paper-real.*same shape"):
             _check_model_team("m.zip", "carry", "ideal", other)
+
+
+def test_the_arm_ik_sees_the_fingers_where_they_are_and_transport_is_done():
+    """The IK's kinematic model drops the finger joints: it keeps each finger where the scene
+    starts it (open), not at the joint's zero, which the Menagerie finger's range leaves out
+    and which would put its pads inside the bar, so that the IK pushed the hands off the
+    grasp sites. With it, the scripted expert does the whole Transport with this team."""
+    from coopmanip.policies.baselines import scripted_operator
+
+    env = gym.make("coopmanip/Transport-v0", scene=str(TEAM), base_fidelity="ideal",
+                   disable_env_checker=True)
+    obs, _ = env.reset(seed=1)
+    u = env.unwrapped
+    ik = u.team.ik
+    mujoco.mj_forward(ik.model, ik.configuration.data)
+    for limit in ik._hand_limits.values():  # each hand against the object, from its start
+        for g1, g2 in limit.reference.geom_id_pairs:
+            dist = mujoco.mj_geomDistance(ik.model, ik.configuration.data, g1, g2, 0.05,
+                                          np.zeros(6))
+            assert dist > 0.01, (ik.model.geom(g1).name, dist)
+    op = scripted_operator(env)
+    phases, info = [], {}
+    for _ in range(600):
+        obs, _, terminated, truncated, info = env.step(op.action(obs))
+        if not phases or phases[-1] != info["phase"]:
+            phases.append(info["phase"])
+        if terminated or truncated:
+            break
+    assert info["is_success"] and phases[-1] == "done"
+    assert {"grasp", "lift", "carry", "lower", "release", "retreat"} <= set(phases)
+    env.close()

@@ -34,7 +34,14 @@ import qpsolvers
 
 from coopmanip.errors import ConfigError, InvalidState, UnknownNameError, choices
 from coopmanip.models.config import SceneConfig
-from coopmanip.models.scene import OBJECT_BODY, CompiledScene, SceneLayout, compile_scene
+from coopmanip.models.scene import (
+    OBJECT_BODY,
+    START_KEY,
+    CompiledScene,
+    SceneLayout,
+    bake_joint,
+    compile_scene,
+)
 
 
 @dataclass(frozen=True)
@@ -405,6 +412,17 @@ def build_ik_model(cfg: SceneConfig | str | CompiledScene) -> tuple[mujoco.MjMod
                      spec.excludes):
         for element in list(elements):
             spec.delete(element)
+    # the fingers stay where the scene starts them (open), not at their joints' zero, which a
+    # gripper's range may leave out (Menagerie's ViperX fingers travel 0.021 to 0.057 m)
+    m0 = scene.model
+    key = m0.key(START_KEY).id
+    for rl in layout.robots:
+        for j in rl.finger_joints:
+            adr = int(m0.joint(j).qposadr[0])
+            q = float(m0.key_qpos[key, adr] - m0.qpos0[adr])
+            joint = spec.joint(j)
+            if q and joint is not None:
+                bake_joint(joint.parent, joint, q)
     for joint in list(spec.joints):
         if joint.name not in arm_joints:
             spec.delete(joint)

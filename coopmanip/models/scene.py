@@ -468,6 +468,20 @@ def _custom_base_spec_of(c: CustomRobot, mtimes: tuple[int, ...]):  # noqa: ANN2
                     actuators=tuple(c.actuator_of(j) for j in c.leg_joints))
 
 
+def bake_joint(body: mujoco.MjsBody, joint: mujoco.MjsJoint, q: float) -> None:
+    """Fold a hinge's angle [rad] or a slide's travel [m] into its body's frame (the joint
+    itself is left for the caller to drop)."""
+    if joint.type == mujoco.mjtJoint.mjJNT_SLIDE:
+        axis = np.asarray(joint.axis, dtype=float)
+        axis /= np.linalg.norm(axis)
+        shift = np.zeros(3)
+        q_body = np.asarray(body.quat, dtype=float)
+        mujoco.mju_rotVecQuat(shift, axis * q, q_body / np.linalg.norm(q_body))
+        body.pos = np.asarray(body.pos, dtype=float) + shift
+    else:
+        _bake_joint_angle(body, joint, q)
+
+
 def _bake_joint_angle(body: mujoco.MjsBody, joint: mujoco.MjsJoint, angle: float) -> None:
     """Fold a hinge's angle into its body's frame, about the joint anchor, then drop the joint."""
     axis = np.asarray(joint.axis, dtype=float)
