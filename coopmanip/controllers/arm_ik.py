@@ -41,6 +41,7 @@ from coopmanip.models.scene import (
     SceneLayout,
     bake_joint,
     compile_scene,
+    subtree_geoms,
 )
 
 
@@ -508,9 +509,9 @@ class ArmIK:
                 collision_detection_distance=self.config.collision_detection_distance))
         # a hand that does not hold the object keeps its distance from it too
         self._hand_limits: dict[str, _CollisionLimit] = {}
-        obj = self._subtree_geoms(m.body(OBJECT_BODY).id)
+        obj = subtree_geoms(m, m.body(OBJECT_BODY).id)
         for rl in self.layout.robots:
-            hand = self._subtree_geoms(int(m.site_bodyid[m.site(rl.ee_site).id]))
+            hand = subtree_geoms(m, int(m.site_bodyid[m.site(rl.ee_site).id]))
             if self.config.collision and hand and obj:
                 self._hand_limits[rl.name] = _CollisionLimit(
                     m, [(hand, obj)],
@@ -541,17 +542,6 @@ class ArmIK:
         self._blower: dict[int, np.ndarray] = {}
         self._sense: dict[tuple[int, int], np.ndarray] = {}
 
-    def _subtree_geoms(self, root: int) -> list[int]:
-        m = self.model
-        out = []
-        for g in range(m.ngeom):
-            b = int(m.geom_bodyid[g])
-            while b not in (0, root):
-                b = int(m.body_parentid[b])
-            if b == root and m.geom_contype[g] | m.geom_conaffinity[g]:
-                out.append(g)
-        return out
-
     def _collision_pairs(self) -> list[tuple[list[int], list[int]]]:
         """Geom-id pairs for collision avoidance (mink also drops welded and parent-child pairs).
 
@@ -563,11 +553,11 @@ class ArmIK:
         arms, hands, bases, first_links = {}, {}, {}, {}
         for rl in self.layout.robots:
             first = int(m.joint(rl.arm_joints[0]).bodyid[0])
-            arms[rl.name] = set(self._subtree_geoms(first))
-            hands[rl.name] = set(self._subtree_geoms(int(m.site_bodyid[m.site(rl.ee_site).id])))
-            bases[rl.name] = set(self._subtree_geoms(m.body(rl.base_body).id)) - arms[rl.name]
+            arms[rl.name] = set(subtree_geoms(m, first))
+            hands[rl.name] = set(subtree_geoms(m, int(m.site_bodyid[m.site(rl.ee_site).id])))
+            bases[rl.name] = set(subtree_geoms(m, m.body(rl.base_body).id)) - arms[rl.name]
             first_links[rl.name] = {g for g in arms[rl.name] if m.geom_bodyid[g] == first}
-        obj = self._subtree_geoms(m.body(OBJECT_BODY).id)
+        obj = subtree_geoms(m, m.body(OBJECT_BODY).id)
         pairs: list[tuple[list[int], list[int]]] = []
         for i, a in enumerate(self._names):
             others: set[int] = set()

@@ -44,7 +44,7 @@ from coopmanip.errors import ConfigError, InvalidState
 from coopmanip.geometry import yaw_of_mat, yaw_of_quat
 from coopmanip.models.config import CustomRobot, RobotConfig
 from coopmanip.models.robots import base_spec
-from coopmanip.models.scene import RobotLayout, custom_base_spec
+from coopmanip.models.scene import RobotLayout, arm_root_body, custom_base_spec
 
 
 def _check_twist(twist: np.ndarray) -> np.ndarray:
@@ -186,16 +186,19 @@ class LeggedDriver(BaseDriver):
                  base: str | CustomRobot) -> None:
         super().__init__(model, robot)
         arm_root = _arm_root(model, robot)
+        dt = 1.0 / self.CONTROL_HZ
         if isinstance(base, CustomRobot):
-            # a bring-your-own robot: its gait derived from its model, then its overrides
+            # a bring-your-own robot: its gait derived from the model the controller read,
+            # then its overrides
             self.spec = custom_base_spec(base)
-            probe = LeggedController(model, robot.prefix, self.spec, GaitConfig(), arm_root)
-            config = derive_gait(probe, **dict(base.gait))
+            self.controller = LeggedController(model, robot.prefix, self.spec, GaitConfig(),
+                                               arm_root)
+            self.controller.config = dataclasses.replace(
+                derive_gait(self.controller, **dict(base.gait)), control_dt=dt)
         else:
             self.spec = base_spec(base)
-            config = gait_config(base)
-        config = dataclasses.replace(config, control_dt=1.0 / self.CONTROL_HZ)
-        self.controller = LeggedController(model, robot.prefix, self.spec, config, arm_root)
+            config = dataclasses.replace(gait_config(base), control_dt=dt)
+            self.controller = LeggedController(model, robot.prefix, self.spec, config, arm_root)
         #: the trunk state estimator the gait computes on (``None``: ground truth)
         self.estimator: TrunkEstimator | None = None
         self._seed = 0
@@ -241,13 +244,8 @@ def _arm_root(model: mujoco.MjModel, robot: RobotLayout) -> str | None:
     the arm's first joint (``None``: no arm)."""
     if not robot.arm_joints:
         return None
-    base = model.body(robot.base_body).id
-    b = int(model.jnt_bodyid[model.joint(robot.arm_joints[0]).id])
-    while b > 0 and int(model.body_parentid[b]) != base:
-        b = int(model.body_parentid[b])
-    if b <= 0:
-        return None
-    return model.body(b).name[len(robot.prefix):]
+    b = arm_root_body(model, model.body(robot.base_body).id, robot.arm_joints[0])
+    return model.body(b).name[len(robot.prefix):] if b > 0 else None
 
 
 #: what a bring-your-own base of each mobile kind lacks, and the built-in parts to use instead

@@ -44,7 +44,9 @@ from coopmanip.models.scene import (
     OBJECT_BODY,
     SceneLayout,
     finger_coupling,
+    gripper_ends,
     scene_layout,
+    set_fingers,
 )
 from coopmanip.validate import check_int, check_real, is_sequence
 
@@ -190,25 +192,6 @@ def _half_extents(model: mujoco.MjModel, geom: int) -> np.ndarray:
     return np.array(model.geom_aabb[geom][3:6], dtype=float)
 
 
-def gripper_setpoints(model: mujoco.MjModel, robot) -> tuple[float, float]:  # noqa: ANN001
-    """The ``(open, closed)`` set-points of ``robot``'s gripper (a
-    :class:`~coopmanip.models.scene.RobotLayout`): the ends of its actuator's control range,
-    the closed one at ``robot.gripper_closed`` (``'high'`` or ``'low'``); ``(0, 1)`` without a
-    gripper or a control range.
-
-    Raises:
-        ConfigError: the gripper's actuator has no control range to map open and closed onto.
-    """
-    if not robot.gripper_actuator:
-        return 0.0, 1.0
-    a = model.actuator(robot.gripper_actuator)
-    if not model.actuator_ctrllimited[a.id]:
-        raise ConfigError(f"gripper actuator {robot.gripper_actuator!r} has no ctrlrange; "
-                          "open and closed are its range's two ends: give it one")
-    lo, hi = (float(v) for v in model.actuator_ctrlrange[a.id])
-    return (lo, hi) if robot.gripper_closed == "high" else (hi, lo)
-
-
 class GraspManager:
     """Attaches and releases the robots' hands on the object and reads their wrenches.
 
@@ -234,7 +217,13 @@ class GraspManager:
         self._gripper = {r.name: (m.actuator(r.gripper_actuator).id if r.gripper_actuator
                                   else None) for r in self.layout.robots}
         #: each gripper's (open, closed) set-points: the ends of its actuator's control range
-        self.grip_ctrl = {r.name: gripper_setpoints(m, r) for r in self.layout.robots}
+        self.grip_ctrl: dict[str, tuple[float, float]] = {}
+        for r in self.layout.robots:
+            ends = gripper_ends(m, r)
+            if r.gripper_actuator and ends is None:
+                raise ConfigError(f"gripper actuator {r.gripper_actuator!r} has no ctrlrange; "
+                                  "open and closed are its range's two ends: give it one")
+            self.grip_ctrl[r.name] = ends or (0.0, 1.0)
         # boolean masks over geom ids: the contact scan in wrenches() runs every physics step
         self._pad_mask: dict[str, np.ndarray] = {}
         for r in self.layout.robots:
@@ -448,7 +437,8 @@ class GraspManager:
             rel = np.abs(r_site.T @ d.geom_xmat[g].reshape(3, 3))
             width = max(width, 2.0 * float(rel[1] @ _half_extents(m, int(g))))
         jnts = [m.joint(j) for j in r.finger_joints]
-        follow = finger_coupling(m, [int(j.id) for j in jnts], act)
+        ids = [int(j.id) for j in jnts]
+        follow = finger_coupling(m, ids, act)
         if follow is None:  # every finger at the same position (one tendon over them)
             lo = max(float(j.range[0]) for j in jnts)
             hi = min(float(j.range[1]) for j in jnts)
@@ -458,15 +448,7 @@ class GraspManager:
         tcp = self._ee[r.name]
 
         def gap(q: float) -> tuple[float, float]:
-            if follow is None:
-                for j in jnts:
-                    d.qpos[j.qposadr[0]] = q
-            else:
-                x0 = float(m.qpos0[m.jnt_qposadr[follow[0]]])
-                d.qpos[m.jnt_qposadr[follow[0]]] = q
-                for j, coef in follow[1]:  # y - y0 = poly(x - x0), MuJoCo's joint equality
-                    y0 = float(m.qpos0[m.jnt_qposadr[j]])
-                    d.qpos[m.jnt_qposadr[j]] = y0 + np.polyval(coef[::-1], q - x0)
+            set_fingers(m, d.qpos, ids, follow, q)
             mujoco.mj_fwdPosition(m, d)
             r_tcp = d.site_xmat[tcp].reshape(3, 3)
             ys, halves = [], []

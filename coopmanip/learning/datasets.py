@@ -762,12 +762,7 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
     """
     from coopmanip.envs.session import Session
     from coopmanip.envs.tasks import TASKS
-    from coopmanip.models.config import (
-        BASE_FIDELITIES,
-        SCENE_FILE_SUFFIXES,
-        SceneConfig,
-        scene_preset,
-    )
+    from coopmanip.models.config import BASE_FIDELITIES, SceneConfig, scene_reference
 
     if fmt not in FORMATS:
         raise UnknownNameError("format", fmt, FORMATS)
@@ -784,13 +779,10 @@ def record(operator: Any, task: str, episodes: int, out_dir: str | Path, seed: i
                           "dataset stores the env's keyword arguments as JSON for "
                           "recover_environment), got a SceneConfig; write it as a scene file "
                           "(YAML) or use a preset by name")
-    if isinstance(scene, Path):
-        scene = str(scene)
-    if scene is not None and not isinstance(scene, str):
+    if scene is not None and not isinstance(scene, (str, Path)):
         raise ConfigError(f"scene must be a preset's name or a scene file, got {scene!r}")
-    if scene is not None and scene.lower().endswith(SCENE_FILE_SUFFIXES):
-        scene_preset(scene)  # a missing or bad file is refused here, with what is wrong
-        scene = str(Path(scene).resolve())
+    if scene is not None:  # a scene file as its absolute path, checked here
+        scene = str(scene_reference(scene))
     if ray is not False and not isinstance(operator, (str, Path)):
         raise ConfigError("with ray, the operator must be 'scripted', 'random' or a model path "
                           "(the workers build it), not an object")

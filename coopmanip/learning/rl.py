@@ -398,12 +398,9 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         fid = base_fidelity or spec.base_fidelity
     if task not in EVAL_TASKS:
         raise UnknownNameError("task", task, EVAL_TASKS)
-    team = "paper-real" if scene is None else scene
-    if isinstance(team, (str, Path)):  # a scene file read here (its paths made absolute)
-        from coopmanip.models.config import scene_preset
+    from coopmanip.models.config import scene_reference
 
-        team = scene_preset(str(team)) if str(team).lower().endswith((".yaml", ".yml")) \
-            else str(team)
+    team = scene_reference("paper-real" if scene is None else scene)
     if scene is not None and name not in BASELINES:
         _check_model_team(name, task, fid, team)
 

@@ -27,6 +27,11 @@ OBJECT_STARTS = ("grasped", "free")
 OBJECT_SHAPES = ("bar", "disc")
 
 
+def _as_pairs(value: object) -> list:
+    """A mapping's items, or a sequence of pairs as a list (``None``: none)."""
+    return list(value.items()) if isinstance(value, dict) else list(value or ())  # type: ignore[call-overload]
+
+
 def _gait_fields() -> list[str]:
     import dataclasses
 
@@ -108,7 +113,7 @@ class CustomRobot:
 
     def __post_init__(self) -> None:
         acts = self.actuators
-        pairs = list(acts.items()) if isinstance(acts, dict) else list(acts or ())
+        pairs = _as_pairs(acts)
         if not all(is_sequence(p, 2) and all(isinstance(x, str) and x for x in p)
                    for p in pairs):
             raise ConfigError(f"CustomRobot.actuators must map joint names to actuator names, "
@@ -127,7 +132,7 @@ class CustomRobot:
             raise ConfigError("CustomRobot.arm_path needs mount_site: the site of the base file "
                               f"{str(self.path)!r} where the arm is attached")
         g = self.gait
-        gpairs = list(g.items()) if isinstance(g, dict) else list(g or ())
+        gpairs = _as_pairs(g)
         if not all(is_sequence(p, 2) and isinstance(p[0], str) for p in gpairs):
             raise ConfigError(f"CustomRobot.gait must map GaitConfig fields to values, got {g!r}")
         names = _gait_fields() if gpairs else []
@@ -449,6 +454,20 @@ def scene_preset(name: str = "paper-real") -> SceneConfig:
         raise UnknownNameError("preset", name, PRESETS) from None
 
 
+def scene_reference(scene: str | Path | SceneConfig) -> str | SceneConfig:
+    """``scene`` as it can be stored or sent to another process: a scene file as its absolute
+    path (read once here, so a missing or bad file is refused now with what is wrong), a
+    preset's name or a :class:`SceneConfig` as it is.
+
+    Raises:
+        ConfigError: a scene file that is missing or not a valid scene.
+    """
+    if isinstance(scene, (str, Path)) and str(scene).lower().endswith(SCENE_FILE_SUFFIXES):
+        load_scene_file(scene)
+        return str(Path(scene).resolve())
+    return str(scene) if isinstance(scene, Path) else scene
+
+
 def _fields(what: str, d: object, cls: type, paths: tuple[str, ...] = (),
             root: Path | None = None) -> dict:
     """``d`` (a mapping) as keyword arguments of the dataclass ``cls``, checked against its
@@ -507,12 +526,8 @@ def load_scene_file(path: str | Path) -> SceneConfig:
     for k, r in enumerate(robots):
         rk = _fields(f"{what}: robots[{k}]", r, RobotConfig)
         if rk.get("custom") is not None:
-            ck = _fields(f"{what}: robots[{k}].custom", r["custom"], CustomRobot,
-                         ("path", "arm_path"), p.parent)
-            if isinstance(r["custom"].get("gait"), dict):
-                ck["gait"] = {g: tuple(v) if isinstance(v, list) else v
-                              for g, v in r["custom"]["gait"].items()}
-            rk["custom"] = CustomRobot(**ck)
+            rk["custom"] = CustomRobot(**_fields(f"{what}: robots[{k}].custom", r["custom"],
+                                                 CustomRobot, ("path", "arm_path"), p.parent))
         built.append(RobotConfig(**rk))
     kw["robots"] = tuple(built)
     if "object" in kw:

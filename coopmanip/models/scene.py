@@ -380,16 +380,32 @@ def _geom_bottom(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> float:
     return z - float(model.geom_rbound[g])
 
 
+def subtree_geoms(model: mujoco.MjModel, root: int) -> list[int]:
+    """The colliding geoms (contype or conaffinity set) of body ``root`` and its subtree."""
+    out = []
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        while b not in (0, root):
+            b = int(model.body_parentid[b])
+        if b == root and model.geom_contype[g] | model.geom_conaffinity[g]:
+            out.append(g)
+    return out
+
+
+def arm_root_body(model: mujoco.MjModel, base: int, first_arm_joint: str) -> int:
+    """The arm's root body: the child of body ``base`` that carries the joint
+    ``first_arm_joint`` (-1: no such child, the arm is not on that base)."""
+    b = int(model.jnt_bodyid[model.joint(first_arm_joint).id])
+    while b > 0 and int(model.body_parentid[b]) != base:
+        b = int(model.body_parentid[b])
+    return b if b > 0 else -1
+
+
 def _lowest_geom(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[int, float]:
     """The colliding geom of ``body`` and its subtree that reaches lowest: its id and the
     height of its lowest point."""
     best, low = -1, math.inf
-    for g in range(model.ngeom):
-        b = int(model.geom_bodyid[g])
-        while b not in (0, body):
-            b = int(model.body_parentid[b])
-        if b != body or not (model.geom_contype[g] or model.geom_conaffinity[g]):
-            continue
+    for g in subtree_geoms(model, body):
         z = _geom_bottom(model, data, g)
         if z < low:
             best, low = g, z
@@ -428,9 +444,8 @@ def _custom_base_spec_of(c: CustomRobot, mtimes: tuple[int, ...]):  # noqa: ANN2
     for j, q in zip(c.leg_joints, leg_home):
         data.qpos[model.joint(j).qposadr[0]] = q
     mujoco.mj_kinematics(model, data)
-    trunk = model.body(c.base_body).id if c.base_body in {
-        model.body(b).name for b in range(model.nbody)} else None
-    if trunk is None:
+    trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, c.base_body)
+    if trunk < 0:
         raise UnknownNameError("base body", c.base_body,
                                [model.body(b).name for b in range(1, model.nbody)])
     feet, lows = [], []
@@ -456,11 +471,9 @@ def _custom_base_spec_of(c: CustomRobot, mtimes: tuple[int, ...]):  # noqa: ANN2
     mount = c.mount_site or ADDED_MOUNT_SITE
     mass = float(model.body_subtreemass[trunk])
     if c.arm_joints and c.arm_prefix + c.arm_joints[0] in names:  # the bare base's mass
-        b = int(model.joint(c.arm_prefix + c.arm_joints[0]).bodyid[0])
-        while b > 0 and int(model.body_parentid[b]) != trunk:
-            b = int(model.body_parentid[b])
-        if b > 0:
-            mass -= float(model.body_subtreemass[b])
+        arm = arm_root_body(model, trunk, c.arm_prefix + c.arm_joints[0])
+        if arm > 0:
+            mass -= float(model.body_subtreemass[arm])
     return BaseSpec(name=f"custom:{Path(c.path).stem}", kind="legged", asset=str(c.path),
                     root_body=c.base_body, mount_site=mount, joints=tuple(c.leg_joints),
                     home=leg_home, height=height, mass_range=(mass, mass),
@@ -561,8 +574,7 @@ def _idealise_legged(spec: mujoco.MjSpec, layout_spec, r: RobotConfig) -> None:
                  frc=(50 * mass, 50 * mass, 300.0))
 
 
-def _prepare_custom_legs(spec: mujoco.MjSpec, root: mujoco.MjsBody, c: CustomRobot,
-                         base) -> None:  # noqa: ANN001 - a robots.BaseSpec
+def _prepare_custom_legs(spec: mujoco.MjSpec, root: mujoco.MjsBody, c: CustomRobot) -> None:
     """What the gait needs of a legged custom robot and its file may lack: a name for the
     trunk's free joint, a mount site at the arm's root (one file), and an IMU (a gyro and an
     accelerometer at the trunk's origin, as our quadrupeds carry)."""
@@ -570,16 +582,12 @@ def _prepare_custom_legs(spec: mujoco.MjSpec, root: mujoco.MjsBody, c: CustomRob
         if j.type == mujoco.mjtJoint.mjJNT_FREE and not j.name:
             j.name = "root"
     if not c.mount_site and spec.site(ADDED_MOUNT_SITE) is None:
-        first = spec.joint(c.arm_prefix + c.arm_joints[0])
-        body = first.parent if first is not None else None
-        while body is not None and body.parent is not None and body.parent.name != root.name:
-            body = body.parent
-        if body is None or body.parent is None:
+        # the arm root's pose in the trunk's frame, as compiled (frames between them included)
+        model = _custom_model(c)[0]
+        b = arm_root_body(model, model.body(c.base_body).id, c.arm_prefix + c.arm_joints[0])
+        if b < 0:
             raise ConfigError(f"CustomRobot {str(c.path)!r}: the arm is not carried by the "
                               f"base body {c.base_body!r}")
-        # its pose in the trunk's frame, as compiled (frames between them included)
-        model = _custom_model(c)[0]
-        b = model.body(body.name).id
         root.add_site(name=ADDED_MOUNT_SITE, pos=model.body_pos[b].tolist(),
                       quat=model.body_quat[b].tolist(), group=4)
     have = {x.name for x in spec.sensors}
@@ -625,10 +633,9 @@ def _robot_spec(r: RobotConfig, fidelity: str) -> tuple[mujoco.MjSpec, mujoco.Mj
             raise UnknownNameError("gripper actuator", pre + c.gripper_actuator, sorted(acts))
         planar = False
         if c.kind == "legged":
-            base = custom_base_spec(c)
-            _prepare_custom_legs(spec, root, c, base)
+            _prepare_custom_legs(spec, root, c)
             if fidelity == "ideal":
-                _idealise_legged(spec, base, r)
+                _idealise_legged(spec, custom_base_spec(c), r)
                 planar = True
         return spec, root, planar
     b = base_spec(r.base)
@@ -999,6 +1006,37 @@ def finger_coupling(model: mujoco.MjModel, joints: list[int], act: int
     return lead, follow
 
 
+def set_fingers(model: mujoco.MjModel, qpos: np.ndarray, joints: list[int],
+                follow: tuple[int, list[tuple[int, np.ndarray]]] | None, q: float) -> None:
+    """Put a gripper's finger ``joints`` at the position ``q`` in ``qpos``: each of them, when
+    one tendon drives them all (``follow`` is ``None``), else the driven finger, and the others
+    where their joint equalities (:func:`finger_coupling`) set them: ``y - y0 = poly(x - x0)``
+    about the joints' ``qpos0``."""
+    if follow is None:
+        for j in joints:
+            qpos[model.jnt_qposadr[j]] = q
+        return
+    lead, others = follow
+    x0 = float(model.qpos0[model.jnt_qposadr[lead]])
+    qpos[model.jnt_qposadr[lead]] = q
+    for j, coef in others:
+        y0 = float(model.qpos0[model.jnt_qposadr[j]])
+        qpos[model.jnt_qposadr[j]] = y0 + np.polyval(coef[::-1], q - x0)
+
+
+def gripper_ends(model: mujoco.MjModel, rl: RobotLayout) -> tuple[float, float] | None:
+    """The ``(open, closed)`` set-points of ``rl``'s gripper: the ends of its actuator's control
+    range, the closed one at ``rl.gripper_closed`` (``'high'`` or ``'low'``); ``None`` without
+    a gripper actuator or without a control range to map them onto."""
+    if not rl.gripper_actuator:
+        return None
+    a = model.actuator(rl.gripper_actuator).id
+    if not model.actuator_ctrllimited[a]:
+        return None
+    lo, hi = (float(v) for v in model.actuator_ctrlrange[a])
+    return (lo, hi) if rl.gripper_closed == "high" else (hi, lo)
+
+
 def _open_fingers(model: mujoco.MjModel, qpos: np.ndarray, rl: RobotLayout,
                   ctrl: float) -> None:
     """Put a gripper whose actuator drives one finger joint (the others coupled to it) at the
@@ -1007,15 +1045,10 @@ def _open_fingers(model: mujoco.MjModel, qpos: np.ndarray, rl: RobotLayout,
     if not rl.gripper_actuator or not rl.finger_joints:
         return
     act = model.actuator(rl.gripper_actuator).id
-    follow = finger_coupling(model, [model.joint(j).id for j in rl.finger_joints], act)
-    if follow is None:
-        return
-    lead, others = follow
-    x0 = float(model.qpos0[model.jnt_qposadr[lead]])
-    qpos[model.jnt_qposadr[lead]] = ctrl
-    for j, coef in others:
-        y0 = float(model.qpos0[model.jnt_qposadr[j]])
-        qpos[model.jnt_qposadr[j]] = y0 + np.polyval(coef[::-1], ctrl - x0)
+    joints = [model.joint(j).id for j in rl.finger_joints]
+    follow = finger_coupling(model, joints, act)
+    if follow is not None:
+        set_fingers(model, qpos, joints, follow, ctrl)
 
 
 def _set_home(model: mujoco.MjModel, data: mujoco.MjData, layout: SceneLayout) -> None:
@@ -1080,12 +1113,9 @@ def _start_key(model: mujoco.MjModel, cfg: SceneConfig, layout: SceneLayout,
         for jname, aname in zip(rl.arm_joints, rl.arm_actuators):
             ctrl[model.actuator(aname).id] = data.qpos[model.joint(jname).qposadr[0]]
         if rl.gripper_actuator:
-            a = model.actuator(rl.gripper_actuator).id
-            lo, hi = (float(v) for v in model.actuator_ctrlrange[a])
-            closed, opened = (hi, lo) if rl.gripper_closed == "high" else (lo, hi)
-            if not model.actuator_ctrllimited[a]:
-                closed, opened = 1.0, 0.0
-            ctrl[a] = closed if cfg.start == "grasped" else opened
+            opened, closed = gripper_ends(model, rl) or (0.0, 1.0)
+            ctrl[model.actuator(rl.gripper_actuator).id] = (closed if cfg.start == "grasped"
+                                                            else opened)
             _open_fingers(model, data.qpos, rl, opened)
     return data.qpos.copy(), ctrl
 
