@@ -243,3 +243,24 @@ def test_the_arm_ik_sees_the_fingers_where_they_are_and_transport_is_done():
     assert info["is_success"] and phases[-1] == "done"
     assert {"grasp", "lift", "carry", "lower", "release", "retreat"} <= set(phases)
     env.close()
+
+
+def test_a_contact_grasp_starts_with_coupled_fingers_mirrored_and_holds():
+    """grasp='contact' starts each hand's fingers on the bar's faces: the driven finger at its
+    hold position and the coupled one where its equality puts it (mirrored), not at the same
+    value, which is outside its range and let the bar fall."""
+    env = gym.make("coopmanip/Teleop-v0", scene=str(TEAM), grasp="contact",
+                   base_fidelity="ideal", disable_env_checker=True)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    m, d = u.model, u.data
+    for r in ("r1", "r2"):
+        left = d.qpos[m.joint(f"{r}/arm/left_finger").qposadr[0]]
+        right = d.qpos[m.joint(f"{r}/arm/right_finger").qposadr[0]]
+        assert 0.021 < left < 0.057 and right == pytest.approx(-left, abs=1e-9)
+    for _ in range(40):  # 2 s, gripping
+        obs, _, terminated, _, info = env.step({"mode": 0, "axes": np.zeros(6, np.float32),
+                                                "grip": np.ones(2, np.int8)})
+        assert not terminated, info["termination"]
+    assert list(obs["grasped"]) == [1, 1]
+    env.close()

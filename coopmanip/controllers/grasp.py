@@ -277,7 +277,8 @@ class GraspManager:
         self._pad_conaffinity = m.geom_conaffinity.copy()
         holds = {r.name: self._hold_setpoint(r) for r in self.layout.robots}
         self._hold_ctrl = {r: (None if h is None else h[0]) for r, h in holds.items()}
-        # the finger joints' positions at that set-point (a contact grasp starts there)
+        # the finger joints' positions at that set-point, in finger_joints order (a contact
+        # grasp starts there; coupled fingers each where their equality puts them)
         self._hold_q = {r: (None if h is None else h[1]) for r, h in holds.items()}
         self._finger_qadr = {r.name: [int(m.joint(j).qposadr[0]) for j in r.finger_joints]
                              for r in self.layout.robots}
@@ -420,10 +421,10 @@ class GraspManager:
         """(robot index, name, EE site, weld) of each robot that holds now."""
         return self._holding_now(data)[1]
 
-    def _hold_setpoint(self, r) -> tuple[float, float] | None:
+    def _hold_setpoint(self, r) -> tuple[float, np.ndarray] | None:
         """The gripper set-point at which the pads rest on the object's faces (the object's
         width across the grasp site's y axis, plus 0.5 mm), from the gripper's kinematics, and
-        the finger joints' position there."""
+        the finger joints' positions there (in ``finger_joints`` order)."""
         m = self.model
         act = self._gripper[r.name]
         if act is None or not r.finger_joints or not len(self._pad_ids[r.name]):
@@ -475,7 +476,8 @@ class GraspManager:
         q = 0.5 * (a + b)
         _, length = gap(q)
         lo_c, hi_c = m.actuator_ctrlrange[act]
-        return float(np.clip(length, lo_c, hi_c)), float(q)
+        fingers = np.array([d.qpos[m.jnt_qposadr[j]] for j in ids])  # as gap(q) set them
+        return float(np.clip(length, lo_c, hi_c)), fingers
 
     def _pads(self, data: mujoco.MjData, robot: str, held: bool) -> None:
         """Switch ``robot``'s pad contacts off while it holds (gripper at its hold set-point),
