@@ -320,27 +320,17 @@ def _build_parser() -> argparse.ArgumentParser:
     datasets.add_cli(sub)
     bench.add_cli(sub)
     publish.add_cli(sub)
-    for sp in sub.choices.values():  # every sub-command's --help shows its defaults
-        sp.formatter_class = _DefaultsFormatter
+    # every sub-command's --help ends each option with its default, where its text does not
+    # already say it and there is one to say (not None, not a switch's False)
+    for sp in sub.choices.values():
         for action in sp._actions:
             d = action.default
-            if action.help is None and action.option_strings and not (
-                    d is None or d is False or d is argparse.SUPPRESS):
-                action.help = "default: %(default)s"  # argparse skips an option without help
+            text = action.help or ""
+            if (not action.option_strings or d is None or d is False or d is argparse.SUPPRESS
+                    or isinstance(action, argparse._HelpAction) or "default" in text.lower()):
+                continue
+            action.help = f"{text} (default: %(default)s)" if text else "default: %(default)s"
     return parser
-
-
-class _DefaultsFormatter(argparse.HelpFormatter):
-    """Help that ends each option with its default, where the text does not already say it
-    and there is one to say (not None, not a switch's False)."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        d = action.default
-        if ("default" in text.lower() or d is None or d is False or d is argparse.SUPPRESS
-                or not action.option_strings or isinstance(action, argparse._HelpAction)):
-            return text
-        return f"{text} (default: %(default)s)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
