@@ -97,3 +97,19 @@ def test_training_logs_through_sb3s_logger_and_plot_training_draws_them(tmp_path
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     proc = run_cli("plot-training", str(tmp_path / "nothing"))
     assert proc.returncode == 2 and "not a training run" in proc.stderr
+
+
+def test_the_periodic_evaluation_process_runs_at_the_lowest_cpu_priority():
+    """A real evaluation process: its niceness is the lowest priority there is (19), so that it
+    runs in the env workers' idle time rather than taking their cores."""
+    import os
+
+    from coopmanip.learning.rl import EVAL_NICE, _Evaluator
+
+    mine = os.nice(0)
+    ev = _Evaluator("carry", "ideal", 5, 1, 0, background=True)
+    try:
+        assert ev.pool.submit(os.nice, 0).result(timeout=120) == min(19, mine + EVAL_NICE) == 19
+    finally:
+        ev.close()
+    assert os.nice(0) == mine  # the training process keeps its own priority

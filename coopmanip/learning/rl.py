@@ -34,6 +34,7 @@ import functools
 import importlib.util
 import json
 import math
+import os
 import shutil
 import statistics
 import time
@@ -515,6 +516,20 @@ def _eval_snapshot(path: str, task: str, base_fidelity: str, ep_steps: int, epis
     return run_episodes(env, op, episodes, seed=seed).summary()
 
 
+#: the periodic-evaluation process's CPU priority (``os.nice`` increment): the lowest, so that
+#: on a machine whose cores the env workers fill it runs in their idle time (while the learner
+#: computes the actions and updates the policy) instead of taking the cores from them
+EVAL_NICE = 19
+
+
+def _background_priority() -> None:
+    """Lower this process's CPU priority to :data:`EVAL_NICE` (where the platform allows)."""
+    try:
+        os.nice(EVAL_NICE)
+    except (AttributeError, OSError):  # pragma: no cover - no nice (Windows), or refused
+        pass
+
+
 class _Evaluator:
     """Periodic evaluations of snapshots of the policy: in a process of their own, while the
     training goes on (``background``), or here, the training waiting."""
@@ -527,7 +542,8 @@ class _Evaluator:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                            initializer=_background_priority)
 
     def submit(self, path: Path) -> Any:
         """The evaluation of the snapshot at ``path``, as a future (already done here)."""
