@@ -603,6 +603,115 @@ def peer_table(row: dict[str, Any], ours: dict[str, Any] | None) -> str:
     return table(["env", "version", "steps/s", "RTF", "bare mj_step [us]", "bare RTF"], rows)
 
 
+# ------------------------------------------------------------------------------ targets
+
+#: the one-core speed targets: (what, scene, fidelity, measure, target). ``rtf``: the env's
+#: real-time factor on the row's scene and fidelity; ``env/bare``: that factor over bare
+#: ``mj_step``'s on the same model in the same run; ``x robosuite``: env steps per second over
+#: robosuite TwoArmLift's (the peer row, same run); ``of the envs' rate``: PPO's env steps per
+#: second over the same env processes' own rate (``benchmarks/throughput.py``)
+SPEED_TARGETS: tuple[tuple[str, str, str, str, float], ...] = (
+    ("`paper-real` at `gait`", "paper-real", "gait", "rtf", 20.0),
+    ("`paper-real` at `ideal`", "paper-real", "ideal", "rtf", 50.0),
+    ("`trio` at `gait`", "trio", "gait", "rtf", 15.0),
+    ("`paper-real` at `gait`", "paper-real", "gait", "env/bare", 0.3),
+    ("`fixed-pair`", "fixed-pair", "any", "x robosuite", 15.0),
+    ("PPO on Carry at `ideal`, 2 envs", "", "ideal", "of the envs' rate", 0.8),
+)
+
+
+def speed_target(scene: str, fidelity: str, measure: str) -> float:
+    """The target of :data:`SPEED_TARGETS` for ``scene`` at ``fidelity`` and ``measure``."""
+    return next(t[4] for t in SPEED_TARGETS if t[1:4] == (scene, fidelity, measure))
+
+
+def default_speed_row(rows: Sequence[dict[str, Any]], scene: str, fidelity: str,
+                      estimator: str = "kalman", grasp: str = "weld") -> dict[str, Any] | None:
+    """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator) on
+    flat ground with the box tracker and ``grasp``; ``None`` if the rows have none."""
+    return next((r for r in rows
+                 if r["scene"] == scene and r["fidelity"] == fidelity
+                 and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == grasp
+                 and r.get("localisation", "optitrack") == "optitrack"
+                 and (fidelity != "gait" or r.get("estimator", "kalman") == estimator)), None)
+
+
+def speed_targets(result: dict[str, Any], throughput: dict[str, Any] | None = None
+                  ) -> list[dict[str, Any]]:
+    """Each of :data:`SPEED_TARGETS` against a bench ``result`` (its speed and peer sections)
+    and ``throughput`` (``benchmarks/results/throughput.json``; ``None``: that row is not
+    measured): the measured ``value``, whether it meets the target (``met``; ``None``: not
+    measured) and ``factor``, how many times the measured figure has to grow to meet it.
+
+    A row from the speed table also gets ``controllers_factor``: how many times faster the
+    rest of the env step (everything but ``mj_step``: the controllers, tracker, checks and
+    observation) would have to run for the target, with the physics as it is, from that row
+    alone (its step time, and its physics share beside bare ``mj_step`` in the same run); or
+    ``None`` where the physics alone leaves no time for the rest."""
+    rows = result.get("speed", [])
+    peer_row = result.get("peer") or {}
+    out = []
+    for label, scene, fidelity, measure, target in SPEED_TARGETS:
+        value: float | None = None
+        controllers: float | None = None
+        source = "coopmanip bench"
+        if measure == "of the envs' rate":
+            source = "benchmarks/throughput.py"
+            if throughput is not None:
+                value = float(throughput["ppo_over_env"])
+        else:
+            row = default_speed_row(rows, scene, fidelity)
+            if row is not None:
+                step = 1.0 / row["env_steps_per_s"]  # [s]
+                goal = None  # the step time [s] that meets the target
+                dt = step * row["env_rtf"]  # the control period
+                if measure == "rtf":
+                    value = float(row["env_rtf"])
+                    goal = dt / target
+                elif measure == "env/bare":
+                    value = float(row["env_rtf"] / row["bare_rtf"])
+                    goal = dt / (target * row["bare_rtf"])
+                elif peer_row.get("measured"):
+                    value = float(row["env_steps_per_s"] / peer_row["env_steps_per_s"])
+                    goal = 1.0 / (target * peer_row["env_steps_per_s"])
+                physics = row["physics_share"] * step
+                if goal is not None and goal > physics:
+                    controllers = max(1.0, (step - physics) / (goal - physics))
+        out.append({"what": label, "scene": scene, "fidelity": fidelity, "measure": measure,
+                    "target": target, "value": value,
+                    "met": None if value is None else bool(value >= target),
+                    "factor": None if not value else max(1.0, target / value),
+                    "controllers_factor": controllers, "source": source})
+    return out
+
+
+def _target_value(v: float, measure: str) -> str:
+    if measure == "of the envs' rate":
+        return f"{100 * v:.0f}%"
+    if measure == "env/bare":
+        return f"{v:.2f}"
+    return f"{v:.1f}x"
+
+
+def targets_table(targets: Sequence[dict[str, Any]]) -> str:
+    """:func:`speed_targets` as Markdown."""
+    names = {"rtf": "real-time factor", "env/bare": "env RTF / bare mj_step RTF",
+             "x robosuite": "env steps/s over robosuite TwoArmLift's",
+             "of the envs' rate": "training steps/s over the envs' own"}
+    rows = []
+    for t in targets:
+        m = t["measure"]
+        verdict = ("not measured" if t["met"] is None else "met" if t["met"]
+                   else f"not met ({t['factor']:.1f}x short)")
+        cf = t.get("controllers_factor")
+        need = ("-" if cf is None or t["met"] is not False else f"{cf:.1f}x faster")
+        rows.append([t["what"], names[m], ">= " + _target_value(t["target"], m),
+                     "-" if t["value"] is None else _target_value(t["value"], m), verdict,
+                     need, f"`{t['source']}`"])
+    return table(["what", "measure", "target", "measured", "verdict",
+                  "the rest of the step beside mj_step would have to run", "from"], rows)
+
+
 # ------------------------------------------------------------------------------ docs
 
 def terrain_table(res: dict[str, Any]) -> str:
@@ -796,6 +905,13 @@ OPENBLAS_NUM_THREADS=1 coopmanip bench --robosuite-python ~/.venvs/robosuite/bin
 
 Without it (and without robosuite in coopmanip's own environment) the row reads "not measured
 (robosuite not importable)", never a number."""]
+    if "speed" in d:
+        parts += ["""**Speed targets.** The one-core targets, from the rows above (and the peer
+row) of this run. The second-to-last column is from the same row: the time left for everything
+but the physics at the target, against what it takes now, the physics as it is
+(`python benchmarks/profile_step.py` shows where that time goes). The training-throughput
+target is `benchmarks/throughput.py`'s (README, "Performance").""",
+                  targets_table(_bench_targets(d))]
     if soak and soak.get("runs"):
         parts += ["""**Soak.** `OPENBLAS_NUM_THREADS=1 nohup python benchmarks/soak.py &` (hours):
 an hour of simulated time of random valid commands per preset (a new mode every 0.5-3 s, nine in
@@ -832,7 +948,14 @@ def render(result: dict[str, Any]) -> str:
     if "peer" in result:
         ours = next((r for r in result.get("speed", []) if r["scene"] == "fixed-pair"), None)
         parts += ["### Peer", peer_table(result["peer"], ours)]
+    if "speed" in result:
+        parts += ["### Speed targets", targets_table(_bench_targets(result))]
     return "\n\n".join(parts) + "\n"
+
+
+def _bench_targets(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The targets a bench run measures (the PPO row is ``benchmarks/throughput.py``'s)."""
+    return [t for t in speed_targets(result) if t["source"] == "coopmanip bench"]
 
 
 def run(quick: bool = False, out: str | Path | None = None, *,
@@ -881,6 +1004,8 @@ def run(quick: bool = False, out: str | Path | None = None, *,
     result["wall_s"] = time.perf_counter() - t0
     if merge and path.is_file():
         result = _merged(json.loads(path.read_text()), result)
+    if "speed" in result:
+        result["targets"] = _bench_targets(result)
     text = render(result)
     print(text)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -1009,5 +1134,6 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
 
 
-__all__ = ["ROBOSUITE_ENV_VAR", "SECTIONS", "add_cli", "peer", "performance_markdown", "render",
-           "ring_scene", "run", "speed_row", "write_docs"]
+__all__ = ["ROBOSUITE_ENV_VAR", "SECTIONS", "SPEED_TARGETS", "add_cli", "peer",
+           "performance_markdown", "render", "ring_scene", "run", "speed_row", "speed_target",
+           "speed_targets", "targets_table", "write_docs"]

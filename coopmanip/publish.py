@@ -167,24 +167,29 @@ def _performance_summary(res: Results) -> str:
     step_ms = 1e3 / i["env_steps_per_s"]
     physics_ms = i["physics_share"] * step_ms
     rest_ms = step_ms - physics_ms - i["ik_ms_p50"]
-    gait_ok = g["env_rtf"] >= 8.0
+    from coopmanip.bench import speed_target
+
+    gait_target = speed_target("paper-real", "gait", "rtf")
+    ideal_target = speed_target("paper-real", "ideal", "rtf")
+    gait_ok = g["env_rtf"] >= gait_target
     options = ""
     if gt is not None:
         options += (f"; on the free joint instead of the trunk estimator at "
                     f"{gt['env_rtf']:.1f}x")
     if rough is not None:
         options += f", on rough ground at {rough['env_rtf']:.1f}x"
-    ideal_ok = i["env_rtf"] >= 30.0
-    target = ("The `ideal` target of 30x is met:" if ideal_ok
-              else "**The `ideal` target of 30x is not met**:")
+    ideal_ok = i["env_rtf"] >= ideal_target
+    target = (f"The `ideal` target of {ideal_target:g}x is met:" if ideal_ok
+              else f"The `ideal` target of {ideal_target:g}x is not met:")
     return _wrap_prose(f"""
 Figures from `coopmanip bench` on this project's {d['machine']['cpus']}-core machine, which
 other jobs shared (load average {d['load_start'][0]} at the start, {d['load_end'][0]} at the
 end{_reruns(d)}); the full tables, with what each column means, are in
 [docs/performance.md](docs/performance.md) and `benchmarks/results/bench.json`. `paper-real`
 with the gait on its trunk estimator, IK, tracker and object runs at **{g['env_rtf']:.1f}x real
-time** on one core (target 8x{'' if gait_ok else ', not met'}), next to {g['bare_rtf']:.0f}x for
-bare `mj_step` on the same model{options}; at `ideal` fidelity at **{i['env_rtf']:.1f}x** (bare
+time** on one core (target {gait_target:g}x{'' if gait_ok else ', not met'}), next to
+{g['bare_rtf']:.0f}x for bare `mj_step` on the same model{options}; at `ideal` fidelity at
+**{i['env_rtf']:.1f}x** (bare
 {i['bare_rtf']:.0f}x). Each figure is the median of {len(g.get('env_rtf_blocks', [])) or 1}
 blocks timed beside bare physics; the gait row's blocks ranged over
 {min(g.get('env_rtf_blocks', [g['env_rtf']])):.1f}-{max(g.get('env_rtf_blocks',
@@ -196,6 +201,21 @@ every physics step, tracker, estimate, coupling, grasp wrenches, observation) ab
 {rest_ms:.1f} ms of Python; `python benchmarks/profile_step.py paper-real ideal` shows where
 the time goes. The physics step is {1e3 / i['physics_hz']:.0f} ms ({i['physics_hz']:.0f} Hz) and
 the gait updates at 100 Hz (Limits, below).""")
+
+
+@_block("speed-targets")
+def _speed_targets(res: Results) -> str:
+    from coopmanip.bench import speed_targets, targets_table
+
+    t = speed_targets(res("bench"), res("throughput"))
+    missed = [x for x in t if x["met"] is False]
+    return targets_table(t) + "\n\n" + _wrap_prose(
+        f"{len(t) - len(missed)} of the {len(t)} targets are met. The second-to-last column "
+        "is from the same bench row: the time left for everything but the physics at the "
+        "target, against what it takes now (the physics as it is). Where that time goes: "
+        "`python benchmarks/profile_step.py` and [docs/scale.md](docs/scale.md). The PPO row is "
+        "bounded by the learner: its policy runs between the env steps, and its updates while "
+        "the envs wait ([benchmarks/rl.md](benchmarks/rl.md)).")
 
 
 @_block("speed-tables")

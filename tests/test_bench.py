@@ -40,7 +40,26 @@ def test_bench_quick_writes_speed_scaling_quality_and_peer(tmp_path):
         # env and bare physics measured side by side, and the env is slower than bare physics
         assert row["env_rtf"] > 0 and row["bare_rtf"] > row["env_rtf"], row
         assert math.isfinite(row["ik_ms_p50"])
-    assert (tmp_path / "bench.md").exists()
+    # the speed targets: one entry per bench-measured target, judged on the run's own rows
+    rows = {(r["scene"], r["fidelity"]): r for r in doc["speed"]
+            if r["terrain"] == "flat" and r["grasp"] == "weld"
+            and r["localisation"] == "optitrack" and r["estimator"] == "kalman"}
+    targets = doc["targets"]
+    assert [t["measure"] for t in targets] == ["rtf", "rtf", "rtf", "env/bare", "x robosuite"]
+    for t in targets:
+        row = rows[(t["scene"], t["fidelity"])]
+        if t["measure"] == "rtf":
+            assert t["value"] == row["env_rtf"]
+        elif t["measure"] == "env/bare":
+            assert math.isclose(t["value"], row["env_rtf"] / row["bare_rtf"])
+        elif doc["peer"].get("measured"):
+            assert math.isclose(t["value"], row["env_steps_per_s"]
+                                / doc["peer"]["env_steps_per_s"])
+        else:
+            assert t["value"] is None and t["met"] is None
+        if t["value"] is not None:
+            assert t["met"] == (t["value"] >= t["target"])
+    assert "### Speed targets" in (tmp_path / "bench.md").read_text()
 
 
 def test_merge_keeps_the_sections_a_rerun_does_not_measure():
@@ -80,3 +99,54 @@ def test_the_peer_script_is_a_file_run_by_the_peer_interpreter():
     row = bench.peer(quick=True, python=sys.executable)
     assert row["measured"] is False
     assert "robosuite" in row["reason"] and "ModuleNotFoundError" in row["reason"]
+
+
+def _row(scene, fidelity, steps_per_s, physics_share, bare_rtf, **kw):
+    return {"scene": scene, "fidelity": fidelity, "estimator": "kalman", "terrain": "flat",
+            "grasp": "weld", "localisation": "optitrack", "env_steps_per_s": steps_per_s,
+            "env_rtf": 0.05 * steps_per_s, "physics_share": physics_share, "bare_rtf": bare_rtf,
+            **kw}
+
+
+def test_speed_targets_judge_each_target_and_say_how_much_faster_the_rest_must_run():
+    """The targets table on a hand-made result: each verdict, and how many times faster the
+    step's non-physics part must run for the target, worked out here by hand."""
+    from coopmanip.bench import SPEED_TARGETS, speed_targets, targets_table
+
+    result = {
+        "speed": [
+            # a gait row on the trunk estimator's free joint comes first: not the default row
+            _row("paper-real", "gait", 999.0, 0.5, 400.0, estimator="ground-truth"),
+            # 100 steps/s: 10 ms a step, 5x real time; 20% physics (2 ms)
+            _row("paper-real", "gait", 100.0, 0.2, 50.0),
+            _row("paper-real", "ideal", 1200.0, 0.1, 600.0),  # 60x: met
+            _row("trio", "gait", 100.0, 0.9, 6.0),  # physics alone 9 ms of the 3.3 ms allowed
+            _row("fixed-pair", "any", 1000.0, 0.1, 400.0),
+        ],
+        "peer": {"measured": True, "env_steps_per_s": 50.0},
+    }
+    out = {(t["scene"], t["fidelity"], t["measure"]): t
+           for t in speed_targets(result, {"ppo_over_env": 0.85})}
+    assert len(out) == len(SPEED_TARGETS)
+    gait = out[("paper-real", "gait", "rtf")]
+    # 20x needs a 2.5 ms step; the physics keeps its 2 ms, so the 8 ms rest must fit in 0.5 ms
+    assert gait["value"] == 5.0 and gait["met"] is False and gait["factor"] == 4.0
+    assert math.isclose(gait["controllers_factor"], 16.0)
+    ratio = out[("paper-real", "gait", "env/bare")]
+    # env/bare 0.1 against 0.3: a step of 10 / 3 ms, the rest 8 ms into 4 / 3 ms
+    assert math.isclose(ratio["value"], 0.1) and math.isclose(ratio["controllers_factor"], 6.0)
+    ideal = out[("paper-real", "ideal", "rtf")]
+    assert ideal["met"] is True and ideal["factor"] == 1.0
+    trio = out[("trio", "gait", "rtf")]
+    assert trio["met"] is False and trio["controllers_factor"] is None  # the physics alone is over
+    pair = out[("fixed-pair", "any", "x robosuite")]
+    # 20x robosuite: met; 1000 steps/s against 15 x 50 = 750
+    assert pair["value"] == 20.0 and pair["met"] is True
+    assert out[("", "ideal", "of the envs' rate")]["met"] is True
+    text = targets_table(list(out.values()))
+    assert "not met (4.0x short)" in text and "16.0x faster" in text and "85%" in text
+    # no peer measurement, no throughput file: those rows are not measured, not judged
+    bare = speed_targets({"speed": result["speed"], "peer": {"measured": False}})
+    assert [t["met"] for t in bare if t["measure"] in ("x robosuite", "of the envs' rate")] == [
+        None, None]
+    assert targets_table(bare).count("not measured") == 2
