@@ -953,10 +953,27 @@ def _rl_throughput(res: Results) -> str:
             f"{100 * ratio:.0f}%, which {verdict} the {100 * t['target']:.0f}% target "
             f"(`benchmarks/throughput.py`). Its {t['evaluations']} periodic evaluations ran "
             f"in a process of their own while the training went on (each took "
-            f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end). The gap to the envs' "
-            "own rate is the learner's share of the two cores: its policy runs between the env "
-            "steps, its updates while the envs wait, and the evaluation process shares the "
-            "cores with the env processes.")
+            f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end)"
+            + (f", at CPU priority nice {t['eval_nice']}" if "eval_nice" in t else "")
+            + ". The gap to the envs' own rate is the learner's share of the two cores: "
+            "its policy runs between the env steps, and its updates while the envs wait"
+            + ("." if "eval_nice" in t else
+               ", and the evaluation process shares the cores with the env processes.")
+            + _learner_line(t.get("learner")))
+
+
+def _learner_line(p: dict[str, Any] | None) -> str:
+    """The learner's own cost, from ``throughput.json``'s ``learner`` (``''``: not measured)."""
+    if not p:
+        return ""
+    c = p["cpu_ms_per_vec_step"]
+    return (f" Timed piece by piece in a short run of its own ({p['rollouts']} rollouts), the "
+            f"learner spends, per step of both envs, {c['forward']:.2f} ms of CPU on the policy, "
+            f"{c['rest of the collection']:.2f} ms on the rest of stable-baselines3's "
+            f"collection and {c['update']:.2f} ms (amortised) on the updates, all while the "
+            f"envs wait, and {c['send'] + c['receive']:.2f} ms in the pipes to them; the envs' "
+            f"own step of both takes {p['env_ms_per_vec_step']:.2f} ms, so training can keep at "
+            f"most {100 * p['bound']:.0f}% of their rate on this machine.")
 
 
 @_block("rl-training")
