@@ -956,7 +956,7 @@ def _rl_throughput(res: Results) -> str:
             f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end)"
             + (f", at CPU priority nice {t['eval_nice']}" if "eval_nice" in t else "")
             + ". The gap to the envs' own rate is the learner's share of the two cores: "
-            "its policy runs between the env steps, and its updates while the envs wait"
+            "its policy runs between the env steps, its updates while the envs wait"
             + ("." if "eval_nice" in t else
                ", and the evaluation process shares the cores with the env processes.")
             + _learner_line(t.get("learner")))
