@@ -38,9 +38,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads OpenBLA
 OUT = Path(__file__).resolve().parent / "results" / "throughput.json"
 
 
-def env_rate(seconds: float, n_envs: int = 2) -> dict:
-    """Steps per second of ``n_envs`` Carry training envs in their own processes, random
-    actions."""
+def _training_venv(n_envs: int):  # noqa: ANN202 - a stable-baselines3 SubprocVecEnv
+    """``n_envs`` Carry training envs at ``ideal`` in their own processes, as ``coopmanip
+    train`` makes them (with the policy's wrapper)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -52,7 +52,13 @@ def env_rate(seconds: float, n_envs: int = 2) -> dict:
     probe.close()
     factory = functools.partial(_train_env, "carry", "ideal", spec.to_json(),
                                 TRAIN_EPISODE_STEPS["carry"])
-    venv = make_vec_env(factory, n_envs=n_envs, seed=0, vec_env_cls=SubprocVecEnv)
+    return make_vec_env(factory, n_envs=n_envs, seed=0, vec_env_cls=SubprocVecEnv)
+
+
+def env_rate(seconds: float, n_envs: int = 2) -> dict:
+    """Steps per second of ``n_envs`` Carry training envs in their own processes, random
+    actions."""
+    venv = _training_venv(n_envs)
     try:
         venv.action_space.seed(0)
         venv.reset()
@@ -78,25 +84,11 @@ def learner_profile(rollouts: int = 6, n_envs: int = 2) -> dict:
     import collections
 
     from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    from coopmanip.learning.rl import (
-        DEFAULT_HYPER,
-        TRAIN_EPISODE_STEPS,
-        _train_env,
-        limit_threads,
-        make_env,
-    )
-    from coopmanip.policies.agents import make_spec
+    from coopmanip.learning.rl import DEFAULT_HYPER, limit_threads
 
     limit_threads()
-    probe = make_env("carry", "ideal", TRAIN_EPISODE_STEPS["carry"])
-    spec = make_spec(probe, "carry", None, algo="ppo", base_fidelity="ideal")
-    probe.close()
-    factory = functools.partial(_train_env, "carry", "ideal", spec.to_json(),
-                                TRAIN_EPISODE_STEPS["carry"])
-    venv = make_vec_env(factory, n_envs=n_envs, seed=0, vec_env_cls=SubprocVecEnv)
+    venv = _training_venv(n_envs)
     wall: dict[str, float] = collections.defaultdict(float)
     cpu: dict[str, float] = collections.defaultdict(float)
 
