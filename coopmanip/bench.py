@@ -551,12 +551,57 @@ def _peer_python(explicit: str | None) -> tuple[str | None, str]:
     return None, ""
 
 
+#: blocks of the peer ratio: robosuite and ``fixed-pair`` timed in turn, this many times each
+PEER_BLOCKS = 3
+
+
+def _run_peer(py: str, steps: int, warmup: int, timeout_s: float) -> dict[str, Any]:
+    """One run of :data:`PEER_SCRIPT` by ``py``: its JSON line, or ``{'reason': ...}``."""
+    from coopmanip._gl import set_default_gl
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    set_default_gl(env)  # EGL on a headless Linux machine, the platform's default elsewhere
+    try:
+        out = subprocess.run([py, str(PEER_SCRIPT), str(steps), str(warmup)], env=env,
+                             capture_output=True, text=True, timeout=timeout_s, check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return {"reason": f"not measured ({type(exc).__name__}: {exc})"}
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"reason": f"not measured (robosuite run failed: {tail[:200]})"}
+    return dict(json.loads(lines[-1]))
+
+
+def _steps_per_s(env: Any, steps: int) -> float:
+    """Env steps per second of ``env`` under the bench workload (reset where an episode
+    ends), timed over ``steps`` steps after it has run before."""
+    import numpy as np
+
+    mode, axes_of = _workload(env)
+    grip = np.ones(len(env.layout.robots), np.int8)
+    total = 0.0
+    for _ in range(steps):
+        a = {"mode": mode, "axes": axes_of(env.data.time), "grip": grip}
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(a)
+        total += time.perf_counter() - t0
+        if terminated or truncated:
+            env.reset(seed=0)
+    return steps / total
+
+
 def peer(quick: bool, python: str | None = None, timeout_s: float = 300.0) -> dict[str, Any]:
     """robosuite's TwoArmLift measured in a subprocess, or why it was not measured.
 
     The interpreter is ``python``, else ``$COOPMANIP_ROBOSUITE_PYTHON``, else this one when it
     can import robosuite. robosuite 1.5 pins ``mink==0.0.5`` (coopmanip needs mink >= 1) and
     fails on MuJoCo 4, so it lives in its own virtual environment (README "Performance").
+
+    Then the ratio of the two, robust to the machine's drift: :data:`PEER_BLOCKS` times (once
+    with ``quick``), a block of ``fixed-pair`` (the bench workload) and a robosuite run, in
+    turn; ``ratio`` is the median of the blocks' ratios of env steps per second (``blocks``
+    keeps each block's rates).
     """
     py, source = _peer_python(python)
     row: dict[str, Any] = {"label": "robosuite TwoArmLift (2 fixed Pandas, default "
@@ -566,26 +611,47 @@ def peer(quick: bool, python: str | None = None, timeout_s: float = 300.0) -> di
                                           f"--robosuite-python or ${ROBOSUITE_ENV_VAR})")
         return row
     steps, warmup = (30, 10) if quick else (400, 20)
-    from coopmanip._gl import set_default_gl
-
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    set_default_gl(env)  # EGL on a headless Linux machine, the platform's default elsewhere
-    try:
-        out = subprocess.run([py, str(PEER_SCRIPT), str(steps), str(warmup)], env=env,
-                             capture_output=True, text=True, timeout=timeout_s, check=False)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        row.update(measured=False, python=py, reason=f"not measured ({type(exc).__name__}: "
-                                                       f"{exc})")
+    first = _run_peer(py, steps, warmup, timeout_s)
+    if "reason" in first:
+        row.update(measured=False, python=py, reason=first["reason"])
         return row
-    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
-    if out.returncode != 0 or not lines:
-        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
-        row.update(measured=False, python=py, reason=f"not measured (robosuite run failed: "
-                                                       f"{tail[:200]})")
-        return row
-    row.update(json.loads(lines[-1]))
+    row.update(first)
     row.update(measured=True, python=py, python_source=source)
+    import statistics
+
+    from coopmanip.envs.teleop_env import CoopManipEnv
+
+    env = CoopManipEnv(scene="fixed-pair")
+    blocks = []
+    try:
+        env.reset(seed=0)
+        _steps_per_s(env, warmup)
+        for _ in range(1 if quick else PEER_BLOCKS):
+            ours = _steps_per_s(env, steps)
+            theirs = _run_peer(py, steps, warmup, timeout_s)
+            if "reason" in theirs:
+                row.update(blocks_reason=theirs["reason"])
+                break
+            blocks.append({"fixed_pair_steps_per_s": ours,
+                           "robosuite_steps_per_s": theirs["env_steps_per_s"],
+                           "ratio": ours / theirs["env_steps_per_s"]})
+    finally:
+        env.close()
+    row["blocks"] = blocks
+    row["ratio"] = statistics.median(b["ratio"] for b in blocks) if blocks else None
     return row
+
+
+def peer_ratio_line(row: dict[str, Any]) -> str:
+    """The peer ratio of the alternating blocks, in a sentence (``''``: none measured)."""
+    blocks = row.get("blocks") or []
+    if not row.get("measured") or not blocks:
+        return ""
+    each = ", ".join(f"{b['ratio']:.1f}x ({b['fixed_pair_steps_per_s']:.0f} against "
+                     f"{b['robosuite_steps_per_s']:.1f} steps/s)" for b in blocks)
+    return (f"Timed in turn, {len(blocks)} block{'s' if len(blocks) > 1 else ''} of each "
+            f"({row['steps']} steps): `fixed-pair` runs {row['ratio']:.1f}x as many env steps "
+            f"per second as robosuite's TwoArmLift (the median of {each}).")
 
 
 def peer_table(row: dict[str, Any], ours: dict[str, Any] | None) -> str:
@@ -672,8 +738,11 @@ def speed_targets(result: dict[str, Any], throughput: dict[str, Any] | None = No
                     value = float(row["env_rtf"] / row["bare_rtf"])
                     goal = dt / (target * row["bare_rtf"])
                 elif peer_row.get("measured"):
-                    value = float(row["env_steps_per_s"] / peer_row["env_steps_per_s"])
-                    goal = 1.0 / (target * peer_row["env_steps_per_s"])
+                    # the alternating blocks' median ratio where the run has them (robust to
+                    # the machine's drift), else the two rows'
+                    value = float(peer_row.get("ratio") or (row["env_steps_per_s"]
+                                                            / peer_row["env_steps_per_s"]))
+                    goal = 1.0 / (target * row["env_steps_per_s"] / value)
                 physics = row["physics_share"] * step
                 if goal is not None and goal > physics:
                     controllers = max(1.0, (step - physics) / (goal - physics))
@@ -892,7 +961,9 @@ controller: operational-space control, 20 Hz, 500 Hz physics, random actions), m
 same run, next to our `fixed-pair` row (two fixed arms, bimanual mode, 20 Hz). The physics
 rates differ: robosuite steps at 500 Hz, coopmanip at 200 Hz (5 ms), so per simulated second
 robosuite runs 2.5 times as many physics steps; the bare columns show each physics alone.""",
-                  peer_table(d["peer"], ours), f"""robosuite needs its own virtual environment
+                  peer_table(d["peer"], ours)
+                  + ("\n\n" + peer_ratio_line(d["peer"]) if peer_ratio_line(d["peer"]) else ""),
+                  f"""robosuite needs its own virtual environment
 (1.5.2 pins `mink==0.0.5` where coopmanip needs mink >= 1, and on MuJoCo 4 its `TwoArmLift`
 fails at reset):
 
@@ -948,6 +1019,8 @@ def render(result: dict[str, Any]) -> str:
     if "peer" in result:
         ours = next((r for r in result.get("speed", []) if r["scene"] == "fixed-pair"), None)
         parts += ["### Peer", peer_table(result["peer"], ours)]
+        if peer_ratio_line(result["peer"]):
+            parts.append(peer_ratio_line(result["peer"]))
     if "speed" in result:
         parts += ["### Speed targets", targets_table(_bench_targets(result))]
     return "\n\n".join(parts) + "\n"

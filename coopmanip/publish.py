@@ -241,11 +241,12 @@ def _quality_table(res: Results) -> str:
 
 @_block("peer-table")
 def _peer_table(res: Results) -> str:
-    from coopmanip.bench import peer_table
+    from coopmanip.bench import peer_ratio_line, peer_table
 
     d = res("bench")
     ours = next((r for r in d.get("speed", []) if r["scene"] == "fixed-pair"), None)
-    return peer_table(d["peer"], ours)
+    line = peer_ratio_line(d["peer"])
+    return peer_table(d["peer"], ours) + (f"\n\n{_wrap_prose(line)}" if line else "")
 
 
 # ------------------------------------------------------------------------------ experiments

@@ -53,8 +53,12 @@ def test_bench_quick_writes_speed_scaling_quality_and_peer(tmp_path):
         elif t["measure"] == "env/bare":
             assert math.isclose(t["value"], row["env_rtf"] / row["bare_rtf"])
         elif doc["peer"].get("measured"):
-            assert math.isclose(t["value"], row["env_steps_per_s"]
-                                / doc["peer"]["env_steps_per_s"])
+            # the median of the alternating blocks, each ours over robosuite's
+            blocks = doc["peer"]["blocks"]
+            assert blocks and t["value"] == doc["peer"]["ratio"]
+            for b in blocks:
+                assert math.isclose(b["ratio"], b["fixed_pair_steps_per_s"]
+                                    / b["robosuite_steps_per_s"])
         else:
             assert t["value"] is None and t["met"] is None
         if t["value"] is not None:
