@@ -42,9 +42,10 @@ print(json.dumps({"max_diff": float(np.abs(pol.act(x) - mean).max())}))
 @pytest.fixture(scope="module")
 def rllib_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("rllib")
+    # on the three-robot team: the env runners build the team the command names
     r = subprocess.run([sys.executable, "-m", "coopmanip", "train", "--backend", "rllib",
-                        "--task", "carry", "--steps", "2048", "--n-envs", "2", "--out", str(out),
-                        "--episode-steps", "60", "--no-progress"],
+                        "--task", "carry", "--scene", "trio", "--steps", "2048", "--n-envs", "2",
+                        "--out", str(out), "--episode-steps", "60", "--no-progress"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return out, r.stdout
@@ -55,12 +56,14 @@ def test_rllib_trains_on_two_env_runners_and_writes_an_unpickled_policy(rllib_ru
     assert "with RLlib" in stdout and "coopmanip eval" in stdout
     info = json.loads((out / "train.json").read_text())
     assert info["backend"] == "rllib" and info["n_envs"] == 2 and info["timesteps"] >= 2048
+    assert info["scene"] == "trio"
     assert info["iterations"] >= 2 and info["steps_per_s"] > 0
     rows = (out / "episodes.csv").read_text().splitlines()
     assert rows[0] == "iteration,timesteps,episodes,return_mean,wall_s" and len(rows) > 2
     with np.load(out / "model" / "weights.npz", allow_pickle=False) as z:
         shapes = [z[f"w{i}"].shape for i in range(3)]
     pol = RLlibPolicy(out / "model")
+    assert (pol.spec.scene, pol.spec.n_robots) == ("trio", 3)
     assert shapes[0] == (64, pol.spec.obs_size) and shapes[1] == (64, 64)
     assert shapes[2][0] >= pol.n_act == 3
     assert (out / "rllib_checkpoint").is_dir()
@@ -77,12 +80,16 @@ def test_the_exported_policy_is_rllibs_own_deterministic_action(rllib_run):
 
 
 def test_coopmanip_eval_runs_the_rllib_policy(rllib_run):
+    """On the team it was trained on, by default (its three robots would not fit
+    paper-real's two)."""
     from coopmanip.learning.rl import evaluate
 
     out, _ = rllib_run
     res = evaluate(out / "model", episodes=2, max_episode_steps=40)
     assert res.task == "carry" and len(res.episodes) == 2
     assert all(e.steps == 40 or e.termination for e in res.episodes)
+    with pytest.raises(ConfigError, match="trained on trio"):
+        evaluate(out / "model", episodes=1, scene="paper-real")
 
 
 def test_rllib_refuses_what_it_does_not_train(tmp_path):

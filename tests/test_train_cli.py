@@ -113,3 +113,53 @@ def test_the_periodic_evaluation_process_runs_at_the_lowest_cpu_priority():
     finally:
         ev.close()
     assert os.nice(0) == mine  # the training process keeps its own priority
+
+
+def test_a_model_trained_on_another_team_keeps_it_and_is_evaluated_there(tmp_path):
+    """``train(scene=...)``: the model's spec names the team, ``evaluate`` runs the model on it
+    by default (the three-robot policy cannot run on paper-real's two), and refuses a team of
+    another shape by name."""
+    from coopmanip.errors import ConfigError
+    from coopmanip.learning.rl import evaluate
+    from coopmanip.policies.agents import read_spec
+
+    res = _short(tmp_path, 8, n_envs=1, scene="trio")
+    spec = read_spec(res.model)
+    assert (spec.scene, spec.n_robots) == ("trio", 3)
+    assert json.loads((tmp_path / "train.json").read_text())["settings"]["scene"] == "trio"
+    out = evaluate(res.model, episodes=1, max_episode_steps=3)
+    assert len(out.episodes) == 1 and out.episodes[0].steps == 3
+    with pytest.raises(ConfigError, match="trained on trio.*scene 'paper-real'"):
+        evaluate(res.model, episodes=1, max_episode_steps=3, scene="paper-real")
+
+
+def test_train_and_eval_on_a_scene_file_from_the_command_line(tmp_path):
+    """``coopmanip train --scene FILE`` as a real process: the model keeps the file's absolute
+    path, so ``coopmanip eval`` from another folder runs it on that team; a moved file is
+    named; ``--algo bc`` refuses ``--scene`` (its team is its dataset's)."""
+    import shutil
+
+    from cli_harness import ROOT, run_cli
+
+    team = tmp_path / "team"
+    shutil.copytree(ROOT / "examples" / "menagerie_style", team)
+    proc = run_cli("train", "--task", "carry", "--scene", "team/team.yaml", "--steps", "8",
+                   "--n-envs", "1", "--eval-every", "0", "--episode-steps", "4",
+                   "--no-progress", "--out", "run", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from coopmanip.policies.agents import read_spec
+
+    spec = read_spec(tmp_path / "run" / "model.zip")
+    assert spec.scene == str((team / "team.yaml").resolve())
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    proc = run_cli("eval", str(tmp_path / "run" / "model.zip"), "--episodes", "1",
+                   "--episode-steps", "3", cwd=elsewhere)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| carry | ideal | 1 |" in proc.stdout and "time limit 1" in proc.stdout, proc.stdout
+    shutil.move(str(team), str(tmp_path / "moved"))
+    proc = run_cli("eval", str(tmp_path / "run" / "model.zip"), "--episodes", "1", cwd=elsewhere)
+    assert proc.returncode == 2 and "which is not there" in proc.stderr, proc.stderr[-500:]
+    proc = run_cli("train", "--task", "carry", "--algo", "bc", "--scene", "trio", "--out",
+                   "bc", cwd=tmp_path)
+    assert proc.returncode == 2 and "record the dataset on the team" in proc.stderr

@@ -361,9 +361,9 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
             the results are those of a run without Ray.
         workers: Ray workers (default: the cluster's CPUs).
         scene: the team the episodes run on (a preset's name, a scene file or a
-            ``SceneConfig``; default ``'paper-real'``, where the models are trained). A
-            baseline drives any team; a trained model, a team whose observations and actions
-            have the shapes of those it was trained on.
+            ``SceneConfig``; default: a trained model's own team, ``'paper-real'`` for a
+            baseline or a BC model). A baseline drives any team; a trained model, a team whose
+            observations and actions have the shapes of those it was trained on.
 
     Raises:
         ConfigError: not a model zip (see
@@ -373,6 +373,7 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
     from coopmanip.learning import bc, rllib
 
     name = str(model)
+    trained_on: PolicySpec | None = None  # a trained model's spec (its team)
     if name in BASELINES:
         if task is None:
             raise ConfigError(f"evaluating the {name!r} baseline needs a task; valid tasks: "
@@ -391,19 +392,26 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
             raise ConfigError(f"model {name!r} was trained on task {rspec.task!r}, not {task!r}")
         task = rspec.task
         fid = base_fidelity or rspec.base_fidelity
+        trained_on = rspec
     else:
         spec = read_spec(check_model_file(model))
         if task is not None and task != spec.task:
             raise ConfigError(f"model {name!r} was trained on task {spec.task!r}, not {task!r}")
         task = spec.task
         fid = base_fidelity or spec.base_fidelity
+        trained_on = spec
     if task not in EVAL_TASKS:
         raise UnknownNameError("task", task, EVAL_TASKS)
     from coopmanip.models.config import scene_reference
 
-    team = scene_reference("paper-real" if scene is None else scene)
-    if scene is not None and name not in BASELINES:
-        _check_model_team(name, task, fid, team)
+    team: Any
+    if scene is None:
+        team = trained_team(trained_on) if trained_on is not None else "paper-real"
+    else:
+        team = scene_reference(scene)
+        if name not in BASELINES:
+            _check_model_team(name, task, fid, team,
+                              "paper-real" if trained_on is None else trained_team(trained_on))
 
     def show(rec: EpisodeRecord) -> None:
         print(f"  episode seed {rec.seed}: {'success' if rec.success else 'fail'} in "
@@ -435,18 +443,19 @@ def evaluate(model: str | Path, task: str | None = None, episodes: int = 50,
         env.close()
 
 
-def _check_model_team(name: str, task: str, fidelity: str, scene: Any) -> None:
-    """Refuse a team whose observation or action spaces are not those of the training team,
-    ``paper-real`` (a trained model's input and output have those shapes)."""
-    ours, theirs = make_env(task, fidelity, scene="paper-real"), make_env(task, fidelity,
-                                                                          scene=scene)
+def _check_model_team(name: str, task: str, fidelity: str, scene: Any,
+                      trained_on: Any = "paper-real") -> None:
+    """Refuse a team whose observation or action spaces are not those of the training team
+    ``trained_on`` (a trained model's input and output have those shapes)."""
+    ours, theirs = make_env(task, fidelity, scene=trained_on), make_env(task, fidelity,
+                                                                        scene=scene)
     try:
         for what in ("observation_space", "action_space"):
             a, b = getattr(ours, what), getattr(theirs, what)
             if gym.spaces.flatdim(a) != gym.spaces.flatdim(b):
                 label = getattr(scene, "name", scene)
                 raise ConfigError(
-                    f"model {name!r} was trained on paper-real, whose {what} holds "
+                    f"model {name!r} was trained on {scene_label(trained_on)}, whose {what} holds "
                     f"{gym.spaces.flatdim(a)} numbers; scene {label!r} gives "
                     f"{gym.spaces.flatdim(b)}: a trained model drives a team of the same "
                     "shape (the baselines scripted, random and linear drive any team)")
@@ -479,10 +488,39 @@ class TrainResult:
     stopped_early: bool
 
 
-def _train_env(task: str, base_fidelity: str, spec_json: str, max_steps: int) -> gym.Env:
+def _train_env(task: str, base_fidelity: str, spec_json: str, max_steps: int,
+               scene: Any = "paper-real") -> gym.Env:
     # module level so that SubprocVecEnv can pickle it to its workers
-    env = make_env(task, base_fidelity, max_steps)
+    env = make_env(task, base_fidelity, max_steps, scene=scene)
     return PolicyWrapper(env, PolicySpec.from_json(spec_json))
+
+
+def scene_label(team: Any) -> str:
+    """What a model's spec stores of the team it was trained on: a preset's name, a scene
+    file's absolute path (:func:`~coopmanip.models.config.scene_reference`), or a
+    :class:`~coopmanip.models.config.SceneConfig`'s name."""
+    return team if isinstance(team, str) else str(team.name)
+
+
+def trained_team(spec: PolicySpec) -> str:
+    """The team a model was trained on, as :func:`make_env` takes it (``spec.scene``).
+
+    Raises:
+        ConfigError: the model was trained on a scene file that is not there (any more), or
+            on a team built in Python (whose name is all its spec keeps).
+    """
+    from coopmanip.models.config import PRESETS, SCENE_FILE_SUFFIXES
+
+    label = spec.scene
+    if label.lower().endswith(SCENE_FILE_SUFFIXES):
+        if not Path(label).is_file():
+            raise ConfigError(f"the model was trained on the scene file {label!r}, which is not "
+                              "there: pass the team (--scene / scene=) to evaluate it on")
+        return label
+    if label not in PRESETS:
+        raise ConfigError(f"the model was trained on the team {label!r}, built in Python: pass "
+                          "it (scene=) to evaluate the model on it")
+    return label
 
 
 def limit_threads() -> None:
@@ -504,14 +542,14 @@ _EVAL_ENV: dict[str, gym.Env] = {}
 
 
 def _eval_snapshot(path: str, task: str, base_fidelity: str, ep_steps: int, episodes: int,
-                   seed: int) -> dict[str, Any]:
+                   seed: int, scene: Any = "paper-real") -> dict[str, Any]:
     """Evaluate a saved policy (in the evaluation process: module level, for pickling); its
     env is made once and kept."""
-    key = f"{task}/{base_fidelity}/{ep_steps}"
+    key = f"{task}/{base_fidelity}/{ep_steps}/{scene_label(scene)}"
     env = _EVAL_ENV.get(key)
     if env is None:
         limit_threads()
-        env = _EVAL_ENV[key] = make_env(task, base_fidelity, ep_steps)
+        env = _EVAL_ENV[key] = make_env(task, base_fidelity, ep_steps, scene=scene)
     op = AgentOperator(path, env)
     return run_episodes(env, op, episodes, seed=seed).summary()
 
@@ -535,8 +573,8 @@ class _Evaluator:
     training goes on (``background``), or here, the training waiting."""
 
     def __init__(self, task: str, base_fidelity: str, ep_steps: int, episodes: int, seed: int,
-                 background: bool) -> None:
-        self.args = (task, base_fidelity, ep_steps, episodes, seed)
+                 background: bool, scene: Any = "paper-real") -> None:
+        self.args = (task, base_fidelity, ep_steps, episodes, seed, scene)
         self.pool = None
         if background:
             import multiprocessing
@@ -646,7 +684,7 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
           checkpoint_every: int | None = None, max_minutes: float | None = None,
           episode_steps: int | None = None, vec_env: str = "subproc",
           hyper: dict[str, Any] | None = None, progress: bool = True,
-          eval_background: bool = True) -> TrainResult:
+          eval_background: bool = True, scene: Any = None) -> TrainResult:
     """Train a policy on a task with stable-baselines3.
 
     Args:
@@ -674,6 +712,9 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
         hyper: overrides of the algorithm's keyword arguments (:data:`DEFAULT_HYPER`).
         progress: show a progress bar (tqdm + rich).
         eval_background: run the periodic evaluations in a process of their own (default).
+        scene: the team to train on: a preset's name, a scene file or a ``SceneConfig``
+            (default ``'paper-real'``). The model's spec keeps it (a scene file as its
+            absolute path), and :func:`evaluate` runs the model on it unless told otherwise.
 
     Raises:
         ConfigError: a bad value (the message names it), or the ``rl`` extra is missing.
@@ -694,6 +735,9 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
     if max_minutes is not None and not max_minutes > 0:
         raise ConfigError(f"max_minutes must be > 0, got {max_minutes!r}")
+    from coopmanip.models.config import scene_reference
+
+    team = scene_reference("paper-real" if scene is None else scene)
     cls = algo_class(algo)  # raises ConfigError without the rl extra
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -729,20 +773,23 @@ def train(task: str, algo: str = "ppo", steps: int = 100_000, n_envs: int = 2,
               f"steps ({unit // n_envs} per env x {n_envs} envs)")
     net = tuple(int(h) for h in kw["policy_kwargs"].get("net_arch", (64, 64)))
 
-    probe = make_env(task, base_fidelity, ep_steps)
-    spec = make_spec(probe, task, action, algo=algo, base_fidelity=base_fidelity, net_arch=net)
+    probe = make_env(task, base_fidelity, ep_steps, scene=team)
+    spec = make_spec(probe, task, action, algo=algo, base_fidelity=base_fidelity, net_arch=net,
+                     scene=scene_label(team))
     probe.close()
-    factory = functools.partial(_train_env, task, base_fidelity, spec.to_json(), ep_steps)
+    factory = functools.partial(_train_env, task, base_fidelity, spec.to_json(), ep_steps,
+                                team)
     vec_cls = SubprocVecEnv if vec_env == "subproc" and n_envs > 1 else DummyVecEnv
     venv = make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
     evaluator = _Evaluator(task, base_fidelity, ep_steps, eval_episodes, 10_000,
-                           background=eval_background and bool(eval_every))
+                           background=eval_background and bool(eval_every), scene=team)
     tb = str(out / "logs") if importlib.util.find_spec("tensorboard") is not None else None
     if progress and (importlib.util.find_spec("tqdm") is None
                      or importlib.util.find_spec("rich") is None):
         print("no progress bar: it needs tqdm and rich (pip install 'coopmanip[rl]')")
         progress = False
-    settings = {"task": task, "algo": algo, "steps": steps, "steps_run": total, "n_envs": n_envs,
+    settings = {"task": task, "algo": algo, "scene": spec.scene, "steps": steps,
+                "steps_run": total, "n_envs": n_envs,
                 "base_fidelity": base_fidelity, "seed": seed, "action": spec.action,
                 "mode": spec.mode, "episode_steps": ep_steps, "eval_every": eval_every,
                 "eval_episodes": eval_episodes, "max_minutes": max_minutes,
@@ -795,7 +842,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 base_fidelity=args.base_fidelity, out=args.out, seed=args.seed,
                 action=args.action, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                 max_minutes=args.max_minutes, episode_steps=args.episode_steps,
-                progress=not args.no_progress)
+                progress=not args.no_progress, scene=args.scene)
     print(f"trained {res.timesteps} steps in {res.wall_s / 60:.1f} min"
           f"{' (time budget reached)' if res.stopped_early else ''}; saved {res.model}")
     if res.evals:
@@ -814,6 +861,7 @@ def _cmd_train_rllib(args: argparse.Namespace) -> int:
                       base_fidelity=args.base_fidelity, out=args.out, seed=args.seed,
                       action=args.action, max_minutes=args.max_minutes,
                       episode_steps=args.episode_steps, address=args.ray or None,
+                      scene=args.scene,
                       progress=not args.no_progress)
     print(f"trained {res.timesteps} steps in {res.wall_s / 60:.1f} min with RLlib "
           f"({res.iterations} iterations{', time budget reached' if res.stopped_early else ''})"
@@ -824,6 +872,11 @@ def _cmd_train_rllib(args: argparse.Namespace) -> int:
 def _cmd_train_bc(args: argparse.Namespace) -> int:
     from coopmanip.learning import bc
     from coopmanip.policies.baselines import scripted_operator
+
+    if args.scene is not None:
+        raise ConfigError("--algo bc learns from a dataset, on the team it was recorded on: "
+                          "record the dataset on the team (coopmanip record --scene) instead "
+                          "of giving --scene here")
 
     if args.dataset is None:
         raise ConfigError("--algo bc learns from demonstrations: give --dataset DIR (a dataset "
@@ -893,6 +946,9 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--steps", type=positive_int, default=100_000, help="env steps (default 1e5)")
     p.add_argument("--n-envs", type=positive_int, default=2, help="parallel envs (default 2)")
     p.add_argument("--base-fidelity", choices=BASE_FIDELITIES, default="ideal")
+    p.add_argument("--scene", default=None,
+                   help="the team to train on: a preset or a scene file (.yaml); default "
+                        "paper-real (the model keeps it, and eval runs the model on it)")
     p.add_argument("--out", required=True, help="folder for the model, checkpoints and logs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--action", choices=ACTIONS, default=None,
@@ -931,9 +987,9 @@ def add_cli(subparsers: Any) -> None:
                    help="default: the model's training fidelity (ideal for the baselines)")
     e.add_argument("--seed", type=int, default=0, help="first reset seed (default 0)")
     e.add_argument("--scene", default=None,
-                   help="the team: a preset or a scene file (.yaml); default paper-real, where "
-                        "models are trained (a model drives a team of the same shape; the "
-                        "baselines drive any)")
+                   help="the team: a preset or a scene file (.yaml); default: the team the "
+                        "model was trained on, paper-real for the baselines (a model drives a "
+                        "team of the same shape; the baselines drive any)")
     e.add_argument("--video", default=None, metavar="FILE", help="mp4 of the first episode")
     e.add_argument("--json", default=None, metavar="FILE", help="write every episode as JSON")
     e.add_argument("--episode-steps", type=positive_int, default=None,

@@ -70,7 +70,7 @@ def _env_creator(config: dict[str, Any]) -> gym.Env:
     from coopmanip.learning.rl import _train_env
 
     return _train_env(config["task"], config["base_fidelity"], config["spec"],
-                      int(config["episode_steps"]))
+                      int(config["episode_steps"]), config.get("scene", "paper-real"))
 
 
 def _mlp_layers(state: dict[str, Any], prefix: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -153,7 +153,7 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
                 base_fidelity: str = "ideal", out: str | Path = "runs/rllib", seed: int = 0,
                 action: str | None = None, max_minutes: float | None = None,
                 episode_steps: int | None = None, address: str | None = None,
-                progress: bool = True) -> RLlibTrainResult:
+                progress: bool = True, scene: Any = None) -> RLlibTrainResult:
     """Train RLlib's PPO on ``task`` with ``n_envs`` env runners (Ray actors, one env each).
 
     Args:
@@ -162,9 +162,11 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
             training batches).
         address: the Ray cluster (``None``: ``RAY_ADDRESS`` or a local instance).
         progress: one line per training iteration.
+        scene: the team to train on (as :func:`~coopmanip.learning.rl.train`'s).
     """
     from coopmanip.distributed import connect
-    from coopmanip.learning.rl import DEFAULT_HYPER, TRAIN_EPISODE_STEPS, make_env
+    from coopmanip.learning.rl import DEFAULT_HYPER, TRAIN_EPISODE_STEPS, make_env, scene_label
+    from coopmanip.models.config import scene_reference
     from coopmanip.policies.agents import TASKS, make_spec
 
     if task not in TASKS or task == "transport":
@@ -186,9 +188,10 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
     hyper = DEFAULT_HYPER["ppo"]
     net = [int(h) for h in hyper["policy_kwargs"]["net_arch"]]
     ep_steps = int(episode_steps or TRAIN_EPISODE_STEPS[task])
-    probe = make_env(task, base_fidelity, ep_steps)
+    team = scene_reference("paper-real" if scene is None else scene)
+    probe = make_env(task, base_fidelity, ep_steps, scene=team)
     spec = make_spec(probe, task, action, algo="ppo", base_fidelity=base_fidelity,
-                     net_arch=tuple(net))
+                     net_arch=tuple(net), scene=scene_label(team))
     probe.close()
     connect(address)
     register_env("coopmanip-train", _env_creator)
@@ -197,7 +200,7 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
         PPOConfig()
         .environment("coopmanip-train", env_config={
             "task": task, "base_fidelity": base_fidelity, "spec": spec.to_json(),
-            "episode_steps": ep_steps})
+            "episode_steps": ep_steps, "scene": team})
         .env_runners(num_env_runners=n_envs, num_envs_per_env_runner=1,
                      rollout_fragment_length=int(hyper["n_steps"]), num_cpus_per_env_runner=1)
         .learners(num_learners=0)
@@ -243,7 +246,8 @@ def train_rllib(task: str, steps: int = 100_000, n_envs: int = 2,
         algo.stop()
     wall = time.monotonic() - t0
     (out / "train.json").write_text(json.dumps({
-        "backend": "rllib", "task": task, "base_fidelity": base_fidelity, "n_envs": n_envs,
+        "backend": "rllib", "task": task, "scene": spec.scene, "base_fidelity": base_fidelity,
+        "n_envs": n_envs,
         "seed": seed, "action": spec.action, "episode_steps": ep_steps, "steps": steps,
         "timesteps": sampled, "iterations": it, "wall_s": round(wall, 1),
         "steps_per_s": round(sampled / wall, 1), "stopped_early": stopped,
