@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.tasks import env_ids, task_env_id
 from coopmanip.errors import ConfigError
 
 try:
@@ -34,9 +35,9 @@ try:
 except ImportError:  # pragma: no cover - the extra is missing
     dm_env = None  # type: ignore[assignment]
 
-#: the Gymnasium id of each task
-TASK_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
-            "transport": "coopmanip/Transport-v0", "teleop": "coopmanip/Teleop-v0"}
+#: the Gymnasium id of each built-in task (the task registry's, as it was at import; the env
+#: reads the registry itself, so a task registered later with an ``env_id`` is offered too)
+TASK_IDS = env_ids()
 
 
 def _spec(space: gym.spaces.Space, name: str) -> Any:
@@ -61,12 +62,10 @@ class CoopDmEnv(dm_env.Environment if dm_env is not None else object):  # type: 
         if dm_env is None:
             raise ConfigError("coopmanip.dm_env needs dm-env and dm-control: pip install "
                               "'coopmanip[dm]'")
-        if task not in TASK_IDS:
-            raise ConfigError(f"unknown task {task!r}; valid: {', '.join(TASK_IDS)}")
-        import coopmanip  # noqa: F401 - registers the ids
+        env_id = task_env_id(task)
         from coopmanip.envs.teleop_env import coop_env
 
-        self._env = gym.make(TASK_IDS[task], disable_env_checker=True, **env_kwargs)
+        self._env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
         self.gym_env = self._env
         self._base = coop_env(self._env)
         self._obs_spec = _spec(self._base.observation_space, "observation")

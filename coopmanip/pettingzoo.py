@@ -27,6 +27,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from coopmanip.envs.tasks import env_ids, task_env_id
 from coopmanip.errors import ConfigError
 
 try:
@@ -37,9 +38,9 @@ except ImportError:  # pragma: no cover - the extra is missing
 else:
     _PETTINGZOO = True
 
-#: the Gymnasium id of each task the agents can run
-TASK_IDS = {"carry": "coopmanip/Carry-v0", "reorient": "coopmanip/Reorient-v0",
-            "teleop": "coopmanip/Teleop-v0"}
+#: the Gymnasium id of each built-in task (the task registry's, as it was at import; the env
+#: reads the registry itself, so a task registered later with an ``env_id`` is offered too)
+TASK_IDS = env_ids()
 
 
 class CoopParallelEnv(ParallelEnv):  # type: ignore[misc,valid-type]
@@ -60,16 +61,14 @@ class CoopParallelEnv(ParallelEnv):  # type: ignore[misc,valid-type]
         if not _PETTINGZOO:
             raise ConfigError("coopmanip.pettingzoo needs PettingZoo: pip install "
                               "'coopmanip[pettingzoo]'")
-        if task not in TASK_IDS:
-            raise ConfigError(f"unknown task {task!r}; valid: {', '.join(TASK_IDS)}")
-        import coopmanip  # noqa: F401 - registers the ids
+        env_id = task_env_id(task)
 
         kw: dict[str, Any] = dict(env_kwargs, disable_env_checker=True)
         if max_episode_steps is not None:
             kw["max_episode_steps"] = max_episode_steps
         if render_mode is not None:
             kw["render_mode"] = render_mode
-        self._env = gym.make(TASK_IDS[task], **kw)
+        self._env = gym.make(env_id, **kw)
         self.render_mode = render_mode
         from coopmanip.envs.teleop_env import coop_env
 

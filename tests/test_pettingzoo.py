@@ -20,6 +20,19 @@ def test_pettingzoos_parallel_api_test_passes():
     env.close()
 
 
+def test_transport_runs_as_agents_too():
+    """Every registered task with a Gymnasium id is offered: Transport's phases run with one
+    agent per robot, and PettingZoo's API test passes on it."""
+    from pettingzoo.test import parallel_api_test
+
+    from coopmanip.envs.tasks import env_ids
+
+    assert {"carry", "reorient", "teleop", "transport"} <= set(env_ids())
+    env = parallel_env("transport", base_fidelity="ideal", max_episode_steps=30)
+    parallel_api_test(env, num_cycles=30)
+    env.close()
+
+
 def test_each_agent_drives_its_own_robot():
     """From a free start, agent r1 pushes its EE up and r2 sends nothing: r1's hand rises by
     the commanded rate, r2's stays; every agent sees the shared object and gets the team's
@@ -53,7 +66,7 @@ def test_bad_agent_actions_name_what_is_wrong():
         env.step({"r9": {}})
     with pytest.raises(ConfigError, match="'base'"):
         env.step({"r1": {"base": np.zeros(3)}})
-    with pytest.raises(ConfigError, match="unknown task"):
+    with pytest.raises(ConfigError, match="unknown task 'fly'; valid: .*transport"):
         parallel_env("fly")
     env.close()
 

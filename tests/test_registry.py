@@ -142,3 +142,32 @@ def test_a_registered_legged_part_walks_with_its_gait():
     assert heading * (x0 - float(base.data.xpos[trunk][0])) > 0.15  # it walked back
     assert float(base.data.xpos[trunk][2]) > 0.2  # and stands
     env.close()
+
+
+def test_a_user_task_registered_after_import_is_offered_as_agents_and_as_dm_env():
+    """The PettingZoo and dm_env wrappers read the task registry when they are made, so a task
+    registered after coopmanip was imported runs in them (real physics, a few steps)."""
+    pytest.importorskip("pettingzoo")
+    pytest.importorskip("dm_env")
+    pytest.importorskip("dm_control")
+    from coopmanip import dm_env as coop_dm
+    from coopmanip.pettingzoo import parallel_env
+
+    @register_task("test-hold", env_id="coopmanip-tests/Hold-v0", max_episode_steps=4)
+    class Hold(Task):
+        """Hold the object where it is."""
+
+    assert "test-hold" not in coop_dm.TASK_IDS  # the snapshot taken at import
+    agents = parallel_env("test-hold", scene="fixed-pair", localisation="ground-truth")
+    agents.reset(seed=0)
+    still = {"base": np.zeros(3), "ee": np.zeros(6), "grip": 1}
+    steps = 0
+    while agents.agents:
+        agents.step({a: still for a in agents.agents})
+        steps += 1
+    assert steps == 4 and agents._base.task.name == "test-hold"
+    agents.close()
+    env = coop_dm.load("test-hold", scene="fixed-pair", localisation="ground-truth")
+    ts = env.reset()
+    assert ts.first() and env.gym_env.unwrapped.task.name == "test-hold"
+    env.close()

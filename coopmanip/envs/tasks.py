@@ -181,6 +181,25 @@ def register_task(name: str, *, env_id: str | None = None,
     return deco
 
 
+def env_ids() -> dict[str, str]:
+    """The Gymnasium id of every registered task that has one (:func:`register_task`'s
+    ``env_id``), by task name: the built-in tasks and any a user has registered since."""
+    return {name: cls.env_id for name, cls in TASKS.items() if cls.env_id is not None}
+
+
+def task_env_id(task: str) -> str:
+    """The Gymnasium id of the registered task ``task``.
+
+    Raises:
+        ConfigError: no task of that name has a Gymnasium id (the message lists those that do).
+    """
+    ids = env_ids()
+    if task not in ids:
+        raise ConfigError(f"unknown task {task!r}; valid: {', '.join(ids)} (a task of your own "
+                          "is offered once registered with an env_id: register_task)")
+    return ids[task]
+
+
 class Task:
     """The base task: no reward, never succeeds (teleoperation and replay).
 
