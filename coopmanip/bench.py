@@ -956,13 +956,13 @@ the EEs leave the circles of Figures 7-8. *in check window*: over the script's o
 interval (after its 3 s settle). {verdict}""", quality_table(d["quality"])]
     if "peer" in d:
         ours = next((r for r in d.get("speed", []) if r["scene"] == "fixed-pair"), None)
+        line = peer_ratio_line(d["peer"])
         parts += ["""**Peer.** robosuite's `TwoArmLift` (two fixed Pandas, its default
 controller: operational-space control, 20 Hz, 500 Hz physics, random actions), measured in the
 same run, next to our `fixed-pair` row (two fixed arms, bimanual mode, 20 Hz). The physics
 rates differ: robosuite steps at 500 Hz, coopmanip at 200 Hz (5 ms), so per simulated second
 robosuite runs 2.5 times as many physics steps; the bare columns show each physics alone.""",
-                  peer_table(d["peer"], ours)
-                  + ("\n\n" + peer_ratio_line(d["peer"]) if peer_ratio_line(d["peer"]) else ""),
+                  peer_table(d["peer"], ours) + (f"\n\n{line}" if line else ""),
                   f"""robosuite needs its own virtual environment
 (1.5.2 pins `mink==0.0.5` where coopmanip needs mink >= 1, and on MuJoCo 4 its `TwoArmLift`
 fails at reset):
@@ -1019,8 +1019,9 @@ def render(result: dict[str, Any]) -> str:
     if "peer" in result:
         ours = next((r for r in result.get("speed", []) if r["scene"] == "fixed-pair"), None)
         parts += ["### Peer", peer_table(result["peer"], ours)]
-        if peer_ratio_line(result["peer"]):
-            parts.append(peer_ratio_line(result["peer"]))
+        line = peer_ratio_line(result["peer"])
+        if line:
+            parts.append(line)
     if "speed" in result:
         parts += ["### Speed targets", targets_table(_bench_targets(result))]
     return "\n\n".join(parts) + "\n"

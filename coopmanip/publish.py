@@ -102,12 +102,14 @@ def _wrap_prose(text: str, width: int = 96) -> str:
 def _speed(res: Results, scene: str, fidelity: str,
            estimator: str = "kalman", grasp: str = "weld") -> dict[str, Any]:
     """The speed row of ``scene`` at ``fidelity`` (at ``gait``, with that trunk estimator) on
-    flat ground with the box tracker and ``grasp``."""
-    return next(r for r in res("bench")["speed"]
-                if r["scene"] == scene and r["fidelity"] == fidelity
-                and r.get("terrain", "flat") == "flat" and r.get("grasp", "weld") == grasp
-                and r.get("localisation", "optitrack") == "optitrack"
-                and (fidelity != "gait" or r.get("estimator", "kalman") == estimator))
+    flat ground with the box tracker and ``grasp`` (:func:`coopmanip.bench.default_speed_row`)."""
+    from coopmanip.bench import default_speed_row
+
+    row = default_speed_row(res("bench")["speed"], scene, fidelity, estimator, grasp)
+    if row is None:
+        raise KeyError(f"bench.json has no speed row for {scene} at {fidelity} ({estimator}, "
+                       f"{grasp})")
+    return row
 
 
 def _quality(res: Results, script: str) -> dict[str, Any]:
@@ -954,19 +956,14 @@ def _rl_throughput(res: Results) -> str:
             f"{100 * ratio:.0f}%, which {verdict} the {100 * t['target']:.0f}% target "
             f"(`benchmarks/throughput.py`). Its {t['evaluations']} periodic evaluations ran "
             f"in a process of their own while the training went on (each took "
-            f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end)"
-            + (f", at CPU priority nice {t['eval_nice']}" if "eval_nice" in t else "")
-            + ". The gap to the envs' own rate is the learner's share of the two cores: "
-            "its policy runs between the env steps, its updates while the envs wait"
-            + ("." if "eval_nice" in t else
-               ", and the evaluation process shares the cores with the env processes.")
-            + _learner_line(t.get("learner")))
+            f"{min(overlap):.0f} to {max(overlap):.0f} s from start to end), at CPU priority "
+            f"nice {t['eval_nice']}. The gap to the envs' own rate is the learner's share of the "
+            "two cores: its policy runs between the env steps, its updates while the envs wait."
+            + _learner_line(t["learner"]))
 
 
-def _learner_line(p: dict[str, Any] | None) -> str:
-    """The learner's own cost, from ``throughput.json``'s ``learner`` (``''``: not measured)."""
-    if not p:
-        return ""
+def _learner_line(p: dict[str, Any]) -> str:
+    """The learner's own cost, from ``throughput.json``'s ``learner``."""
     c = p["cpu_ms_per_vec_step"]
     return (f" Timed piece by piece in a short run of its own ({p['rollouts']} rollouts), the "
             f"learner spends, per step of both envs, {c['forward']:.2f} ms of CPU on the policy, "

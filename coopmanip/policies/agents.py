@@ -86,7 +86,8 @@ class PolicySpec:
         n_modes: modes in the scene (``discrete``'s first dimension).
         algo: ``'ppo'`` or ``'sac'``.
         base_fidelity: the fidelity it was trained on (``'ideal'`` or ``'gait'``).
-        scene: the preset it was trained in.
+        scene: the team it was trained on: a preset's name, a scene file's absolute path,
+            or the name of a ``SceneConfig`` built in Python.
         observation: one of :data:`OBSERVATIONS` (the task's, :data:`TASK_OBSERVATION`).
         net_arch: hidden layer sizes of the networks.
         leader: ``object``: the index of the formation's leader in the robot order.
